@@ -1,0 +1,316 @@
+"""Fail-safe trajectory generation (Sec. V-C, Fig. 7): constraints, braking check, evasive
+acceleration, longitudinal QP, lateral QP along it, and the fallback when lateral motion is infeasible.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import SolverError
+from .frame import CurvilinearFrame
+from .lateral import LateralQP
+from .longitudinal import LongitudinalQP, LonSolution
+from .model import FailSafeTrajectory, Maneuver, Trajectory
+from .params import Params
+from .prediction import OccupancySet
+from .safe_distance import evasive_time
+from .safe_set import LeaderBound, evasive_rhs
+
+EPS_CORRIDOR = 0.3   # half-width of the centre-line band the ego keeps in its target lane [m]
+
+
+@dataclass(frozen=True)
+class LaneCorridor:
+    """A lane as a lateral band [d_lo, d_hi] of the reference frame near the fail-safe's start."""
+
+    lane_id: str
+    d_lo: float
+    d_hi: float
+    kind: str = "driving"
+
+    @property
+    def center(self) -> float:
+        return 0.5 * (self.d_lo + self.d_hi)
+
+
+@dataclass(frozen=True, eq=False)
+class PlanningContext:
+    """Everything the fail-safe planner needs about the scene, computed once per verification."""
+
+    ref: CurvilinearFrame
+    occ: OccupancySet
+    ego_lane: LaneCorridor
+    neighbours: tuple[LaneCorridor, ...]     # same-direction adjacent lanes (incl. shoulder)
+    road_lo: float
+    road_hi: float
+    s_end: float                               # end of the mapped road along the reference path
+    t0: float
+    dt: float
+
+
+@dataclass(frozen=True)
+class FailSafeStart:
+    """Initial state of the fail-safe at step k0 of the grid, curvilinear (rear axle)."""
+
+    k0: int
+    s: float
+    d: float
+    psi: float
+    v: float
+    a: float
+    j: float
+    kappa: float
+    kappa_dot: float
+
+
+class FailSafePlanner:
+    """Holds the two QPs (set up once) and runs Fig. 7 for a given start state."""
+
+    def __init__(self, params: Params) -> None:
+        self.p = params
+        self.lon = LongitudinalQP(params)
+        self.lat = LateralQP(params)
+        self.N = params.failsafe.steps
+
+    # ------------------------------------------------------------------ constraint extraction
+    def _followers(self, ctx: PlanningContext, x0: FailSafeStart, lo: float, hi: float) -> np.ndarray:
+        """Obstacles that are legal followers in the band [lo, hi]: lane-following along the reference
+        direction with their least position behind the ego's centre at the start (Sec. V-C, eq. 20)."""
+        occ = ctx.occ
+        sl = occ.interval(x0.k0, x0.k0 + 1)
+        r = self.p.vehicle.circle_radius
+        centre = x0.s + self.p.vehicle.center_offset
+        m = (occ.follow[sl] & (occ.d_lo[sl] - r < hi) & (occ.d_hi[sl] + r > lo) & (occ.s_lo[sl] < centre))
+        return np.unique(occ.obs[sl][m])
+
+    def longitudinal_bounds(self, ctx: PlanningContext, x0: FailSafeStart, lo: float, hi: float,
+                            with_followers: bool):
+        """s_max (eq. 19) and s_min (eq. 20) for states 1..N, the terminal leader, on the rear axle."""
+        vp = self.p.vehicle
+        occ, N, k0 = ctx.occ, self.N, x0.k0
+        r = vp.circle_radius
+        front = vp.center_offset + vp.front_reach      # rear axle -> front of the collision model
+        sl = occ.interval(k0, k0 + N)
+        rows = np.arange(sl.start, sl.stop)
+        band = (occ.d_lo[sl] - r < hi) & (occ.d_hi[sl] + r > lo)
+        fol = self._followers(ctx, x0, lo, hi)
+        is_fol = np.isin(occ.obs[sl], fol) & occ.follow[sl]
+        lead_rows = rows[band & ~is_fol]
+        m = occ.step[lead_rows] - k0                    # interval index 0..N-1 touches states m and m+1
+        s_max = np.full(N + 1, ctx.s_end - front)
+        np.minimum.at(s_max, m + 1, occ.s_lo[lead_rows] - front)
+        np.minimum.at(s_max, np.maximum(m, 1), occ.s_lo[lead_rows] - front)
+        s_min = np.full(N + 1, -np.inf)
+        if with_followers:
+            fol_rows = rows[band & is_fol]
+            mf = occ.step[fol_rows] - k0
+            np.maximum.at(s_min, mf + 1, occ.s_hi[fol_rows] + r)
+            np.maximum.at(s_min, np.maximum(mf, 1), occ.s_hi[fol_rows] + r)
+        last = lead_rows[occ.step[lead_rows] == k0 + N - 1]
+        if last.size:
+            j = last[np.argmin(occ.s_stop[last])]
+            ab = float(occ.a_brake[j]) if occ.a_brake[j] > 0 else self.p.failsafe.a_brake_obstacle
+            vmin = math.sqrt(max(0.0, 2 * ab * float(occ.s_stop[j] - occ.s_lo[j])))
+            lead = LeaderBound(float(np.min(occ.s_lo[last])), float(np.min(occ.s_stop[last])), vmin, ab)
+        else:
+            lead = LeaderBound(math.inf, math.inf, 0.0, self.p.failsafe.a_brake_obstacle)
+        s1_rhs = min(lead.s_stop, ctx.s_end) - front
+        return s_min[1:], s_max[1:], lead, s1_rhs
+
+    def braking_possible(self, x0: FailSafeStart, s_max: np.ndarray) -> bool:
+        """ITSC 2018 Prop. 1 (Prop. 4 here): s0 + v0 (τ + δ_brake) - |a| τ^2 / 2 <= s_max(t), τ = min(t, v0/|a|)."""
+        vp, fp = self.p.vehicle, self.p.failsafe
+        t = fp.dt * np.arange(1, self.N + 1)
+        a = abs(vp.a_lon_min)
+        v0 = max(x0.v, 0.0)
+        tau = np.minimum(t, v0 / a)
+        return bool(np.all(x0.s + v0 * (tau + fp.delta_brake) - 0.5 * a * tau ** 2 <= s_max + 1e-6))
+
+    def min_position_profile(self, x0: FailSafeStart, a_min: float) -> tuple[np.ndarray, np.ndarray]:
+        """Pointwise least s(t) and v(t) over all admissible inputs (closed form): jerk at its limit down
+        to a_min, then a_min until standstill. Any feasible trajectory is at or ahead of it at every step."""
+        vp, fp = self.p.vehicle, self.p.failsafe
+        t = fp.dt * np.arange(1, self.N + 1)
+        j = vp.jerk_min
+        a0 = float(np.clip(x0.a, a_min, vp.a_lon_max))
+        v0 = max(x0.v, 0.0)
+        t1 = (a_min - a0) / j                                   # end of the jerk phase
+        t_stop = (-a0 - math.sqrt(a0 * a0 - 2 * j * v0)) / j    # standstill if it happened in phase 1
+        if t_stop > t1:
+            v1 = v0 + a0 * t1 + 0.5 * j * t1 * t1
+            t_stop = t1 + v1 / -a_min
+
+        def state(tt):
+            tp = np.minimum(tt, t1)
+            s = v0 * tp + 0.5 * a0 * tp ** 2 + j * tp ** 3 / 6
+            v = v0 + a0 * tp + 0.5 * j * tp ** 2
+            a = a0 + j * tp
+            tq = np.maximum(tt - t1, 0.0)
+            return s + v * tq + 0.5 * a_min * tq ** 2, v + a_min * tq
+
+        s, v = state(np.minimum(t, t_stop))
+        s_stop, _ = state(np.array([t_stop]))
+        s = np.where(t >= t_stop, s_stop[0], s)
+        v = np.where(t >= t_stop, 0.0, np.maximum(v, 0.0))
+        return x0.s + s, v
+
+    def _lon_precheck(self, x0: FailSafeStart, a_min: float, s_max: np.ndarray, s1_rhs: float) -> str:
+        """Exact-enough necessary condition for the longitudinal QP with upper bounds only (cheap)."""
+        fp, vp = self.p.failsafe, self.p.vehicle
+        s, v = self.min_position_profile(x0, a_min)
+        tol = -fp.precheck_margin       # borderline problems are rejected: slow for OSQP and barely safe
+        bad = np.nonzero(s > s_max + tol)[0]
+        if bad.size:
+            return f"cannot stay behind the obstacle at t = {(bad[0] + 1) * fp.dt:.1f} s even braking fully"
+        D = v[-1] ** 2 / (2 * abs(a_min)) + v[-1] * fp.delta_brake
+        if s[-1] + D > s1_rhs + tol:
+            return "cannot reach the invariably safe set (safe distance, eq. 4) by the horizon"
+        return ""
+
+    def evasive_acceleration(self, x0: FailSafeStart, s_max_lane: np.ndarray, target: LaneCorridor,
+                             ) -> float:
+        """ITSC 2018 Prop. 2 (Prop. 5 here): lateral acceleration to reach the target lane before the GTTC."""
+        vp, fp = self.p.vehicle, self.p.failsafe
+        t = fp.dt * np.arange(1, self.N + 1)
+        hit = np.nonzero(x0.s + x0.v * t > s_max_lane)[0]
+        gttc = float(t[hit[0]]) if hit.size else float(t[-1])
+        d_eva = max(0.0, abs(target.center - x0.d) - max(0.0, 0.5 * (target.d_hi - target.d_lo) - 0.5 * vp.width))
+        side = math.copysign(1.0, target.center - x0.d)
+        v_lat = side * x0.v * math.sin(x0.psi)
+        span = gttc - fp.delta_steer
+        if span <= 0:
+            return math.inf
+        return max(0.0, 2 * (d_eva - v_lat * span) / span ** 2)
+
+    def lateral_bounds(self, ctx: PlanningContext, x0: FailSafeStart, s: np.ndarray, d_target: float,
+                       ignore: np.ndarray, ignore_band: tuple[float, float]):
+        """d_i,min / d_i,max for the three circles along the planned s(t) (steps 1..N), and road bounds."""
+        vp = self.p.vehicle
+        occ, N, k0 = ctx.occ, self.N, x0.k0
+        r = vp.circle_radius
+        off = self.lat.offsets
+        sl = occ.interval(k0, k0 + N)
+        rows = np.arange(sl.start, sl.stop)
+        skip = (np.isin(occ.obs[sl], ignore) & occ.follow[sl] & (occ.d_lo[sl] - r < ignore_band[1])
+                & (occ.d_hi[sl] + r > ignore_band[0]))
+        rows = rows[~skip]
+        m = occ.step[rows] - k0
+        sc = s[:, None] + off[None, :]                  # circle arc positions (N+1, 3)
+        lo_s = np.minimum(sc[m], sc[m + 1]) - r         # swept over the interval
+        hi_s = np.maximum(sc[m], sc[m + 1]) + r
+        ov = (occ.s_lo[rows, None] < hi_s - 1e-2) & (occ.s_hi[rows, None] > lo_s + 1e-2)
+        half_w = 0.5 * vp.width
+        dmin = np.full((N + 1, 3), ctx.road_lo + half_w)
+        dmax = np.full((N + 1, 3), ctx.road_hi - half_w)
+        # the start may already sit outside (e.g. parked askew): never demand more than it has
+        d0c = x0.d + off * x0.psi
+        dmin = np.minimum(dmin, d0c[None, :])
+        dmax = np.maximum(dmax, d0c[None, :])
+        centre = 0.5 * (occ.d_lo[rows] + occ.d_hi[rows])
+        below = centre < d_target                      # obstacle right of the target: pass on its left
+        rr, cc = np.nonzero(ov & below[:, None])
+        for st in (m[rr], m[rr] + 1):
+            np.maximum.at(dmin, (st, cc), occ.d_hi[rows[rr]] + r)
+        rr, cc = np.nonzero(ov & ~below[:, None])
+        for st in (m[rr], m[rr] + 1):
+            np.minimum.at(dmax, (st, cc), occ.d_lo[rows[rr]] - r)
+        return dmin[1:], dmax[1:]
+
+    # ------------------------------------------------------------------ Fig. 7
+    def plan(self, ctx: PlanningContext, x0: FailSafeStart) -> tuple[FailSafeTrajectory | None, str]:
+        """A fail-safe trajectory from x0, or None and the reason (Fig. 7 steps 1-9)."""
+        vp = self.p.vehicle
+        ego = ctx.ego_lane
+        lo_b = min(x0.d, ego.center) - EPS_CORRIDOR
+        hi_b = max(x0.d, ego.center) + EPS_CORRIDOR
+        s_min_b, s_max_b, lead_b, rhs_b = self.longitudinal_bounds(ctx, x0, lo_b, hi_b, with_followers=False)
+        order: list[tuple[Maneuver, LaneCorridor]] = []
+        brake_ok = self.braking_possible(x0, s_max_b)
+        evasions = []
+        for nb in ctx.neighbours:
+            man = Maneuver.EVADE_LEFT if nb.center > ego.center else Maneuver.EVADE_RIGHT
+            evasions.append((man, nb))
+        order = ([(Maneuver.BRAKE, ego)] + evasions) if brake_ok else (evasions + [(Maneuver.BRAKE, ego)])
+        reasons = []
+        fol_ego = self._followers(ctx, x0, lo_b, hi_b)
+        for man, lane in order:
+            try:
+                if man == Maneuver.BRAKE:
+                    why = self._lon_precheck(x0, vp.a_lon_min, s_max_b, rhs_b)
+                    if why:
+                        reasons.append(f"brake: {why}")
+                        continue
+                    lon = self.lon.solve(np.array([x0.s, x0.v, x0.a, x0.j]), s_min_b, s_max_b,
+                                         vp.a_lon_min, s1_rhs=rhs_b)
+                    terminal_kind = "standstill" if lon.v[-1] < 0.05 else "safe_distance"
+                else:
+                    a_eva = self.evasive_acceleration(x0, s_max_b, lane)
+                    if not a_eva < vp.a_max:
+                        reasons.append(f"{man.value}: evasive acceleration {a_eva:.1f} exceeds a_max")
+                        continue
+                    a_brake = min(abs(vp.a_lon_min), math.sqrt(vp.a_max ** 2 - a_eva ** 2))
+                    lo_t, hi_t = lane.center - EPS_CORRIDOR, lane.center + EPS_CORRIDOR
+                    s_min_t, s_max_t, lead_t, rhs_t = self.longitudinal_bounds(ctx, x0, lo_t, hi_t, True)
+                    why = self._lon_precheck(x0, -a_brake, s_max_t, rhs_t)
+                    if why:
+                        reasons.append(f"{man.value}: {why}")
+                        continue
+                    eva_rhs = np.inf
+                    if self.p.failsafe.terminal_evasive:
+                        t_eva = evasive_time(abs(lane.center - ego.center), self.p.failsafe.a_lat_evasive,
+                                             self.p.failsafe.delta_steer)
+                        eva_rhs = evasive_rhs(lead_t, t_eva) - vp.center_offset - vp.front_reach
+                    lon = self.lon.solve(np.array([x0.s, x0.v, x0.a, x0.j]), s_min_t, s_max_t, -a_brake,
+                                         s1_rhs=rhs_t, eva_rhs=eva_rhs)
+                    terminal_kind = "standstill" if lon.v[-1] < 0.05 else "safe_distance"
+                traj = self._lateral(ctx, x0, lon, man, lane, fol_ego, (lo_b, hi_b))
+                return FailSafeTrajectory(traj[0], man, lane.lane_id, lon.s, traj[1], terminal_kind,
+                                          lon.objective, traj[2]), ""
+            except SolverError as exc:
+                reasons.append(f"{man.value}: {exc}")
+        return None, "; ".join(reasons) if reasons else "no manoeuvre"
+
+    def lateral_reach(self, x0: FailSafeStart, v: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Upper bounds on |d(t) - d0 - v0 ψ0 t| and |ψ(t)| for states 1..N given the speed profile:
+        curvature ramps at most at κ̇_max up to the eq. 17 limit (a necessary condition for eq. 13-17)."""
+        vp, dt = self.p.vehicle, self.p.failsafe.dt
+        from .lateral import PSI_MAX, curvature_limit
+        t = dt * np.arange(1, self.N + 1)
+        klim = curvature_limit(v[1:], a[1:], vp.a_max, vp.kappa_max)
+        kb = np.minimum(np.maximum(klim, abs(x0.kappa)), abs(x0.kappa) + vp.kappa_dot_max * t)
+        psi_b = np.minimum(abs(x0.psi) + np.cumsum(v[1:] * kb * dt), PSI_MAX)
+        d_b = np.cumsum(v[1:] * psi_b * dt)
+        return d_b - abs(x0.psi) * v[1:] * 0 , psi_b
+
+    def _lateral_precheck(self, x0: FailSafeStart, lon: LonSolution, dmin, dmax) -> str:
+        d_b, psi_b = self.lateral_reach(x0, lon.v, lon.a)
+        off = self.lat.offsets
+        d0c = x0.d + off * x0.psi
+        reach = d_b[:, None] + off[None, :] * (psi_b[:, None] + abs(x0.psi)) + 0.05
+        need_up = dmin - d0c[None, :]
+        need_dn = d0c[None, :] - dmax
+        bad = np.nonzero(np.any((need_up > reach) | (need_dn > reach), axis=1))[0]
+        if bad.size:
+            return f"lateral motion cannot clear the obstacles by t = {(bad[0] + 1) * self.p.failsafe.dt:.1f} s"
+        return ""
+
+    def _lateral(self, ctx, x0, lon: LonSolution, man, lane: LaneCorridor, fol_ego, band):
+        vp = self.p.vehicle
+        dmin, dmax = self.lateral_bounds(ctx, x0, lon.s, lane.center, fol_ego, band)
+        why = self._lateral_precheck(x0, lon, dmin, dmax)
+        if why:
+            raise SolverError(why)
+        kref = ctx.ref.curvature_at(lon.s)
+        moving = lon.v[-1] > 0.1
+        terminal = (lane.d_lo + 0.5 * vp.width, lane.d_hi - 0.5 * vp.width) if moving else None
+        if terminal is not None and terminal[0] > terminal[1]:
+            terminal = (lane.center, lane.center)
+        lat = self.lat.solve(np.array([x0.d, x0.psi, x0.kappa, x0.kappa_dot]), lon.v, lon.a, kref,
+                             lane.center, dmin, dmax, terminal)
+        x, y = ctx.ref.to_cartesian(lon.s, lat.d)
+        yaw = ctx.ref.heading_at(lon.s) + lat.psi
+        traj = Trajectory(ctx.t0 + x0.k0 * ctx.dt, ctx.dt, x, y, yaw, lon.v, lon.a, lat.kappa)
+        return traj, lat.d, lat.objective

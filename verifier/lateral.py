@@ -1,0 +1,195 @@
+"""Lateral fail-safe QP (Sec. V-B): state (d, ψ, κ, κ̇) with ψ = θ - θ_Γ, input κ̈ (eq. 13).
+
+Linear time-varying in v(t) of the planned longitudinal motion. Per step the exact discretisation of
+d' = vψ, ψ' = v(κ - κ_Γ), κ'' = u with v, κ_Γ constant over the step. Constraints: three circles
+d_i = d + (i-1)/2 l ψ within [d_i,min, d_i,max] (eq. 14-16), curvature within the friction circle and the
+steering limit (eq. 17), κ̇ limit, terminal state aligned with the target lane. Cost eq. 18.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from .errors import SolverError
+from .params import Params
+from .qp import CheckedQP, csc_positions
+
+PSI_MAX = 0.35   # keeps the small-angle model of eq. 14 valid
+
+
+def discretisation(dt: float, v: float, kappa_ref: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(A, B, e) of one step at speed v on a path of curvature kappa_ref."""
+    A = np.array([[1, dt * v, dt ** 2 * v * v / 2, dt ** 3 * v * v / 6],
+                  [0, 1, dt * v, dt ** 2 * v / 2],
+                  [0, 0, 1, dt],
+                  [0, 0, 0, 1]])
+    B = np.array([dt ** 4 * v * v / 24, dt ** 3 * v / 6, dt ** 2 / 2, dt])
+    e = np.array([-dt ** 2 * v * v / 2 * kappa_ref, -dt * v * kappa_ref, 0.0, 0.0])
+    return A, B, e
+
+
+def curvature_limit(v: np.ndarray, a: np.ndarray, a_max: float, kappa_max: float) -> np.ndarray:
+    """Eq. 17: |κ| <= min(sqrt(a_max^2 - a^2) / v^2, κ_max) (v floored at 0.5 m/s)."""
+    lat = np.sqrt(np.maximum(a_max ** 2 - np.asarray(a) ** 2, 0.0))
+    return np.minimum(lat / np.maximum(np.asarray(v), 0.5) ** 2, kappa_max)
+
+
+@dataclass(frozen=True, eq=False)
+class LatSolution:
+    d: np.ndarray        # (N+1,)
+    psi: np.ndarray
+    kappa: np.ndarray
+    kappa_dot: np.ndarray
+    u: np.ndarray
+    objective: float
+    solve_ms: float
+    iterations: int
+
+
+class LateralQP:
+    """Set up once for N; each call updates the speed-dependent matrix values and the bounds."""
+
+    def __init__(self, params: Params) -> None:
+        fp, vp = params.failsafe, params.vehicle
+        self.params = params
+        N = fp.steps
+        self.N = N
+        dt = fp.dt
+        self.dt = dt
+        self.n = 5 * N
+        ix = lambda k, c: 4 * (k - 1) + c      # noqa: E731
+        iu = lambda k: 4 * N + k               # noqa: E731
+        rows, cols, vals = [], [], []
+        dyn_entries = []                        # (row, col, kind, k)
+
+        def add(r, c, v, kind=None, k=None):
+            rows.append(r)
+            cols.append(c)
+            vals.append(v)
+            if kind is not None:
+                dyn_entries.append((r, c, kind, k))
+
+        A1, B1, _ = discretisation(dt, 1.0, 0.0)
+        r = 0
+        for k in range(N):
+            for i in range(4):
+                add(r + i, ix(k + 1, i), 1.0)
+                if k > 0:
+                    for c in range(4):
+                        if A1[i, c] != 0 and not (i == c):
+                            add(r + i, ix(k, c), -A1[i, c], ("A", i, c), k)
+                        elif i == c:
+                            add(r + i, ix(k, c), -1.0)
+                add(r + i, iu(k), -B1[i], ("B", i, 0), k)
+            r += 4
+        self.r_circ = r
+        self.offsets = np.array([0.0, 0.5 * vp.wheelbase, vp.wheelbase])
+        for k in range(1, N + 1):
+            for i in range(3):
+                add(r, ix(k, 0), 1.0)
+                if self.offsets[i] != 0:
+                    add(r, ix(k, 1), self.offsets[i])
+                r += 1
+        self.r_state = r                        # psi, kappa, kappa_dot rows
+        for k in range(1, N + 1):
+            for c in (1, 2, 3):
+                add(r, ix(k, c), 1.0)
+                r += 1
+        self.r_u = r
+        for k in range(N):
+            add(r, iu(k), 1.0)
+            r += 1
+        self.m = r
+        A = sp.csc_matrix((vals, (rows, cols)), shape=(self.m, self.n))
+        A.sort_indices()
+        self._dyn = dyn_entries
+        # each v-dependent entry is -coef * v_k ** power (see discretisation)
+        coef = {("A", 0, 1): (dt, 1), ("A", 0, 2): (dt ** 2 / 2, 2), ("A", 0, 3): (dt ** 3 / 6, 2),
+                ("A", 1, 2): (dt, 1), ("A", 1, 3): (dt ** 2 / 2, 1), ("A", 2, 3): (dt, 0),
+                ("B", 0, 0): (dt ** 4 / 24, 2), ("B", 1, 0): (dt ** 3 / 6, 1), ("B", 2, 0): (dt ** 2 / 2, 0),
+                ("B", 3, 0): (dt, 0)}
+        self._dyn_coef = np.array([coef[e[2]][0] for e in dyn_entries])
+        self._dyn_pow = np.array([coef[e[2]][1] for e in dyn_entries])
+        self._dyn_k = np.array([e[3] for e in dyn_entries])
+        self._dyn_pos = csc_positions(A, np.array([e[0] for e in dyn_entries]),
+                                      np.array([e[1] for e in dyn_entries]))
+        self.A0 = A
+        pdiag = np.zeros(self.n)
+        pdiag[[ix(k, 0) for k in range(1, N + 1)]] = 2 * fp.w_d
+        pdiag[[ix(k, 1) for k in range(1, N + 1)]] = 2 * fp.w_theta
+        pdiag[[ix(k, 2) for k in range(1, N + 1)]] = 2 * fp.w_kappa
+        pdiag[[ix(k, 3) for k in range(1, N + 1)]] = 2 * fp.w_kappa_dot
+        pdiag[4 * N:] = 2 * fp.w_kappa_ddot
+        self.pdiag = pdiag
+        self.ix = ix
+        l = np.full(self.m, -1e3)
+        u = np.full(self.m, 1e3)
+        l[:4 * N] = u[:4 * N] = 0.0
+        col = np.r_[np.tile([1.0, 0.1, 0.01, 0.01], N), np.full(N, 0.1)]
+        self.qp = CheckedQP(sp.diags(pdiag, format="csc"), np.zeros(self.n), A, l, u, col_scale=col, rho=1.0,
+                            residual_tolerance=fp.residual_tolerance, name='lateral QP', eps_abs=fp.osqp_eps_abs,
+                            eps_rel=fp.osqp_eps_rel, max_iter=fp.osqp_max_iter, time_limit=fp.osqp_time_limit,
+                            adaptive_rho=True, adaptive_rho_interval=25, scaling=10,
+                            check_termination=10, polishing=True)
+
+    def solve(self, x0: np.ndarray, v: np.ndarray, a: np.ndarray, kappa_ref: np.ndarray, d_target: float,
+              d_min: np.ndarray, d_max: np.ndarray, terminal: tuple[float, float] | None = None) -> LatSolution:
+        """x0 = (d, ψ, κ, κ̇); v, a, kappa_ref of steps 0..N (N+1 values); circle bounds (N, 3) for steps
+        1..N; ``terminal`` = (lo, hi) for every circle at step N (inside the target lane)."""
+        fp, vp = self.params.failsafe, self.params.vehicle
+        N, dt = self.N, self.dt
+        x0 = np.asarray(x0, dtype=float)
+        v = np.maximum(np.asarray(v, dtype=float), 0.0)
+        kref = np.asarray(kappa_ref, dtype=float)
+        if x0.shape != (4,) or v.shape != (N + 1,) or kref.shape != (N + 1,):
+            raise SolverError("lateral: x0 must have 4 values, v and kappa_ref N+1")
+        d_min = np.array(d_min, dtype=float)
+        d_max = np.array(d_max, dtype=float)
+        if d_min.shape != (N, 3) or d_max.shape != (N, 3):
+            raise SolverError("lateral: circle bounds must be (N, 3)")
+        if terminal is not None:
+            d_min[-1] = np.maximum(d_min[-1], terminal[0])
+            d_max[-1] = np.minimum(d_max[-1], terminal[1])
+        if np.any(d_min > d_max):
+            k = int(np.argwhere(np.any(d_min > d_max, axis=1))[0][0]) + 1
+            raise SolverError(f"lateral motion infeasible: no free corridor at step {k} (eq. 16)")
+        Ax = self.A0.data.copy()
+        Ax[self._dyn_pos] = -self._dyn_coef * v[self._dyn_k] ** self._dyn_pow
+        l = np.empty(self.m)
+        u = np.empty(self.m)
+        A0, B0, e0 = discretisation(dt, v[0], kref[0])
+        rhs = np.zeros((N, 4))
+        rhs[:, 0] = -dt ** 2 * v[:N] ** 2 / 2 * kref[:N]
+        rhs[:, 1] = -dt * v[:N] * kref[:N]
+        rhs[0] = A0 @ x0 + e0
+        l[:4 * N] = u[:4 * N] = rhs.ravel()
+        l[self.r_circ:self.r_state] = d_min.ravel()
+        u[self.r_circ:self.r_state] = d_max.ravel()
+        klim = curvature_limit(v[1:], np.asarray(a, dtype=float)[1:], vp.a_max, vp.kappa_max)
+        klim = np.maximum(klim, np.abs(kref[1:]) + 1e-3)   # the road itself must stay drivable
+        st_l = np.stack([np.full(N, -PSI_MAX), -klim, np.full(N, -vp.kappa_dot_max)], axis=1)
+        st_u = np.stack([np.full(N, PSI_MAX), klim, np.full(N, vp.kappa_dot_max)], axis=1)
+        if terminal is not None:
+            st_l[-1] = [-0.02, kref[-1] - 0.003, -0.01]
+            st_u[-1] = [0.02, kref[-1] + 0.003, 0.01]
+        # the initial curvature may exceed a limit that tightened: let it relax at the kappa_dot rate
+        relax = np.abs(x0[2]) - vp.kappa_dot_max * dt * np.arange(1, N + 1)
+        st_l[:, 1] = np.minimum(st_l[:, 1], -relax)
+        st_u[:, 1] = np.maximum(st_u[:, 1], relax)
+        l[self.r_state:self.r_u] = st_l.ravel()
+        u[self.r_state:self.r_u] = st_u.ravel()
+        l[self.r_u:] = -vp.kappa_ddot_max
+        u[self.r_u:] = vp.kappa_ddot_max
+        q = np.zeros(self.n)
+        q[[self.ix(k, 0) for k in range(1, N + 1)]] = -2 * fp.w_d * d_target
+        q[[self.ix(k, 2) for k in range(1, N + 1)]] = -2 * fp.w_kappa * kref[1:]
+        self.qp.update(q=q, l=l, u=u, Ax=Ax)
+        res = self.qp.solve()
+        X = res.x[:4 * N].reshape(N, 4)
+        const = fp.w_d * d_target ** 2 * N + fp.w_kappa * float(np.sum(kref[1:] ** 2))
+        return LatSolution(np.r_[x0[0], X[:, 0]], np.r_[x0[1], X[:, 1]], np.r_[x0[2], X[:, 2]],
+                           np.r_[x0[3], X[:, 3]], res.x[4 * N:], res.objective + const, res.solve_ms,
+                           res.iterations)

@@ -1,0 +1,208 @@
+"""Longitudinal fail-safe QP (Sec. V-A): state (s, v, a, j), input u = d^4 s/dt^4 (eq. 8).
+
+Sparse formulation with the states as variables (better conditioned than a condensed one), positions
+relative to s0. Constraints: exact discretisation of eq. 8, collision bounds s_min <= s <= s_max
+(eq. 9, 19, 20), box limits (eq. 10), comfort slacks (eq. 11), terminal invariably-safe-set constraints
+(secant safe distance eq. 25-26 and evasive distance eq. 24). Cost eq. 12.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from .errors import SolverError
+from .params import Params
+from .qp import CheckedQP, csc_positions
+from .safe_distance import secants
+
+U_MAX = 200.0   # |d^4 s / dt^4| bound: only conditions the problem, never binding for a real vehicle
+
+
+def discretisation(dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation of the quadruple integrator (design note Sec. 2.4)."""
+    A = np.array([[1, dt, dt ** 2 / 2, dt ** 3 / 6], [0, 1, dt, dt ** 2 / 2], [0, 0, 1, dt], [0, 0, 0, 1]])
+    B = np.array([dt ** 4 / 24, dt ** 3 / 6, dt ** 2 / 2, dt])
+    return A, B
+
+
+@dataclass(frozen=True, eq=False)
+class LonSolution:
+    s: np.ndarray        # (N+1,) absolute, including the initial state
+    v: np.ndarray
+    a: np.ndarray
+    j: np.ndarray
+    u: np.ndarray        # (N,)
+    objective: float
+    solve_ms: float
+    iterations: int
+
+
+class LongitudinalQP:
+    """Set up once for N = params.failsafe.steps; each call only updates vectors (and secant slopes)."""
+
+    def __init__(self, params: Params) -> None:
+        fp, vp = params.failsafe, params.vehicle
+        self.params = params
+        N = fp.steps
+        self.N = N
+        self.h = fp.secant_count
+        dt = fp.dt
+        self.Ad, self.Bd = discretisation(dt)
+        nx = 4 * N
+        self.n = 7 * N
+        ix = lambda k, c: 4 * (k - 1) + c          # noqa: E731  state c of x_k, k = 1..N
+        iu = lambda k: nx + k                       # noqa: E731  u_k, k = 0..N-1
+        is1 = lambda k: 5 * N + k - 1               # noqa: E731
+        is2 = lambda k: 6 * N + k - 1               # noqa: E731
+        self.ix, self.iu = ix, iu
+        rows, cols, vals = [], [], []
+
+        def add(r, c, v):
+            rows.append(r)
+            cols.append(c)
+            vals.append(v)
+
+        r = 0
+        for k in range(N):                          # x_{k+1} - A x_k - B u_k = (A x0 if k == 0)
+            for i in range(4):
+                add(r + i, ix(k + 1, i), 1.0)
+                if k > 0:
+                    for c in range(4):
+                        if self.Ad[i, c] != 0:
+                            add(r + i, ix(k, c), -self.Ad[i, c])
+                add(r + i, iu(k), -self.Bd[i])
+            r += 4
+        self.r_box = r
+        for k in range(1, N + 1):
+            for c in range(4):
+                add(r, ix(k, c), 1.0)
+                r += 1
+        self.r_slack = r
+        for k in range(1, N + 1):
+            add(r, ix(k, 2), 1.0)
+            add(r, is1(k), 1.0)
+            r += 1
+        for k in range(1, N + 1):
+            add(r, ix(k, 2), 1.0)
+            add(r, is2(k), 1.0)
+            r += 1
+        self.r_pos = r
+        for k in range(1, N + 1):
+            add(r, is1(k), 1.0)
+            r += 1
+        for k in range(1, N + 1):
+            add(r, is2(k), 1.0)
+            r += 1
+        self.r_u = r
+        for k in range(N):
+            add(r, iu(k), 1.0)
+            r += 1
+        self.r_term = r
+        alpha, _ = secants(vp.a_lon_min, fp.delta_brake, vp.v_max, self.h)
+        for i in range(self.h):
+            add(r, ix(N, 0), 1.0)
+            add(r, ix(N, 1), float(alpha[i]))
+            r += 1
+        self.r_eva = r
+        add(r, ix(N, 0), 1.0)
+        add(r, ix(N, 1), 1.0)
+        r += 1
+        self.m = r
+        A = sp.csc_matrix((vals, (rows, cols)), shape=(self.m, self.n))
+        self._pos_alpha = csc_positions(A, np.arange(self.r_term, self.r_term + self.h),
+                                        np.full(self.h, ix(N, 1)))
+        self._pos_teva = csc_positions(A, np.array([self.r_eva]), np.array([ix(N, 1)]))
+        self.Ax0 = A.copy()
+        self.Ax0.sort_indices()
+        pdiag = np.zeros(self.n)
+        pdiag[[ix(k, 2) for k in range(1, N + 1)]] = 2 * fp.w_a
+        pdiag[[ix(k, 3) for k in range(1, N + 1)]] = 2 * fp.w_j
+        pdiag[[ix(k, 1) for k in range(1, N + 1)]] = 2 * fp.w_v + 1e-6
+        pdiag[[ix(k, 0) for k in range(1, N + 1)]] = 1e-6
+        pdiag[nx:nx + N] = 2e-3
+        pdiag[6 * N:7 * N] = 2 * fp.w_slack2
+        self.q0 = np.zeros(self.n)
+        self.q0[5 * N:6 * N] = fp.w_slack1
+        l, u = self._bounds(np.zeros(4), np.full(N, -1e3), np.full(N, 1e3), vp.a_lon_min, np.inf, np.inf,
+                            alpha, 1.0)
+        self.qp = CheckedQP(sp.diags(pdiag, format="csc"), self.q0, A, l, u,
+                            residual_tolerance=fp.residual_tolerance, name='longitudinal QP', eps_abs=fp.osqp_eps_abs,
+                            eps_rel=fp.osqp_eps_rel, max_iter=fp.osqp_max_iter, time_limit=fp.osqp_time_limit,
+                            adaptive_rho=True, adaptive_rho_interval=25, scaling=10,
+                            check_termination=10, polishing=True)
+        self._alpha = alpha
+        self._teva = 1.0
+
+    def _bounds(self, x0, s_min, s_max, a_min, s1_rhs, eva_rhs, alpha, t_eva):
+        fp, vp = self.params.failsafe, self.params.vehicle
+        N, h = self.N, self.h
+        l = np.empty(self.m)
+        u = np.empty(self.m)
+        ax0 = self.Ad @ x0
+        l[:4 * N] = 0.0
+        u[:4 * N] = 0.0
+        l[:4] = ax0
+        u[:4] = ax0
+        box_l = np.stack([s_min, np.zeros(N), np.full(N, a_min), np.full(N, vp.jerk_min)], axis=1).ravel()
+        box_u = np.stack([s_max, np.full(N, vp.v_max), np.full(N, vp.a_lon_max), np.full(N, vp.jerk_max)],
+                         axis=1).ravel()
+        l[self.r_box:self.r_slack] = box_l
+        u[self.r_box:self.r_slack] = box_u
+        l[self.r_slack:self.r_slack + N] = fp.a_lim1
+        l[self.r_slack + N:self.r_pos] = fp.a_lim2
+        u[self.r_slack:self.r_pos] = np.inf
+        l[self.r_pos:self.r_u] = 0.0
+        u[self.r_pos:self.r_u] = np.inf
+        l[self.r_u:self.r_term] = -U_MAX
+        u[self.r_u:self.r_term] = U_MAX
+        _, beta = secants(a_min, fp.delta_brake, vp.v_max, h)
+        l[self.r_term:self.r_eva] = -np.inf
+        u[self.r_term:self.r_eva] = s1_rhs - beta if np.isfinite(s1_rhs) else np.inf
+        l[self.r_eva] = -np.inf
+        u[self.r_eva] = eva_rhs if np.isfinite(eva_rhs) else np.inf
+        return l, u
+
+    def solve(self, x0: np.ndarray, s_min: np.ndarray, s_max: np.ndarray, a_min: float,
+              s1_rhs: float = np.inf, eva_rhs: float = np.inf, t_eva: float = 1.0) -> LonSolution:
+        """x0 = (s, v, a, j) absolute; bounds for steps 1..N on the reference point (rear axle).
+
+        ``s1_rhs``: s_N + g_i(v_N) <= s1_rhs for every secant (eq. 26); ``eva_rhs``: s_N + t_eva v_N <=
+        eva_rhs (eq. 24). Raises SolverError when infeasible or inaccurate.
+        """
+        fp, vp = self.params.failsafe, self.params.vehicle
+        x0 = np.asarray(x0, dtype=float)
+        if x0.shape != (4,) or not np.all(np.isfinite(x0)):
+            raise SolverError("longitudinal x0 must be 4 finite numbers")
+        s0 = x0[0]
+        rel = x0.copy()
+        rel[0] = 0.0
+        # clamp the initial state into the box so that a tiny violation is not "infeasible"
+        rel[1] = max(rel[1], 0.0)
+        rel[2] = float(np.clip(rel[2], min(a_min, vp.a_lon_min), vp.a_lon_max))
+        rel[3] = float(np.clip(rel[3], vp.jerk_min, vp.jerk_max))
+        if abs(a_min - self._amin_last()) > 1e-12:
+            alpha, _ = secants(a_min, fp.delta_brake, vp.v_max, self.h)
+        else:
+            alpha = self._alpha
+        Ax = None
+        if not np.array_equal(alpha, self._alpha) or t_eva != self._teva:
+            Ax = self.Ax0.data.copy()
+            Ax[self._pos_alpha] = alpha
+            Ax[self._pos_teva] = t_eva
+        l, u = self._bounds(rel, np.asarray(s_min, dtype=float) - s0, np.asarray(s_max, dtype=float) - s0,
+                            a_min, s1_rhs - s0, eva_rhs - s0, alpha, t_eva)
+        self.qp.update(l=l, u=u, Ax=Ax)
+        if Ax is not None:
+            self._alpha, self._teva = alpha, t_eva
+            self._amin = a_min
+        res = self.qp.solve()
+        X = res.x[:4 * self.N].reshape(self.N, 4)
+        s = np.r_[0.0, X[:, 0]] + s0
+        return LonSolution(s, np.r_[rel[1], X[:, 1]], np.r_[rel[2], X[:, 2]], np.r_[rel[3], X[:, 3]],
+                           res.x[4 * self.N:5 * self.N], res.objective, res.solve_ms, res.iterations)
+
+    def _amin_last(self) -> float:
+        return getattr(self, "_amin", self.params.vehicle.a_lon_min)

@@ -1,0 +1,234 @@
+"""All tunable numbers of the verification method, in one typed place.
+
+Defaults come from ``shared/design/verification-method.md`` Sec. 5 (ITSC 2018, T-RO 2021 Table I,
+TUM QP planner). Every field can be overridden with ``dataclasses.replace`` or ``Params.from_dict``.
+SI units throughout (m, s, m/s, m/s^2, rad).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+from typing import Any, Mapping
+
+from .errors import ParameterError
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Ego vehicle: footprint, three-circle approximation (Sec. V-B, Fig. 5) and motion limits."""
+
+    length: float = 4.5
+    width: float = 2.0
+    wheelbase: float = 3.0          # distance l between the first (rear axle) and third (front axle) circle
+    circle_radius: float = 1.3      # r of the three covering circles
+    a_max: float = 8.0              # friction-circle limit |a| (lon and lat combined), eq. 17
+    a_lon_min: float = -8.0         # hardest braking, eq. 10
+    a_lon_max: float = 3.0
+    jerk_min: float = -15.0
+    jerk_max: float = 15.0
+    v_max: float = 40.0             # top speed; also the upper end of the secant approximation (eq. 25)
+    kappa_max: float = 0.2          # steering limit |kappa|, eq. 17
+    kappa_dot_max: float = 0.2      # |d kappa / dt|
+    kappa_ddot_max: float = 2.0     # |d^2 kappa / dt^2| (the lateral input)
+
+    @property
+    def rear_overhang(self) -> float:
+        """Distance from the rear bumper to the rear axle (the reference point)."""
+        return 0.5 * (self.length - self.wheelbase)
+
+    @property
+    def center_offset(self) -> float:
+        """D_cor: rear axle -> centre of the footprint (Sec. V-C, eq. 19)."""
+        return 0.5 * self.length - self.rear_overhang
+
+    @property
+    def circumscribing_radius(self) -> float:
+        """R_lon: smallest circle around the footprint, centred at its centre (Sec. IV)."""
+        return math.hypot(0.5 * self.length, 0.5 * self.width)
+
+    @property
+    def front_reach(self) -> float:
+        """Longitudinal extent ahead of the centre covered by the collision model (circles and R_lon)."""
+        return max(self.circumscribing_radius, 0.5 * self.wheelbase + self.circle_radius)
+
+    def validate(self) -> None:
+        _positive(self, "length", "width", "wheelbase", "circle_radius", "a_max", "a_lon_max", "jerk_max",
+                  "v_max", "kappa_max", "kappa_dot_max", "kappa_ddot_max")
+        if self.a_lon_min >= 0 or self.jerk_min >= 0:
+            raise ParameterError("vehicle.a_lon_min and vehicle.jerk_min must be negative")
+        if self.wheelbase >= self.length:
+            raise ParameterError("vehicle.wheelbase must be shorter than vehicle.length")
+        # the three circles must cover the rectangle: each covers a section of length l/2
+        half_section = max(0.25 * self.wheelbase, self.rear_overhang)
+        if math.hypot(half_section, 0.5 * self.width) > self.circle_radius + 1e-9:
+            raise ParameterError("vehicle.circle_radius too small: the three circles do not cover the footprint")
+        if abs(self.a_lon_min) > self.a_max:
+            raise ParameterError("vehicle.a_lon_min exceeds the friction limit vehicle.a_max")
+
+
+@dataclass(frozen=True)
+class ClassLimits:
+    """Legal-behaviour limits of one class of traffic participant (SPOT, Althoff & Magdici 2016)."""
+
+    a_max: float                    # |a| <= a_max
+    v_switch: float                 # engine-power switching speed v_s (inf: none)
+    speeding_factor: float          # v_max = speed_limit * (1 + factor)
+    v_max_absolute: float           # cap when no lane speed limit applies
+    lane_following: bool            # True: M1 ∩ M2 along lanes; False: M1 only
+
+
+@dataclass(frozen=True)
+class PredictionParams:
+    """Set-based prediction (Sec. II Def. 2) assumptions and discretisation."""
+
+    vehicle: ClassLimits = ClassLimits(a_max=8.0, v_switch=7.32, speeding_factor=0.2,
+                                       v_max_absolute=60.0, lane_following=True)
+    bicycle: ClassLimits = ClassLimits(a_max=4.0, v_switch=math.inf, speeding_factor=0.2,
+                                       v_max_absolute=15.0, lane_following=True)
+    unknown: ClassLimits = ClassLimits(a_max=8.0, v_switch=7.32, speeding_factor=0.2,
+                                       v_max_absolute=60.0, lane_following=False)
+    pedestrian_a_max: float = 0.6
+    pedestrian_v_max: float = 2.0
+    pedestrian_radius: float = 0.4      # body radius added to the reachable disc
+    others_use_shoulder: bool = False   # legal behaviour: others do not change onto the shoulder
+    heading_tolerance: float = 0.5 * math.pi  # |yaw - lane heading| beyond this: not following that lane
+    frame_margin: float = 0.05          # added to every curvilinear box (polyline/linearisation error)
+    tracking_margin: float = 0.0        # enlarges every occupancy for ego tracking errors (Sec. III)
+
+    def validate(self) -> None:
+        for name in ("vehicle", "bicycle", "unknown"):
+            lim: ClassLimits = getattr(self, name)
+            if not (lim.a_max > 0 and lim.v_switch > 0 and lim.speeding_factor >= 0 and lim.v_max_absolute > 0):
+                raise ParameterError(f"prediction.{name}: limits must be positive")
+        _positive(self, "pedestrian_a_max", "pedestrian_v_max", "pedestrian_radius")
+        if self.frame_margin < 0 or self.tracking_margin < 0:
+            raise ParameterError("prediction.frame_margin and tracking_margin must be >= 0")
+
+
+@dataclass(frozen=True)
+class FailSafeParams:
+    """Fail-safe planning (Sec. V), invariably safe sets (Sec. IV) and the verification loop (Sec. III)."""
+
+    dt: float = 0.1                 # time step of prediction and QPs
+    horizon: float = 5.0            # fail-safe horizon t_fs
+    max_intended_duration: float = 5.0   # longer intended trajectories are verified on this prefix
+    min_time_to_react: float = 0.1  # hand-over time: cycle period + computation (Sec. III)
+    delta_brake: float = 0.3        # braking reaction time, eq. 2-4
+    delta_steer: float = 0.3        # steering reaction time, eq. 5
+    a_brake_obstacle: float = 8.0   # |a_s,max,b| assumed for other vehicles in eq. 4 (>= |a_ego|)
+    a_lat_evasive: float = 6.0      # a_d,max in eq. 5 (lateral acceleration of an evasive manoeuvre)
+    terminal_evasive: bool = False  # also accept S2 (eq. 24) at the horizon; off: beyond the horizon the
+                                    # executor only brakes, which S1 (eq. 26) guarantees
+    secant_count: int = 8           # h secants of the piecewise-linear safe distance, eq. 25
+    # longitudinal comfort slacks (eq. 11-12)
+    a_lim1: float = -5.0
+    a_lim2: float = -6.0
+    w_a: float = 1.0
+    w_j: float = 2.0
+    w_slack1: float = 10.0          # linear cost on slack 1
+    w_slack2: float = 10.0          # quadratic cost on slack 2
+    w_v: float = 0.1                # small cost on v^2: prefers slowing down in a fail-safe and gives the QP
+                                    # curvature in v (ADMM converges ~3x faster); not in eq. 12
+    # lateral weights (eq. 18)
+    w_d: float = 1.0
+    w_theta: float = 0.1
+    w_kappa: float = 40.0
+    w_kappa_dot: float = 20.0
+    w_kappa_ddot: float = 1.0
+    # QP solver bounds (library-facts.md: use x only when solved with small residuals)
+    osqp_eps_abs: float = 1e-4
+    osqp_eps_rel: float = 1e-4
+    osqp_max_iter: int = 2000
+    osqp_time_limit: float = 0.005  # seconds per solve: bounds the tail; a failed solve is "no trajectory"
+    residual_tolerance: float = 0.02  # metres / m/s; below prediction.frame_margin, so still sound
+    precheck_margin: float = 0.3    # a fail-safe must clear its bounds by this much under full braking
+    constraint_tolerance: float = 2e-3   # accepted violation when re-checking a QP solution
+    start_tolerance_pos: float = 2.0     # intended point 0 vs ego state
+    start_tolerance_speed: float = 2.0
+
+    @property
+    def steps(self) -> int:
+        """N: number of fail-safe steps."""
+        return int(round(self.horizon / self.dt))
+
+    def validate(self) -> None:
+        _positive(self, "dt", "horizon", "max_intended_duration", "delta_brake", "delta_steer",
+                  "a_brake_obstacle", "a_lat_evasive", "osqp_time_limit")
+        if self.min_time_to_react < 0:
+            raise ParameterError("failsafe.min_time_to_react must be >= 0")
+        if self.secant_count < 1:
+            raise ParameterError("failsafe.secant_count must be >= 1")
+        if not (self.a_lim2 < self.a_lim1 < 0):
+            raise ParameterError("failsafe: need a_lim2 < a_lim1 < 0 (eq. 11)")
+        if abs(self.horizon / self.dt - self.steps) > 1e-6 or self.steps < 5:
+            raise ParameterError("failsafe.horizon must be a multiple (>= 5) of failsafe.dt")
+
+
+@dataclass(frozen=True)
+class Params:
+    """Everything the verifier needs besides the map."""
+
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    prediction: PredictionParams = field(default_factory=PredictionParams)
+    failsafe: FailSafeParams = field(default_factory=FailSafeParams)
+
+    def validate(self) -> "Params":
+        self.vehicle.validate()
+        self.prediction.validate()
+        self.failsafe.validate()
+        if self.vehicle.a_lon_min < -self.failsafe.a_brake_obstacle - 1e-9:
+            # eq. 2 would switch to case 1; we keep case 1 in safe_distance but the terminal constraint
+            # uses case 2, which is only valid under |a_b| >= |a_ego| (Sec. IV).
+            raise ParameterError("failsafe.a_brake_obstacle must be >= |vehicle.a_lon_min| (Sec. IV assumption)")
+        if self.failsafe.a_lim2 <= self.vehicle.a_lon_min:
+            raise ParameterError("failsafe.a_lim2 must be above vehicle.a_lon_min (eq. 11)")
+        return self
+
+    @staticmethod
+    def from_dict(data: Mapping[str, Any]) -> "Params":
+        """Overrides from a nested mapping, e.g. {"vehicle": {"length": 5.0}}; unknown keys are errors."""
+        base = Params()
+        out = {}
+        for group in ("vehicle", "prediction", "failsafe"):
+            sub = data.get(group, {})
+            if not isinstance(sub, Mapping):
+                raise ParameterError(f"{group}: expected a table")
+            current = getattr(base, group)
+            known = {f.name: f for f in fields(current)}
+            kw = {}
+            for key, value in sub.items():
+                if key not in known:
+                    raise ParameterError(f"{group}.{key}: unknown parameter")
+                if isinstance(getattr(current, key), ClassLimits):
+                    if not isinstance(value, Mapping):
+                        raise ParameterError(f"{group}.{key}: expected a table")
+                    try:
+                        value = replace(getattr(current, key), **value)
+                    except TypeError as exc:
+                        raise ParameterError(f"{group}.{key}: {exc}") from exc
+                elif isinstance(getattr(current, key), bool):
+                    if not isinstance(value, bool):
+                        raise ParameterError(f"{group}.{key}: expected true/false")
+                elif isinstance(getattr(current, key), (int, float)):
+                    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                        raise ParameterError(f"{group}.{key}: expected a finite number, got {value!r}")
+                    if isinstance(getattr(current, key), int) and not isinstance(getattr(current, key), bool):
+                        if int(value) != value:
+                            raise ParameterError(f"{group}.{key}: expected an integer")
+                        value = int(value)
+                    else:
+                        value = float(value)
+                kw[key] = value
+            out[group] = replace(current, **kw)
+        for key in data:
+            if key not in ("vehicle", "prediction", "failsafe"):
+                raise ParameterError(f"{key}: unknown parameter group")
+        return Params(**out).validate()
+
+
+def _positive(obj: Any, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ParameterError(f"{type(obj).__name__}.{name} must be a positive finite number, got {value!r}")

@@ -1,0 +1,495 @@
+"""Set-based prediction of all legal behaviours (SPOT-style; Sec. II Def. 2, design note Sec. 4).
+
+Occupancies are over-approximated per time interval [t_k, t_k+1] by axis-aligned boxes in the
+curvilinear frame of the ego's reference path: lane-following occupancy M2 along every lane reachable by
+legal lane changes, intersected with the acceleration-based occupancy M1; pedestrians by an
+acceleration- and speed-bounded disc; static obstacles by their footprint. Boxes are raw (not yet
+enlarged by the ego's circles: ``OccupancySet.enlarged``) and include the frame and tracking margins.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .frame import CurvilinearFrame
+from .model import ObjClass, Obstacle
+from .params import ClassLimits, PredictionParams
+from .road import RoadMap
+
+SLAB = 1.0   # arc-length resolution of the lane tables [m]
+
+
+# ----------------------------------------------------------------------------- 1-D reach formulas
+def closest_distance(v0, t, a_max, backward=False):
+    """ξ_closest(t): least distance travelled along the lane by full braking, no backward driving."""
+    v0 = np.asarray(v0, dtype=float)
+    t = np.asarray(t, dtype=float)
+    if backward:
+        return v0 * t - 0.5 * a_max * t * t
+    v = np.maximum(v0, 0.0)
+    t1 = np.minimum(t, v / a_max)
+    return v * t1 - 0.5 * a_max * t1 * t1
+
+
+def furthest_distance(v0, t, a_max, v_switch, v_max):
+    """ξ_furthest(t): full acceleration up to v_s, then a_max*v_s/v up to v_max, then constant v_max."""
+    v0, t, a_max, v_switch, v_max = np.broadcast_arrays(*(np.asarray(q, dtype=float)
+                                                          for q in (v0, t, a_max, v_switch, v_max)))
+    v0 = np.maximum(v0, 0.0)
+    vm = np.maximum(v_max, v0)                      # a faster observation already dropped the cap
+    v1 = np.minimum(np.maximum(v0, np.minimum(v_switch, vm)), vm)
+    t1 = (v1 - v0) / a_max
+    with np.errstate(invalid="ignore", divide="ignore"):
+        av = a_max * v_switch
+        t2 = np.where(np.isfinite(vm), t1 + (vm * vm - v1 * v1) / (2 * av), np.inf)
+        t2 = np.where(v1 >= vm, t1, t2)
+        ta = np.minimum(t, t1)
+        out = v0 * ta + 0.5 * a_max * ta * ta
+        tb = np.clip(t - t1, 0.0, np.maximum(t2 - t1, 0.0))
+        vb = np.sqrt(v1 * v1 + 2 * av * tb)
+        phase2 = np.where(np.isfinite(av) & (tb > 0), (vb ** 3 - v1 ** 3) / (3 * av), 0.0)
+        out = out + phase2
+        v_end2 = np.where(tb > 0, vb, v1)
+        tc = np.maximum(t - np.maximum(t2, t1), 0.0)
+        out = out + np.where(tc > 0, v_end2 * tc, 0.0)
+    return out
+
+
+def pedestrian_reach(v0, t, a_max, v_max):
+    """Radius bound of a pedestrian's reachable disc around its start: speed capped at v_max."""
+    v0 = abs(float(v0))
+    t = np.asarray(t, dtype=float)
+    if not math.isfinite(v_max) or v0 >= v_max:
+        return v0 * t + 0.5 * a_max * t * t if not math.isfinite(v_max) else v0 * t
+    t1 = (v_max - v0) / a_max
+    ta = np.minimum(t, t1)
+    return v0 * ta + 0.5 * a_max * ta * ta + v_max * np.maximum(t - t1, 0.0)
+
+
+# ----------------------------------------------------------------------------- result
+@dataclass(frozen=True, eq=False)
+class OccupancySet:
+    """Boxes [s_lo, s_hi] x [d_lo, d_hi] per time interval k, sorted by k (``offsets`` is CSR).
+
+    ``s_stop``: a lower bound on s_b + v_b^2 / (2 |a_b|) of the obstacle (its earliest possible stop),
+    used by the safe-distance terminal constraint (eq. 4, 26). ``same_dir``: the box comes from a lane
+    running along the reference path. ``follow``: the row comes from lane-following along the reference
+    direction, so its obstacle can be a legal follower (Sec. V-C: rear traffic keeps its distance).
+    """
+
+    t0: float
+    dt: float
+    steps: int
+    step: np.ndarray
+    obs: np.ndarray
+    s_lo: np.ndarray
+    s_hi: np.ndarray
+    d_lo: np.ndarray
+    d_hi: np.ndarray
+    s_stop: np.ndarray
+    a_brake: np.ndarray
+    follow: np.ndarray
+    offsets: np.ndarray
+    obstacle_ids: tuple[int, ...]
+
+    def __len__(self) -> int:
+        return int(self.step.shape[0])
+
+    def interval(self, k0: int, k1: int) -> slice:
+        """Rows of time intervals k0 <= k < k1."""
+        k0 = max(0, min(k0, self.steps))
+        k1 = max(0, min(k1, self.steps))
+        return slice(int(self.offsets[k0]), int(self.offsets[k1]))
+
+    def at(self, k: int) -> np.ndarray:
+        """Boxes of interval k as rows (s_lo, s_hi, d_lo, d_hi)."""
+        sl = self.interval(k, k + 1)
+        return np.stack([self.s_lo[sl], self.s_hi[sl], self.d_lo[sl], self.d_hi[sl]], axis=1)
+
+    def enlarged(self, radius: float) -> np.ndarray:
+        """All boxes grown by ``radius`` (Minkowski sum with a disc is inside the grown box; Sec. IV)."""
+        return np.stack([self.s_lo - radius, self.s_hi + radius, self.d_lo - radius, self.d_hi + radius], axis=1)
+
+
+# ----------------------------------------------------------------------------- lane tables
+class _RangeTable:
+    """Sparse tables for O(1) range min/max queries (vectorised)."""
+
+    def __init__(self, values: np.ndarray, op) -> None:
+        levels = [values]
+        k = 1
+        while 2 * k <= len(values):
+            prev = levels[-1]
+            levels.append(op(prev[:-k], prev[k:]))
+            k *= 2
+        self.levels = levels
+        self.op = op
+        self.pad = [np.concatenate([lv, np.full(len(values) - len(lv), lv[-1])]) for lv in levels]
+        self.stack = np.stack(self.pad)
+
+    def query(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """op over values[lo..hi] inclusive (lo <= hi)."""
+        n = hi - lo + 1
+        lvl = np.floor(np.log2(np.maximum(n, 1))).astype(np.int64)
+        span = np.left_shift(1, lvl)
+        return self.op(self.stack[lvl, lo], self.stack[lvl, hi - span + 1])
+
+
+@dataclass(frozen=True, eq=False)
+class _Chain:
+    lanes: tuple[str, ...]
+    offset: int          # first slab index in the concatenated table
+    count: int           # number of slabs
+    length: float
+    same_dir: bool
+
+
+class LaneTables:
+    """For one reference frame: every lane chain of the map cut into 1 m slabs, each slab's curvilinear box."""
+
+    def __init__(self, road: RoadMap, ref: CurvilinearFrame, chain_length: float, margin: float) -> None:
+        self.road = road
+        self.ref = ref
+        self.chains: dict[str, list[_Chain]] = {}
+        boxes = []
+        offset = 0
+        for lid in road.lanes:
+            out = []
+            for chain in road.chains_from(lid, chain_length):
+                pts = road.chain_centerline(chain)
+                cf = CurvilinearFrame(pts, band=max(road.lanes[lid].width, 4.0))
+                widths = self._widths(chain, cf)
+                n = max(1, int(math.ceil(cf.length / SLAB)))
+                sig = np.linspace(0.0, cf.length, n + 1)
+                w = np.interp(sig, widths[0], widths[1]) * 0.5
+                xs, ys = [], []
+                for dd in (-w, np.zeros_like(w), w):
+                    x, y = cf.to_cartesian(sig, dd)
+                    xs.append(x)
+                    ys.append(y)
+                X = np.stack(xs)            # (3, n+1)
+                Y = np.stack(ys)
+                s, d, ok = ref.to_curvilinear(X, Y)
+                bad = ~ok
+                s = np.where(bad, np.nan, s)
+                d = np.where(bad, np.nan, d)
+                # slab j spans samples j and j+1
+                S = np.concatenate([s[:, :-1], s[:, 1:]], axis=0)
+                D = np.concatenate([d[:, :-1], d[:, 1:]], axis=0)
+                anybad = np.any(np.isnan(S), axis=0)
+                with np.errstate(all="ignore"):
+                    box = np.stack([np.nanmin(S, 0) - margin, np.nanmax(S, 0) + margin,
+                                    np.nanmin(D, 0) - margin, np.nanmax(D, 0) + margin], axis=1)
+                box[anybad] = [np.inf, -np.inf, np.inf, -np.inf]   # off the reference band: irrelevant
+                hd = cf.heading_at(0.5 * (sig[:-1] + sig[1:]))
+                sm = np.where(anybad, np.nan, 0.5 * (box[:, 0] + box[:, 1]))
+                href = ref.heading_at(np.nan_to_num(sm))
+                align = np.cos(hd - href)
+                same_dir = bool(np.all(align[~anybad] > 0.9)) if np.any(~anybad) else False
+                boxes.append(box)
+                out.append(_Chain(chain, offset, n, cf.length, same_dir))
+                offset += n
+            self.chains[lid] = out
+        allbox = np.vstack(boxes)
+        self.s_lo = _RangeTable(allbox[:, 0], np.minimum)
+        self.s_hi = _RangeTable(allbox[:, 1], np.maximum)
+        self.d_lo = _RangeTable(allbox[:, 2], np.minimum)
+        self.d_hi = _RangeTable(allbox[:, 3], np.maximum)
+        self.slab_s_lo = allbox[:, 0]
+
+    def _widths(self, chain, cf):
+        sig = [0.0]
+        wid = []
+        acc = 0.0
+        for lid in chain:
+            lane = self.road.lanes[lid]
+            wid += [lane.width, lane.width]
+            sig.append(acc + lane.length)
+            acc += lane.length
+        sx = np.repeat(np.array(sig), 2)[1:-1]
+        return sx, np.array(wid)
+
+    def query(self, offset: np.ndarray, count: np.ndarray, sig_lo: np.ndarray, sig_hi: np.ndarray):
+        """Curvilinear box of the union of slabs covering [sig_lo, sig_hi] of a chain (vectorised)."""
+        lo = offset + np.clip(np.floor(sig_lo / SLAB).astype(np.int64), 0, count - 1)
+        hi = offset + np.clip(np.floor(sig_hi / SLAB).astype(np.int64), 0, count - 1)
+        hi = np.maximum(hi, lo)
+        return (self.s_lo.query(lo, hi), self.s_hi.query(lo, hi),
+                self.d_lo.query(lo, hi), self.d_hi.query(lo, hi))
+
+
+# ----------------------------------------------------------------------------- predictor
+class Predictor:
+    """Computes OccupancySets on one road map for one reference frame (tables built once)."""
+
+    def __init__(self, road: RoadMap, ref: CurvilinearFrame, params: PredictionParams,
+                 chain_length: float = 600.0) -> None:
+        self.road = road
+        self.ref = ref
+        self.p = params
+        self.tables = LaneTables(road, ref, chain_length, params.frame_margin)
+        self.lane_ids = list(road.lanes)
+        self._neigh = {lid: road.same_direction_neighbours(lid) for lid in road.lanes}
+
+    def limits(self, cls: ObjClass) -> ClassLimits | None:
+        if cls in (ObjClass.CAR, ObjClass.TRUCK, ObjClass.MOTORCYCLE):
+            return self.p.vehicle
+        if cls == ObjClass.BICYCLE:
+            return self.p.bicycle
+        if cls == ObjClass.UNKNOWN:
+            return self.p.unknown
+        return None
+
+    def reachable_lanes(self, start: list[str]) -> list[str]:
+        """Lanes reachable by legal lane changes (same-direction neighbours, transitively)."""
+        seen = list(start)
+        i = 0
+        while i < len(seen):
+            for n in self._neigh[seen[i]]:
+                if n in seen:
+                    continue
+                if self.road.lanes[n].kind == "shoulder" and not self.p.others_use_shoulder:
+                    continue
+                seen.append(n)
+            i += 1
+        return seen
+
+    def predict(self, obstacles: tuple[Obstacle, ...], t0: float, dt: float, steps: int,
+                cut_in_guard: tuple[frozenset[str], float] | None = None) -> OccupancySet:
+        """Occupancy of every obstacle over the intervals [t0 + k dt, t0 + (k+1) dt], k < steps.
+
+        ``cut_in_guard`` = (ego lanes, s of the ego's front): a vehicle not yet in an ego lane may change
+        into it only ahead of the ego's front (legal behaviour: a lane change must not force a collision
+        on the traffic already in that lane; cf. Sec. IV, S2 note). None: no such restriction.
+        """
+        p = self.p
+        margin = p.frame_margin + p.tracking_margin
+        k = np.arange(steps)
+        parts: list[tuple[np.ndarray, ...]] = []
+        n = len(obstacles)
+        if n:
+            ox = np.array([o.x for o in obstacles])
+            oy = np.array([o.y for o in obstacles])
+            # (lane, obstacle) projections once per lane, vectorised over obstacles
+            proj = {}
+            for lid in self.lane_ids:
+                lane = self.road.lanes[lid]
+                s, d, ok = lane.frame.to_curvilinear(ox, oy)
+                proj[lid] = (s, d, ok)
+        pair_rows = []     # (obs index, chain, sigma0, v0, a, vs, vmax, L, backward)
+        m1_rows = []       # obstacles needing M1 clipping: (index, limits or None)
+        for i, o in enumerate(obstacles):
+            tau_a = np.maximum(t0 + k * dt - o.t, 0.0)
+            tau_b = np.maximum(t0 + (k + 1) * dt - o.t, 0.0)
+            if o.obj_class == ObjClass.STATIC:
+                parts.append(self._static(i, o, k, margin))
+                continue
+            if o.obj_class == ObjClass.PEDESTRIAN:
+                parts.append(self._pedestrian(i, o, k, tau_a, tau_b, margin))
+                continue
+            lim = self.limits(o.obj_class)
+            a_max = max(lim.a_max, abs(o.a))                 # observed violation: enlarge a_max
+            backward = o.v < -0.1                            # observed violation: allow backward
+            located = []
+            if lim.lane_following and not backward:
+                for lid in self.lane_ids:
+                    s, d, ok = (q[i] for q in proj[lid])
+                    lane = self.road.lanes[lid]
+                    if ok and abs(d) <= 0.5 * lane.width and 0 <= s <= lane.length:
+                        h = float(lane.frame.heading_at(s))
+                        if abs(math.remainder(o.yaw - h, 2 * math.pi)) <= p.heading_tolerance:
+                            located.append(lid)
+            if not located:
+                parts.append(self._m1_only(i, o, k, tau_a, tau_b, lim, a_max, margin))
+                continue
+            lanes = self.reachable_lanes(located)
+            vmax = max(self.road.lanes[lid].speed_limit for lid in lanes) * (1 + lim.speeding_factor)
+            if o.v > vmax:
+                vmax = math.inf                                # observed violation: drop the speed limit
+            for lid in lanes:
+                s, _, ok = (q[i] for q in proj[lid])
+                if not ok:
+                    continue
+                guard = -np.inf
+                if cut_in_guard is not None and lid in cut_in_guard[0] and lid not in located:
+                    guard = cut_in_guard[1]
+                for ch in self.tables.chains[lid]:
+                    pair_rows.append((i, ch, float(s), o.v, a_max, lim.v_switch, vmax, o.length,
+                                      tau_a, tau_b, guard))
+            m1_rows.append((i, a_max, tau_a, tau_b))
+        if pair_rows:
+            parts.append(self._lane_following(pair_rows, obstacles, m1_rows, k, margin))
+        return _assemble(parts, t0, dt, steps, tuple(o.obj_id for o in obstacles))
+
+    # ------------------------------------------------------------------ lane following (M2 ∩ M1)
+    def _lane_following(self, rows, obstacles, m1_rows, k, margin):
+        P = len(rows)
+        K = len(k)
+        obs = np.array([r[0] for r in rows])
+        off = np.array([r[1].offset for r in rows])
+        cnt = np.array([r[1].count for r in rows])
+        clen = np.array([r[1].length for r in rows])
+        same = np.array([r[1].same_dir for r in rows])
+        sig0 = np.array([r[2] for r in rows])[:, None]
+        v0 = np.array([r[3] for r in rows])[:, None]
+        a = np.array([r[4] for r in rows])[:, None]
+        vs = np.array([r[5] for r in rows])[:, None]
+        vm = np.array([r[6] for r in rows])[:, None]
+        half = 0.5 * np.array([r[7] for r in rows])[:, None]
+        ta = np.stack([r[8] for r in rows])
+        tb = np.stack([r[9] for r in rows])
+        lo = sig0 + closest_distance(v0, ta, a) - half
+        hi = sig0 + furthest_distance(v0, tb, a, vs, vm) + half
+        lo = np.clip(lo, 0.0, clen[:, None])
+        hi = np.clip(hi, 0.0, clen[:, None])
+        O = np.broadcast_to(off[:, None], (P, K)).ravel()
+        C = np.broadcast_to(cnt[:, None], (P, K)).ravel()
+        s_lo, s_hi, d_lo, d_hi = self.tables.query(O, C, lo.ravel(), hi.ravel())
+        guard = np.broadcast_to(np.array([r[10] for r in rows])[:, None], (P, K)).ravel()
+        s_lo = np.maximum(s_lo, guard)
+        # earliest stop position of the max-braking behaviour, through the slab table
+        stop_sig = np.clip(sig0 + np.maximum(v0, 0) ** 2 / (2 * a) - half, 0.0, clen[:, None] - 1e-9)
+        stop_idx = off + np.clip(np.floor(stop_sig[:, 0] / SLAB).astype(np.int64), 0, cnt - 1)
+        stop_s = self.tables.slab_s_lo[stop_idx]
+        stop = np.broadcast_to(stop_s[:, None], (P, K)).ravel()
+        s_stop = np.where(np.broadcast_to(same[:, None], (P, K)).ravel(), np.maximum(s_lo, stop), s_lo)
+        # M1: clip with the acceleration-based box where it is informative (first seconds)
+        if m1_rows:
+            which = np.array([r[0] for r in m1_rows])
+            b = self._disc_boxes([obstacles[i] for i in which], np.stack([r[2] for r in m1_rows]),
+                                 np.stack([r[3] for r in m1_rows]), np.array([r[1] for r in m1_rows]),
+                                 limit_width=12.0)
+            row_of = np.full(len(obstacles), -1)
+            row_of[which] = np.arange(len(which))
+            S0, S1, D0, D1 = (q[row_of[obs]] for q in b)
+            s_lo = np.maximum(s_lo, S0.ravel())
+            s_hi = np.minimum(s_hi, S1.ravel())
+            d_lo = np.maximum(d_lo, D0.ravel())
+            d_hi = np.minimum(d_hi, D1.ravel())
+            s_stop = np.maximum(s_stop, s_lo)
+        step = np.broadcast_to(k[None, :], (P, K)).ravel()
+        ob = np.broadcast_to(obs[:, None], (P, K)).ravel()
+        ab = np.broadcast_to(a[:, :1], (P, K)).ravel()
+        keep = (s_lo <= s_hi) & (d_lo <= d_hi) & np.isfinite(s_lo) & np.isfinite(d_lo)
+        fl = np.broadcast_to(same[:, None], (P, K)).ravel()
+        return (step[keep], ob[keep], s_lo[keep] - margin, s_hi[keep] + margin, d_lo[keep] - margin,
+                d_hi[keep] + margin, s_stop[keep] - margin, ab[keep], fl[keep])
+
+    def _disc_boxes(self, obs: list[Obstacle], ta: np.ndarray, tb: np.ndarray, a_max: np.ndarray,
+                    limit_width: float, body: np.ndarray | None = None) -> list[np.ndarray]:
+        """M1 for several obstacles at once (rows): centre moving at v0 along the heading, disc
+        0.5 a_max t^2, plus the body; boxes (O, K) with +-inf where uninformative or off the frame."""
+        O, K = ta.shape
+        out = [np.full((O, K), -np.inf), np.full((O, K), np.inf), np.full((O, K), -np.inf),
+               np.full((O, K), np.inf)]
+        rad = 0.5 * a_max[:, None] * tb * tb
+        use = rad <= limit_width
+        if not np.any(use):
+            return out
+        x = np.array([o.x for o in obs])[:, None]
+        y = np.array([o.y for o in obs])[:, None]
+        yaw = np.array([o.yaw for o in obs])[:, None]
+        v = np.array([o.v for o in obs])[:, None]
+        vx = np.broadcast_to(v * np.cos(yaw), (O, K))[use]
+        vy = np.broadcast_to(v * np.sin(yaw), (O, K))[use]
+        X = np.broadcast_to(x, (O, K))[use]
+        Y = np.broadcast_to(y, (O, K))[use]
+        tt_a, tt_b = ta[use], tb[use]
+        m = tt_a.shape[0]
+        s, d, ok = self.ref.to_curvilinear(np.r_[X + vx * tt_a, X + vx * tt_b], np.r_[Y + vy * tt_a, Y + vy * tt_b])
+        ok2 = ok[:m] & ok[m:]
+        sa, sb, da, db = s[:m], s[m:], d[:m], d[m:]
+        if body is None:
+            L = np.broadcast_to(np.array([o.length for o in obs])[:, None], (O, K))[use]
+            W = np.broadcast_to(np.array([o.width for o in obs])[:, None], (O, K))[use]
+            rel = np.broadcast_to(yaw, (O, K))[use] - self.ref.heading_at(np.nan_to_num(sa))
+            es = np.abs(0.5 * L * np.cos(rel)) + np.abs(0.5 * W * np.sin(rel))
+            ed = np.abs(0.5 * L * np.sin(rel)) + np.abs(0.5 * W * np.cos(rel))
+        else:
+            es = ed = np.broadcast_to(body[:, None], (O, K))[use]
+        r = rad[use]
+        rows, cols = np.nonzero(use)
+        rows, cols = rows[ok2], cols[ok2]
+        out[0][rows, cols] = (np.minimum(sa, sb) - es - r)[ok2]
+        out[1][rows, cols] = (np.maximum(sa, sb) + es + r)[ok2]
+        out[2][rows, cols] = (np.minimum(da, db) - ed - r)[ok2]
+        out[3][rows, cols] = (np.maximum(da, db) + ed + r)[ok2]
+        return out
+
+    def _m1_only(self, i, o, k, ta, tb, lim, a_max, margin):
+        """Vehicles on no lane (or wrong-way, or unknown class): M1 with a speed cap only."""
+        cap = lim.v_max_absolute if o.v <= lim.v_max_absolute else math.inf
+        b = [q[0] for q in self._disc_boxes([o], ta[None], tb[None], np.array([a_max]), limit_width=math.inf)]
+        reach = _capped_reach(abs(o.v), tb, a_max, cap)
+        s0, d0, ok = self.ref.to_curvilinear(o.x, o.y)
+        hd = math.hypot(o.length, o.width) / 2
+        if ok[0]:
+            b[0] = np.maximum(b[0], s0[0] - reach - hd)
+            b[1] = np.minimum(b[1], s0[0] + reach + hd)
+            b[2] = np.maximum(b[2], d0[0] - reach - hd)
+            b[3] = np.minimum(b[3], d0[0] + reach + hd)
+        return self._rows(i, k, b, margin, a_max)
+
+    def _pedestrian(self, i, o, k, ta, tb, margin):
+        p = self.p
+        vmax = p.pedestrian_v_max if abs(o.v) <= p.pedestrian_v_max else math.inf
+        a_max = max(p.pedestrian_a_max, abs(o.a))
+        body = max(p.pedestrian_radius, 0.5 * math.hypot(o.length, o.width))
+        b = [q[0] for q in self._disc_boxes([o], ta[None], tb[None], np.array([a_max]), limit_width=math.inf,
+                                            body=np.array([body]))]
+        reach = pedestrian_reach(o.v, tb, a_max, vmax)
+        s0, d0, ok = self.ref.to_curvilinear(o.x, o.y)
+        if ok[0]:
+            b[0] = np.maximum(b[0], s0[0] - reach - body)
+            b[1] = np.minimum(b[1], s0[0] + reach + body)
+            b[2] = np.maximum(b[2], d0[0] - reach - body)
+            b[3] = np.minimum(b[3], d0[0] + reach + body)
+        return self._rows(i, k, b, margin, a_max)
+
+    def _static(self, i, o, k, margin):
+        c, s_ = math.cos(o.yaw), math.sin(o.yaw)
+        hl, hw = 0.5 * o.length, 0.5 * o.width
+        # footprint corners plus edge midpoints (curved frames bend straight edges slightly)
+        u = np.array([1, 1, -1, -1, 1, -1, 0, 0, 0])
+        w = np.array([1, -1, 1, -1, 0, 0, 1, -1, 0])
+        xs = o.x + c * hl * u - s_ * hw * w
+        ys = o.y + s_ * hl * u + c * hw * w
+        s, d, ok = self.ref.to_curvilinear(xs, ys)
+        K = len(k)
+        if not np.all(ok):
+            b = [np.full(K, np.inf), np.full(K, -np.inf), np.full(K, np.inf), np.full(K, -np.inf)]
+        else:
+            b = [np.full(K, s.min()), np.full(K, s.max()), np.full(K, d.min()), np.full(K, d.max())]
+        return self._rows(i, k, b, margin, 0.0)
+
+    def _rows(self, i, k, b, margin, a_brake):
+        s_lo, s_hi, d_lo, d_hi = b
+        keep = np.isfinite(s_lo) & np.isfinite(s_hi) & np.isfinite(d_lo) & np.isfinite(d_hi) & (s_lo <= s_hi)
+        n = int(np.sum(keep))
+        return (k[keep], np.full(n, i), s_lo[keep] - margin, s_hi[keep] + margin, d_lo[keep] - margin,
+                d_hi[keep] + margin, s_lo[keep] - margin, np.full(n, a_brake), np.zeros(n, dtype=bool))
+
+
+
+def _capped_reach(v0, t, a_max, cap):
+    if not math.isfinite(cap):
+        return v0 * t + 0.5 * a_max * t * t
+    t1 = max(0.0, (cap - v0) / a_max)
+    ta = np.minimum(t, t1)
+    return v0 * ta + 0.5 * a_max * ta * ta + max(cap, v0) * np.maximum(t - t1, 0.0)
+
+
+def _assemble(parts, t0, dt, steps, ids) -> OccupancySet:
+    if parts:
+        cols = [np.concatenate([p[j] for p in parts]) for j in range(9)]
+    else:
+        cols = ([np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)] + [np.zeros(0)] * 6
+                + [np.zeros(0, dtype=bool)])
+    order = np.argsort(cols[0], kind="stable")
+    cols = [c[order] for c in cols]
+    offsets = np.searchsorted(cols[0], np.arange(steps + 1), side="left")
+    return OccupancySet(t0, dt, steps, cols[0].astype(np.int64), cols[1].astype(np.int64), *cols[2:8],
+                        cols[8].astype(bool), offsets, ids)

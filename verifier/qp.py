@@ -1,0 +1,174 @@
+"""A small checked wrapper over OSQP: set up once per problem shape, update, validate, solve.
+
+OSQP 1.x accepts invalid updates silently and keeps the old data (library-facts.md), so every update
+is checked here first (shapes, finiteness, l <= u), l and u are always updated together, and a
+solution is returned only when OSQP reports ``solved`` and our own primal residual is small.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from .errors import SolverError
+
+INF = 1e20
+
+
+@dataclass(frozen=True, eq=False)
+class QPResult:
+    x: np.ndarray
+    y: np.ndarray
+    objective: float
+    iterations: int
+    solve_ms: float
+    primal_residual: float
+
+
+class CheckedQP:
+    """min 0.5 z'Pz + q'z  s.t.  l <= Az <= u, with a fixed sparsity pattern.
+
+    ``col_scale`` c: OSQP works on z = c * w (variables of similar magnitude), which matters when
+    states differ by orders of magnitude (d ~ 1 m, κ ~ 0.01 1/m); all inputs and outputs stay in z.
+    """
+
+    def __init__(self, P: sp.spmatrix, q: np.ndarray, A: sp.spmatrix, l: np.ndarray, u: np.ndarray,
+                 residual_tolerance: float = 1e-3, name: str = "QP", col_scale: np.ndarray | None = None,
+                 **settings) -> None:
+        self.name = name
+        P = sp.triu(sp.csc_matrix(P), format="csc")
+        A = sp.csc_matrix(A)
+        P.sort_indices()
+        A.sort_indices()
+        self.n = P.shape[0]
+        self.m = A.shape[0]
+        if P.shape != (self.n, self.n) or A.shape[1] != self.n:
+            raise SolverError(f"QP shapes inconsistent: P {P.shape}, A {A.shape}")
+        self.P = P
+        self.A = A
+        self.q = np.array(q, dtype=float)
+        self.l = np.array(l, dtype=float)
+        self.u = np.array(u, dtype=float)
+        self._check_vec(q=self.q, l=self.l, u=self.u)
+        self.residual_tolerance = residual_tolerance
+        self.settings = dict(verbose=False, warm_starting=True, polishing=False)
+        self.settings.update(settings)
+        c = np.ones(self.n) if col_scale is None else np.asarray(col_scale, dtype=float)
+        if c.shape != (self.n,) or not np.all(c > 0):
+            raise SolverError("col_scale must be n positive numbers")
+        self.c = c
+        self._a_scale = c[np.repeat(np.arange(self.n), np.diff(A.indptr))]
+        p_cols = np.repeat(np.arange(self.n), np.diff(P.indptr))
+        self._p_scale = c[P.indices] * c[p_cols]
+        self.solver = osqp.OSQP()
+        self.solver.setup(sp.csc_matrix((P.data * self._p_scale, P.indices, P.indptr), shape=P.shape),
+                          self.q * c, sp.csc_matrix((A.data * self._a_scale, A.indices, A.indptr), shape=A.shape),
+                          np.maximum(self.l, -INF), np.minimum(self.u, INF), **self.settings)
+        self.last: QPResult | None = None
+
+    # ------------------------------------------------------------------ checks
+    def _check_vec(self, q=None, l=None, u=None) -> None:
+        if q is not None:
+            if q.shape != (self.n,) or not np.all(np.isfinite(q)):
+                raise SolverError(f"q: expected {self.n} finite values, got shape {q.shape}")
+        if l is not None or u is not None:
+            if l is None or u is None:
+                raise SolverError("l and u must be updated together")
+            if l.shape != (self.m,) or u.shape != (self.m,):
+                raise SolverError(f"l/u: expected {self.m} values, got {l.shape}/{u.shape}")
+            if np.any(np.isnan(l)) or np.any(np.isnan(u)) or np.any(l == np.inf) or np.any(u == -np.inf):
+                raise SolverError("l/u contain NaN or impossible infinities")
+            bad = np.nonzero(l > u)[0]
+            if bad.size:
+                raise SolverError(f"l > u in {bad.size} rows (first row {bad[0]}: {l[bad[0]]} > {u[bad[0]]})")
+
+    def update(self, q: np.ndarray | None = None, l: np.ndarray | None = None, u: np.ndarray | None = None,
+               Px: np.ndarray | None = None, Ax: np.ndarray | None = None) -> None:
+        """Checked update; raises SolverError and leaves the problem unchanged on invalid data."""
+        q = None if q is None else np.asarray(q, dtype=float)
+        l = None if l is None else np.asarray(l, dtype=float)
+        u = None if u is None else np.asarray(u, dtype=float)
+        self._check_vec(q, l, u)
+        if Px is not None:
+            Px = np.asarray(Px, dtype=float)
+            if Px.shape != self.P.data.shape or not np.all(np.isfinite(Px)):
+                raise SolverError(f"Px: expected {self.P.data.shape[0]} finite values")
+        if Ax is not None:
+            Ax = np.asarray(Ax, dtype=float)
+            if Ax.shape != self.A.data.shape or not np.all(np.isfinite(Ax)):
+                raise SolverError(f"Ax: expected {self.A.data.shape[0]} finite values")
+        kw = {}
+        if q is not None:
+            kw["q"] = q * self.c
+            self.q = q
+        if l is not None:
+            kw["l"] = np.maximum(l, -INF)
+            kw["u"] = np.minimum(u, INF)
+            self.l, self.u = l, u
+        if Px is not None:
+            kw["Px"] = Px * self._p_scale
+            self.P.data[:] = Px
+        if Ax is not None:
+            kw["Ax"] = Ax * self._a_scale
+            self.A.data[:] = Ax
+        if kw:
+            self.solver.update(**kw)
+
+    def warm_start(self, x: np.ndarray, y: np.ndarray | None = None) -> None:
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.n,) or not np.all(np.isfinite(x)):
+            return
+        if y is not None:
+            y = np.asarray(y, dtype=float)
+            if y.shape != (self.m,) or not np.all(np.isfinite(y)):
+                y = None
+        if y is None:
+            self.solver.warm_start(x=x / self.c)
+        else:
+            self.solver.warm_start(x=x / self.c, y=y)
+
+    def solve(self) -> QPResult:
+        """Solve; SolverError unless OSQP says solved and the primal residual is within tolerance."""
+        t = time.perf_counter()
+        res = self.solver.solve(raise_error=False)
+        ms = (time.perf_counter() - t) * 1e3
+        status = res.info.status
+        try:
+            if res.info.status_val != 1:
+                raise SolverError(f"{self.name}: OSQP status {status!r} after {res.info.iter} iterations")
+            x = np.asarray(res.x, dtype=float) * self.c
+            if not np.all(np.isfinite(x)):
+                raise SolverError(f"{self.name}: OSQP returned non-finite x")
+            Ax = self.A @ x
+            viol = float(np.max(np.maximum(0.0, np.maximum(self.l - Ax, Ax - self.u)), initial=0.0))
+            if viol > self.residual_tolerance or res.info.prim_res > self.residual_tolerance:
+                raise SolverError(f"{self.name}: OSQP residual too large (own check {viol:.2e}, "
+                                  f"osqp {res.info.prim_res:.2e})")
+        except SolverError:
+            # a failed solve leaves a garbage iterate; never warm-start the next problem from it
+            if self.last is not None:
+                self.solver.warm_start(x=self.last.x / self.c, y=self.last.y)
+            else:
+                self.solver.warm_start(x=np.zeros(self.n), y=np.zeros(self.m))
+            raise
+        out = QPResult(x, np.asarray(res.y, dtype=float), float(res.info.obj_val), int(res.info.iter), ms, viol)
+        self.last = out
+        return out
+
+
+def csc_positions(A: sp.csc_matrix, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """Index into A.data of each (row, col) entry (which must be in the sparsity pattern)."""
+    A = sp.csc_matrix(A)
+    A.sort_indices()
+    out = np.empty(len(rows), dtype=np.int64)
+    for j, (r, c) in enumerate(zip(rows, cols)):
+        start, stop = A.indptr[c], A.indptr[c + 1]
+        k = np.searchsorted(A.indices[start:stop], r)
+        if k >= stop - start or A.indices[start + k] != r:
+            raise SolverError(f"entry ({r}, {c}) not in the sparsity pattern")
+        out[j] = start + k
+    return out

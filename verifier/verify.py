@@ -1,0 +1,253 @@
+"""Online verification (Sec. III): time-to-react search on the intended trajectory and the verdict.
+
+A verified trajectory is intended[0..k] followed by a fail-safe trajectory from intended state k, where
+intended[0..k] is collision-free against the occupancies of all legal behaviours and the fail-safe part
+ends in an invariably safe state. ``Verifier.verify`` never raises: bad input or an internal failure is a
+"not verified" verdict with its reason (the caller keeps its previous verified trajectory).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import FrameError, InputError, VerifierError
+from .failsafe import FailSafePlanner, FailSafeStart, LaneCorridor, PlanningContext
+from .frame import CurvilinearFrame
+from .model import FailSafeTrajectory, Scene, Trajectory, Verdict
+from .params import Params
+from .prediction import OccupancySet, Predictor
+from .road import RoadMap
+
+REF_BAND = 25.0
+
+
+@dataclass(frozen=True, eq=False)
+class _Route:
+    """A reference path (a lane chain) with its frame and predictor, built once per chain."""
+
+    chain: tuple[str, ...]
+    frame: CurvilinearFrame
+    predictor: Predictor
+    lane_spans: tuple[tuple[str, float, float], ...]     # (lane, s_start, s_end) along the frame
+
+
+class Verifier:
+    """The verification method on one road map. Keeps only caches (frames, lane tables, QP set-ups)."""
+
+    def __init__(self, road: RoadMap, params: Params | None = None) -> None:
+        self.road = road
+        self.params = (params or Params()).validate()
+        self.planner = FailSafePlanner(self.params)
+        self._routes: dict[tuple[str, ...], _Route] = {}
+        self.last_occupancy: OccupancySet | None = None
+        self.last_route: _Route | None = None
+
+    # ------------------------------------------------------------------ routes
+    def route(self, chain: tuple[str, ...]) -> _Route:
+        r = self._routes.get(chain)
+        if r is None:
+            pts = self.road.chain_centerline(chain)
+            frame = CurvilinearFrame(pts, band=REF_BAND)
+            spans = []
+            acc = 0.0
+            for lid in chain:
+                ln = self.road.lanes[lid].length
+                spans.append((lid, acc, acc + ln))
+                acc += ln
+            r = _Route(chain, frame, Predictor(self.road, frame, self.params.prediction), tuple(spans))
+            self._routes[chain] = r
+        return r
+
+    def _choose_route(self, intended: Trajectory) -> _Route:
+        hits = self.road.locate(float(intended.x[0]), float(intended.y[0]), float(intended.yaw[0]))
+        hits = [h for h in hits if self.road.lanes[h[0]].kind == "driving"] or hits
+        if not hits:
+            raise InputError(f"ego at ({intended.x[0]:.1f}, {intended.y[0]:.1f}) is not on any lane of the "
+                             f"map in its driving direction (ego off the road)")
+        lane = hits[0][0]
+        need = float(np.sum(np.hypot(np.diff(intended.x), np.diff(intended.y)))) + 200.0
+        best, best_score = None, -1
+        for chain in self.road.chains_from(lane, need):
+            r = self.route(chain)
+            _, _, ok = r.frame.to_curvilinear(intended.x, intended.y)
+            score = int(np.sum(ok))
+            if score > best_score:
+                best, best_score = r, score
+        return best
+
+    def _corridors(self, r: _Route, s0: float) -> tuple[LaneCorridor, tuple[LaneCorridor, ...], float, float]:
+        """The ego lane and its same-direction neighbours as lateral bands at s0."""
+        lane_id = next((lid for lid, a, b in r.lane_spans if a <= s0 <= b), r.chain[-1])
+
+        def band(lid: str) -> LaneCorridor | None:
+            lane = self.road.lanes[lid]
+            s_l, _, ok = lane.frame.to_curvilinear(*r.frame.to_cartesian(s0, 0.0))
+            if not ok[0]:
+                return None
+            x, y = lane.frame.to_cartesian(s_l[0], 0.0)
+            _, d, ok = r.frame.to_curvilinear(x, y)
+            if not ok[0]:
+                return None
+            return LaneCorridor(lid, float(d[0]) - 0.5 * lane.width, float(d[0]) + 0.5 * lane.width, lane.kind)
+
+        ego = band(lane_id)
+        if ego is None:
+            ego = LaneCorridor(lane_id, -0.5 * self.road.lanes[lane_id].width,
+                               0.5 * self.road.lanes[lane_id].width)
+        neigh = []
+        for nid in self.road.same_direction_neighbours(lane_id):
+            c = band(nid)
+            if c is not None:
+                neigh.append(c)
+        lo = min([ego.d_lo] + [c.d_lo for c in neigh])
+        hi = max([ego.d_hi] + [c.d_hi for c in neigh])
+        # lanes beyond the immediate neighbours widen the drivable band (transitively, same direction)
+        return ego, tuple(neigh), lo, hi
+
+    # ------------------------------------------------------------------ main entry
+    def verify(self, scene: Scene, previous: Trajectory | None = None) -> Verdict:
+        """Verify ``scene.intended`` (Sec. III). Never raises."""
+        t_start = time.perf_counter()
+        timings: dict[str, float] = {}
+        try:
+            return self._verify(scene, timings, t_start)
+        except VerifierError as exc:
+            timings["total"] = (time.perf_counter() - t_start) * 1e3
+            return Verdict(False, f"{type(exc).__name__}: {exc}", timings_ms=timings)
+        except Exception as exc:  # noqa: BLE001 - the public API must never raise (Sec. III invariant)
+            timings["total"] = (time.perf_counter() - t_start) * 1e3
+            return Verdict(False, f"internal error: {type(exc).__name__}: {exc}", timings_ms=timings)
+
+    def _verify(self, scene: Scene, timings: dict[str, float], t_start: float) -> Verdict:
+        p = self.params
+        fp, vp = p.failsafe, p.vehicle
+        if not isinstance(scene, Scene):
+            raise InputError("scene must be a verifier.model.Scene")
+        scene.ego.validate()
+        if not isinstance(scene.intended, Trajectory):
+            raise InputError("intended trajectory missing")
+        scene.intended.validate("intended trajectory")
+        for o in scene.obstacles:
+            o.validate()
+            if o.t > scene.intended.t0 + fp.dt + 1e-9:
+                raise InputError(f"obstacle {o.obj_id} measured after the trajectory start")
+        intended = scene.intended.resampled(fp.dt, fp.max_intended_duration)
+        if len(intended) < 2:
+            raise InputError("intended trajectory shorter than one time step")
+        ego = scene.ego
+        gap = math.hypot(intended.x[0] - ego.x, intended.y[0] - ego.y)
+        if gap > fp.start_tolerance_pos or abs(intended.v[0] - ego.v) > fp.start_tolerance_speed:
+            raise InputError(f"intended trajectory does not start at the ego state ({gap:.2f} m, "
+                             f"{abs(intended.v[0] - ego.v):.2f} m/s off)")
+        t = time.perf_counter()
+        route = self._choose_route(intended)
+        frame = route.frame
+        s, d, ok = frame.to_curvilinear(intended.x, intended.y)
+        if not ok[0]:
+            raise FrameError("intended trajectory starts off the reference path")
+        n = int(np.argmin(ok)) if not np.all(ok) else len(intended)   # verify the prefix on the frame
+        if n < 2:
+            raise InputError("intended trajectory leaves the mapped road immediately")
+        intended = intended.slice(0, n)
+        s, d = s[:n], d[:n]
+        psi = np.array([math.remainder(a, 2 * math.pi) for a in intended.yaw - frame.heading_at(s)])
+        timings["frame"] = (time.perf_counter() - t) * 1e3
+        # ---- prediction over the intended part and a full fail-safe horizon after its end
+        t = time.perf_counter()
+        N = fp.steps
+        steps = n - 1 + N
+        ego_lanes = frozenset(lid for lid, a, b in route.lane_spans)
+        front0 = float(s[0]) + vp.center_offset + vp.front_reach
+        occ = route.predictor.predict(tuple(scene.obstacles), intended.t0, fp.dt, steps, (ego_lanes, front0))
+        self.last_occupancy, self.last_route = occ, route
+        timings["prediction"] = (time.perf_counter() - t) * 1e3
+        # ---- collision check of the intended part
+        t = time.perf_counter()
+        k_col = self._first_collision(occ, s, d, psi, n)
+        timings["intended_check"] = (time.perf_counter() - t) * 1e3
+        k_max = min(k_col, n - 1)
+        k_min = int(math.ceil(fp.min_time_to_react / fp.dt - 1e-9))
+        if k_max < k_min:
+            timings["total"] = (time.perf_counter() - t_start) * 1e3
+            return Verdict(False, f"intended trajectory collides within the hand-over time "
+                                  f"(first unsafe interval {k_col}, need {k_min})", timings_ms=timings)
+        # ---- time-to-react search (bisection, feasibility monotone in practice; design note Sec. 1)
+        t = time.perf_counter()
+        ego_lane, neigh, road_lo, road_hi = self._corridors(route, float(s[0]))
+        ctx = PlanningContext(frame, occ, ego_lane, neigh, road_lo, road_hi, route.lane_spans[-1][2],
+                              intended.t0, fp.dt)
+        jerk = np.gradient(intended.a, fp.dt) if n > 2 else np.zeros(n)
+        kdot = np.gradient(intended.kappa, fp.dt) if n > 2 else np.zeros(n)
+
+        def start(k: int) -> FailSafeStart:
+            return FailSafeStart(k, float(s[k]), float(d[k]), float(psi[k]), float(max(intended.v[k], 0.0)),
+                                 float(intended.a[k]), float(np.clip(jerk[k], vp.jerk_min, vp.jerk_max)),
+                                 float(intended.kappa[k]),
+                                 float(np.clip(kdot[k], -vp.kappa_dot_max, vp.kappa_dot_max)))
+
+        attempts = 0
+        cache: dict[int, tuple[FailSafeTrajectory | None, str]] = {}
+
+        def attempt(k: int):
+            nonlocal attempts
+            if k not in cache:
+                attempts += 1
+                cache[k] = self.planner.plan(ctx, start(k))
+            return cache[k]
+
+        best, why = attempt(k_max)
+        k_star = k_max
+        if best is None:
+            lo_fs, why_lo = attempt(k_min)
+            if lo_fs is None:
+                timings["failsafe"] = (time.perf_counter() - t) * 1e3
+                timings["total"] = (time.perf_counter() - t_start) * 1e3
+                return Verdict(False, f"no fail-safe trajectory from any state of the intended trajectory "
+                                      f"(t_TTR >= {k_min * fp.dt:.2f} s): {why_lo}", timings_ms=timings,
+                               failsafe_attempts=attempts)
+            lo, hi = k_min, k_max
+            while hi - lo > 1:
+                mid = (lo + hi) // 2
+                if attempt(mid)[0] is not None:
+                    lo = mid
+                else:
+                    hi = mid
+            k_star = lo
+            best = cache[lo][0]
+        timings["failsafe"] = (time.perf_counter() - t) * 1e3
+        verified = Trajectory.concatenate(intended.slice(0, k_star + 1), best.trajectory)
+        timings["total"] = (time.perf_counter() - t_start) * 1e3
+        reason = "verified" if k_star == n - 1 else f"intended trajectory cut at t_TTR = {k_star * fp.dt:.2f} s"
+        return Verdict(True, reason, verified, k_star, k_star * fp.dt, best, timings, attempts)
+
+    def _first_collision(self, occ: OccupancySet, s, d, psi, n) -> int:
+        """First interval q in which the ego's three circles (swept) may meet an occupancy, or n."""
+        vp = self.params.vehicle
+        r = vp.circle_radius
+        if n < 2 or len(occ) == 0:
+            return n
+        off = np.array([0.0, 0.5 * vp.wheelbase, vp.wheelbase])
+        sc = s[:, None] + off[None, :] * np.cos(psi)[:, None]
+        dc = d[:, None] + off[None, :] * np.sin(psi)[:, None]
+        sl = occ.interval(0, n - 1)
+        rows = np.arange(sl.start, sl.stop)
+        q = occ.step[rows]
+        # legal followers (lane-following along the path, least position behind the ego centre): a
+        # rear-end collision would be theirs, not the ego's (Sec. V-C, eq. 20 only for lane changes)
+        centre = s + vp.center_offset * np.cos(psi)
+        fol = occ.follow[rows] & (occ.s_lo[rows] < centre[q])
+        rows, q = rows[~fol], q[~fol]
+        if rows.size == 0:
+            return n
+        s_lo = np.minimum(sc[q], sc[q + 1]) - r
+        s_hi = np.maximum(sc[q], sc[q + 1]) + r
+        d_lo = np.minimum(dc[q], dc[q + 1]) - r
+        d_hi = np.maximum(dc[q], dc[q + 1]) + r
+        hit = ((occ.s_lo[rows, None] < s_hi) & (occ.s_hi[rows, None] > s_lo)
+               & (occ.d_lo[rows, None] < d_hi) & (occ.d_hi[rows, None] > d_lo))
+        hit_q = q[np.any(hit, axis=1)]
+        return int(hit_q.min()) if hit_q.size else n

@@ -27,10 +27,10 @@ def write(name, description, lanes):
 def straight():
     L, w = 400.0, 3.5
     write("straight_2lane_shoulder", "Straight road along +x: right lane (y=0), left lane (y=3.5), "
-          "3 m shoulder on the right (y=-3.25). 16.7 m/s limit.", [
+          "3.5 m shoulder on the right (y=-3.5). 16.7 m/s limit.", [
               lane("right", line(0, 0, L, 0), w, 16.7, left="left", right="shoulder"),
               lane("left", line(0, w, L, w), w, 16.7, right="right"),
-              lane("shoulder", line(0, -3.25, L, -3.25), 3.0, 16.7, kind="shoulder", left="right"),
+              lane("shoulder", line(0, -w, L, -w), w, 16.7, kind="shoulder", left="right"),
           ])
 
 

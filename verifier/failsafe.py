@@ -19,7 +19,6 @@ from .prediction import OccupancySet
 from .safe_distance import evasive_time
 from .safe_set import LeaderBound, evasive_rhs
 
-EPS_CORRIDOR = 0.3   # half-width of the centre-line band the ego keeps in its target lane [m]
 
 
 @dataclass(frozen=True)
@@ -87,8 +86,13 @@ class FailSafePlanner:
         return np.unique(occ.obs[sl][m])
 
     def longitudinal_bounds(self, ctx: PlanningContext, x0: FailSafeStart, lo: float, hi: float,
-                            with_followers: bool):
-        """s_max (eq. 19) and s_min (eq. 20) for states 1..N, the terminal leader, on the rear axle."""
+                            with_followers: bool, pass_speed: float | None = None):
+        """s_max (eq. 19) and s_min (eq. 20) for states 1..N, the terminal leader, on the rear axle.
+
+        ``pass_speed``: boxes that the ego, at this constant speed, would already have passed completely
+        are left to the lateral QP (which checks every box along the planned s(t), so an unpassable one
+        still makes the manoeuvre infeasible); None: stay behind every box ahead (eq. 19).
+        """
         vp = self.p.vehicle
         occ, N, k0 = ctx.occ, self.N, x0.k0
         r = vp.circle_radius
@@ -96,9 +100,16 @@ class FailSafePlanner:
         sl = occ.interval(k0, k0 + N)
         rows = np.arange(sl.start, sl.stop)
         band = (occ.d_lo[sl] - r < hi) & (occ.d_hi[sl] + r > lo)
+        # a box that leaves room for the circles beside it inside [lo, hi] is left to the lateral QP
+        # (it checks every box along s(t)); only boxes spanning the whole band force "stay behind"
+        blocking = (occ.d_lo[sl] - r < lo) & (occ.d_hi[sl] + r > hi)
         fol = self._followers(ctx, x0, lo, hi)
         is_fol = np.isin(occ.obs[sl], fol) & occ.follow[sl]
-        lead_rows = rows[band & ~is_fol]
+        lead_rows = rows[blocking & ~is_fol]
+        if pass_speed is not None:
+            t_end = (occ.step[lead_rows] - k0 + 1) * self.p.failsafe.dt
+            rear = x0.s + pass_speed * t_end - vp.circle_radius
+            lead_rows = lead_rows[occ.s_hi[lead_rows] >= rear]
         m = occ.step[lead_rows] - k0                    # interval index 0..N-1 touches states m and m+1
         s_max = np.full(N + 1, ctx.s_end - front)
         np.minimum.at(s_max, m + 1, occ.s_lo[lead_rows] - front)
@@ -156,6 +167,40 @@ class FailSafePlanner:
         s = np.where(t >= t_stop, s_stop[0], s)
         v = np.where(t >= t_stop, 0.0, np.maximum(v, 0.0))
         return x0.s + s, v
+
+    def coasting_profile(self, x0: FailSafeStart) -> tuple[np.ndarray, np.ndarray]:
+        """s(t), v(t) when the acceleration is brought to zero at the jerk limit and the speed then held."""
+        vp, fp = self.p.vehicle, self.p.failsafe
+        t = fp.dt * np.arange(1, self.N + 1)
+        a0 = float(np.clip(x0.a, vp.a_lon_min, vp.a_lon_max))
+        j = vp.jerk_min if a0 > 0 else vp.jerk_max
+        t1 = -a0 / j if a0 != 0 else 0.0
+        tp = np.minimum(t, t1)
+        v = x0.v + a0 * tp + 0.5 * j * tp ** 2
+        s = x0.v * tp + 0.5 * a0 * tp ** 2 + j * tp ** 3 / 6 + v * np.maximum(t - t1, 0.0)
+        return x0.s + s, np.maximum(v, 0.0)
+
+    def profile_solution(self, x0: FailSafeStart, s: np.ndarray, v: np.ndarray) -> LonSolution:
+        """A closed-form profile (states 1..N) as a longitudinal solution (objective NaN: not a QP optimum)."""
+        vp, fp = self.p.vehicle, self.p.failsafe
+        s = np.r_[x0.s, s]
+        v = np.r_[max(x0.v, 0.0), v]
+        a = np.r_[float(np.clip(x0.a, vp.a_lon_min, vp.a_lon_max)), np.diff(v) / fp.dt]
+        j = np.r_[x0.j, np.diff(a) / fp.dt]
+        return LonSolution(s, v, a, np.clip(j, vp.jerk_min, vp.jerk_max), np.zeros(self.N), float("nan"), 0.0, 0)
+
+    def emergency_braking(self, x0: FailSafeStart, a_min: float | None = None) -> LonSolution:
+        """The full-braking profile (min_position_profile) as a longitudinal solution."""
+        s, v = self.min_position_profile(x0, self.p.vehicle.a_lon_min if a_min is None else a_min)
+        return self.profile_solution(x0, s, v)
+
+    def profile_ok(self, s: np.ndarray, v: np.ndarray, a_min: float, s_min: np.ndarray, s_max: np.ndarray,
+                   s1_rhs: float) -> bool:
+        """Does a closed-form profile meet every hard longitudinal constraint, with the precheck margin?"""
+        fp = self.p.failsafe
+        m = fp.precheck_margin
+        D = v[-1] ** 2 / (2 * abs(a_min)) + v[-1] * fp.delta_brake
+        return bool(np.all(s <= s_max - m) and np.all(s >= s_min + m) and s[-1] + D <= s1_rhs - m)
 
     def _lon_precheck(self, x0: FailSafeStart, a_min: float, s_max: np.ndarray, s1_rhs: float) -> str:
         """Exact-enough necessary condition for the longitudinal QP with upper bounds only (cheap)."""
@@ -224,8 +269,9 @@ class FailSafePlanner:
         """A fail-safe trajectory from x0, or None and the reason (Fig. 7 steps 1-9)."""
         vp = self.p.vehicle
         ego = ctx.ego_lane
-        lo_b = min(x0.d, ego.center) - EPS_CORRIDOR
-        hi_b = max(x0.d, ego.center) + EPS_CORRIDOR
+        hw = 0.5 * vp.width
+        lo_b = min(x0.d, ego.d_lo + hw)
+        hi_b = max(x0.d, ego.d_hi - hw)
         s_min_b, s_max_b, lead_b, rhs_b = self.longitudinal_bounds(ctx, x0, lo_b, hi_b, with_followers=False)
         order: list[tuple[Maneuver, LaneCorridor]] = []
         brake_ok = self.braking_possible(x0, s_max_b)
@@ -243,8 +289,14 @@ class FailSafePlanner:
                     if why:
                         reasons.append(f"brake: {why}")
                         continue
-                    lon = self.lon.solve(np.array([x0.s, x0.v, x0.a, x0.j]), s_min_b, s_max_b,
-                                         vp.a_lon_min, s1_rhs=rhs_b)
+                    try:
+                        lon = self.lon.solve(np.array([x0.s, x0.v, x0.a, x0.j]), s_min_b, s_max_b,
+                                             vp.a_lon_min, s1_rhs=rhs_b)
+                    except SolverError as exc:
+                        # the comfort-optimal QP did not converge within its budget; the full-braking
+                        # profile satisfies every hard constraint (checked above with a margin)
+                        lon = self.emergency_braking(x0)
+                        reasons.append(f"brake: {exc}; using the full-braking profile")
                     terminal_kind = "standstill" if lon.v[-1] < 0.05 else "safe_distance"
                 else:
                     a_eva = self.evasive_acceleration(x0, s_max_b, lane)
@@ -252,9 +304,14 @@ class FailSafePlanner:
                         reasons.append(f"{man.value}: evasive acceleration {a_eva:.1f} exceeds a_max")
                         continue
                     a_brake = min(abs(vp.a_lon_min), math.sqrt(vp.a_max ** 2 - a_eva ** 2))
-                    lo_t, hi_t = lane.center - EPS_CORRIDOR, lane.center + EPS_CORRIDOR
-                    s_min_t, s_max_t, lead_t, rhs_t = self.longitudinal_bounds(ctx, x0, lo_t, hi_t, True)
-                    why = self._lon_precheck(x0, -a_brake, s_max_t, rhs_t)
+                    lo_t, hi_t = lane.d_lo + hw, lane.d_hi - hw
+                    why = ""
+                    for pass_speed in (x0.v, None):      # first: pass what can be passed; then: stay behind
+                        s_min_t, s_max_t, lead_t, rhs_t = self.longitudinal_bounds(ctx, x0, lo_t, hi_t, True,
+                                                                                   pass_speed)
+                        why = self._lon_precheck(x0, -a_brake, s_max_t, rhs_t)
+                        if not why:
+                            break
                     if why:
                         reasons.append(f"{man.value}: {why}")
                         continue
@@ -263,8 +320,20 @@ class FailSafePlanner:
                         t_eva = evasive_time(abs(lane.center - ego.center), self.p.failsafe.a_lat_evasive,
                                              self.p.failsafe.delta_steer)
                         eva_rhs = evasive_rhs(lead_t, t_eva) - vp.center_offset - vp.front_reach
-                    lon = self.lon.solve(np.array([x0.s, x0.v, x0.a, x0.j]), s_min_t, s_max_t, -a_brake,
-                                         s1_rhs=rhs_t, eva_rhs=eva_rhs)
+                    try:
+                        lon = self.lon.solve(np.array([x0.s, x0.v, x0.a, x0.j]), s_min_t, s_max_t, -a_brake,
+                                             s1_rhs=rhs_t, eva_rhs=eva_rhs)
+                    except SolverError as exc:
+                        # not converged within the budget: a closed-form profile that meets every hard
+                        # constraint (keep speed to pass, or brake within the friction share)
+                        lon = None
+                        for prof in (self.coasting_profile(x0), self.min_position_profile(x0, -a_brake)):
+                            if self.profile_ok(*prof, -a_brake, s_min_t, s_max_t, rhs_t) and np.isinf(eva_rhs):
+                                lon = self.profile_solution(x0, *prof)
+                                break
+                        if lon is None:
+                            raise
+                        reasons.append(f"{man.value}: {exc}; using a closed-form profile")
                     terminal_kind = "standstill" if lon.v[-1] < 0.05 else "safe_distance"
                 traj = self._lateral(ctx, x0, lon, man, lane, fol_ego, (lo_b, hi_b))
                 return FailSafeTrajectory(traj[0], man, lane.lane_id, lon.s, traj[1], terminal_kind,

@@ -165,6 +165,19 @@ class LongitudinalQP:
         u[self.r_eva] = eva_rhs if np.isfinite(eva_rhs) else np.inf
         return l, u
 
+    def warm_start(self, prev: LonSolution, shift: int) -> None:
+        """Warm start from a previous solution shifted by ``shift`` steps (its tail repeated)."""
+        N = self.N
+        if shift < 0 or shift >= N:
+            return
+        idx = np.minimum(np.arange(1, N + 1) + shift, N)
+        s = prev.s[idx] - prev.s[shift]
+        X = np.stack([s, prev.v[idx], prev.a[idx], prev.j[idx]], axis=1).ravel()
+        u = prev.u[np.minimum(np.arange(N) + shift, N - 1)]
+        a = prev.a[idx]
+        fp = self.params.failsafe
+        self.qp.warm_start(np.r_[X, u, np.maximum(fp.a_lim1 - a, 0.0), np.maximum(fp.a_lim2 - a, 0.0)])
+
     def solve(self, x0: np.ndarray, s_min: np.ndarray, s_max: np.ndarray, a_min: float,
               s1_rhs: float = np.inf, eva_rhs: float = np.inf, t_eva: float = 1.0) -> LonSolution:
         """x0 = (s, v, a, j) absolute; bounds for steps 1..N on the reference point (rear axle).
@@ -183,10 +196,7 @@ class LongitudinalQP:
         rel[1] = max(rel[1], 0.0)
         rel[2] = float(np.clip(rel[2], min(a_min, vp.a_lon_min), vp.a_lon_max))
         rel[3] = float(np.clip(rel[3], vp.jerk_min, vp.jerk_max))
-        if abs(a_min - self._amin_last()) > 1e-12:
-            alpha, _ = secants(a_min, fp.delta_brake, vp.v_max, self.h)
-        else:
-            alpha = self._alpha
+        alpha, _ = secants(a_min, fp.delta_brake, vp.v_max, self.h)
         Ax = None
         if not np.array_equal(alpha, self._alpha) or t_eva != self._teva:
             Ax = self.Ax0.data.copy()
@@ -197,12 +207,8 @@ class LongitudinalQP:
         self.qp.update(l=l, u=u, Ax=Ax)
         if Ax is not None:
             self._alpha, self._teva = alpha, t_eva
-            self._amin = a_min
         res = self.qp.solve()
         X = res.x[:4 * self.N].reshape(self.N, 4)
         s = np.r_[0.0, X[:, 0]] + s0
         return LonSolution(s, np.r_[rel[1], X[:, 1]], np.r_[rel[2], X[:, 2]], np.r_[rel[3], X[:, 3]],
                            res.x[4 * self.N:5 * self.N], res.objective, res.solve_ms, res.iterations)
-
-    def _amin_last(self) -> float:
-        return getattr(self, "_amin", self.params.vehicle.a_lon_min)

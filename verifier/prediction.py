@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import InputError
 from .frame import CurvilinearFrame
 from .model import ObjClass, Obstacle
 from .params import ClassLimits, PredictionParams
@@ -233,6 +234,10 @@ class Predictor:
         self.tables = LaneTables(road, ref, chain_length, params.frame_margin)
         self.lane_ids = list(road.lanes)
         self._neigh = {lid: road.same_direction_neighbours(lid) for lid in road.lanes}
+        # lateral extent of all lanes near the reference path (for the "can it reach the road" test)
+        spans = [np.abs(np.r_[t.d_lo.levels[0], t.d_hi.levels[0]]) for t in (self.tables,)]
+        finite = spans[0][np.isfinite(spans[0])]
+        self.road_half_width = float(np.max(finite)) if finite.size else 0.0
 
     def limits(self, cls: ObjClass) -> ClassLimits | None:
         if cls in (ObjClass.CAR, ObjClass.TRUCK, ObjClass.MOTORCYCLE):
@@ -419,11 +424,23 @@ class Predictor:
         out[3][rows, cols] = (np.maximum(da, db) + ed + r)[ok2]
         return out
 
+    def _require_in_band(self, o: Obstacle, reach: float) -> None:
+        """An obstacle outside the frame band is irrelevant only if it cannot reach the road in time."""
+        s0, d0, ok = self.ref.to_curvilinear(o.x, o.y)
+        if ok[0]:
+            return
+        dist = float(np.min(np.hypot(self.ref.points[:, 0] - o.x, self.ref.points[:, 1] - o.y)))
+        if dist - reach - 0.5 * math.hypot(o.length, o.width) > self.road_half_width:
+            return
+        raise InputError(f"obstacle {o.obj_id} at ({o.x:.1f}, {o.y:.1f}) is outside the verification band "
+                         f"({self.ref.band:.0f} m) but could reach the road within the horizon")
+
     def _m1_only(self, i, o, k, ta, tb, lim, a_max, margin):
         """Vehicles on no lane (or wrong-way, or unknown class): M1 with a speed cap only."""
         cap = lim.v_max_absolute if o.v <= lim.v_max_absolute else math.inf
-        b = [q[0] for q in self._disc_boxes([o], ta[None], tb[None], np.array([a_max]), limit_width=math.inf)]
         reach = _capped_reach(abs(o.v), tb, a_max, cap)
+        self._require_in_band(o, float(reach[-1]) if len(reach) else 0.0)
+        b = [q[0] for q in self._disc_boxes([o], ta[None], tb[None], np.array([a_max]), limit_width=math.inf)]
         s0, d0, ok = self.ref.to_curvilinear(o.x, o.y)
         hd = math.hypot(o.length, o.width) / 2
         if ok[0]:
@@ -438,9 +455,10 @@ class Predictor:
         vmax = p.pedestrian_v_max if abs(o.v) <= p.pedestrian_v_max else math.inf
         a_max = max(p.pedestrian_a_max, abs(o.a))
         body = max(p.pedestrian_radius, 0.5 * math.hypot(o.length, o.width))
+        reach = pedestrian_reach(o.v, tb, a_max, vmax)
+        self._require_in_band(o, float(reach[-1]) if len(reach) else 0.0)
         b = [q[0] for q in self._disc_boxes([o], ta[None], tb[None], np.array([a_max]), limit_width=math.inf,
                                             body=np.array([body]))]
-        reach = pedestrian_reach(o.v, tb, a_max, vmax)
         s0, d0, ok = self.ref.to_curvilinear(o.x, o.y)
         if ok[0]:
             b[0] = np.maximum(b[0], s0[0] - reach - body)

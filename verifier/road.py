@@ -57,6 +57,13 @@ class RoadMap:
     name: str
     lanes: Mapping[str, Lane]
 
+    def bounds(self, margin: float = 50.0) -> tuple[float, float, float, float]:
+        """(x_min, y_min, x_max, y_max) of all centerlines, grown by ``margin``."""
+        pts = np.vstack([lane.centerline for lane in self.lanes.values()])
+        lo = pts.min(axis=0) - margin
+        hi = pts.max(axis=0) + margin
+        return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+
     def lane(self, lane_id: str) -> Lane:
         return self.lanes[lane_id]
 

@@ -24,7 +24,7 @@ def safe_distance(v_ego: float, v_b: float, a_ego: float, a_b: float, delta_brak
     """Δ_safe (eq. 4): least gap so that the braking ego never hits a leader braking at a_b."""
     a_ego, a_b = abs(a_ego), abs(a_b)
     if case1_applies(v_ego, v_b, a_ego, a_b, delta_brake):
-        return ((v_b - a_b * delta_brake - v_ego) ** 2 / (2 * (a_b - a_ego)) - v_b * delta_brake
+        return ((v_b - a_b * delta_brake - v_ego) ** 2 / (-2 * (a_b - a_ego)) - v_b * delta_brake
                 + 0.5 * a_b * delta_brake ** 2 + v_ego * delta_brake)
     return v_ego ** 2 / (2 * a_ego) - v_b ** 2 / (2 * a_b) + v_ego * delta_brake
 

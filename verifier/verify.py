@@ -43,6 +43,7 @@ class Verifier:
         self.params = (params or Params()).validate()
         self.planner = FailSafePlanner(self.params)
         self._routes: dict[tuple[str, ...], _Route] = {}
+        self._bounds = road.bounds(50.0)
         self.last_occupancy: OccupancySet | None = None
         self.last_route: _Route | None = None
 
@@ -131,8 +132,11 @@ class Verifier:
         if not isinstance(scene.intended, Trajectory):
             raise InputError("intended trajectory missing")
         scene.intended.validate("intended trajectory")
+        x0m, y0m, x1m, y1m = self._bounds
         for o in scene.obstacles:
             o.validate()
+            if not (x0m <= o.x <= x1m and y0m <= o.y <= y1m):
+                raise InputError(f"obstacle {o.obj_id} at ({o.x:.1f}, {o.y:.1f}) is off the map")
             if o.t > scene.intended.t0 + fp.dt + 1e-9:
                 raise InputError(f"obstacle {o.obj_id} measured after the trajectory start")
         intended = scene.intended.resampled(fp.dt, fp.max_intended_duration)

@@ -336,6 +336,12 @@ class FailSafePlanner:
                         reasons.append(f"{man.value}: {exc}; using a closed-form profile")
                     terminal_kind = "standstill" if lon.v[-1] < 0.05 else "safe_distance"
                 traj = self._lateral(ctx, x0, lon, man, lane, fol_ego, (lo_b, hi_b))
+                dN = traj[1][-1] + self.lat.offsets * float(traj[0].yaw[-1] - ctx.ref.heading_at(lon.s[-1]))
+                a_after = vp.a_lon_min if man == Maneuver.BRAKE else -a_brake
+                why = self.terminal_postcheck(ctx, x0, lon, float(dN.min()), float(dN.max()), a_after)
+                if why:
+                    reasons.append(f"{man.value}: {why}")
+                    continue
                 return FailSafeTrajectory(traj[0], man, lane.lane_id, lon.s, traj[1], terminal_kind,
                                           lon.objective, traj[2]), ""
             except SolverError as exc:
@@ -364,6 +370,28 @@ class FailSafePlanner:
         bad = np.nonzero(np.any((need_up > reach) | (need_dn > reach), axis=1))[0]
         if bad.size:
             return f"lateral motion cannot clear the obstacles by t = {(bad[0] + 1) * self.p.failsafe.dt:.1f} s"
+        return ""
+
+    def terminal_postcheck(self, ctx: PlanningContext, x0: FailSafeStart, lon: LonSolution, lo: float,
+                           hi: float, a_brake: float) -> str:
+        """Soundness beyond the horizon, independent of which boxes the QP was given: every box of the last
+        interval that touches the lane band and is not behind the ego must satisfy S1 (eq. 4, exact)."""
+        vp, fp = self.p.vehicle, self.p.failsafe
+        occ, N, k0 = ctx.occ, self.N, x0.k0
+        r = vp.circle_radius
+        sl = occ.interval(k0 + N - 1, k0 + N)
+        band = (occ.d_lo[sl] - r < hi) & (occ.d_hi[sl] + r > lo)
+        fol = np.isin(occ.obs[sl], self._followers(ctx, x0, lo, hi)) & occ.follow[sl]
+        rear = lon.s[-1] - r
+        front = lon.s[-1] + vp.center_offset + vp.front_reach
+        keep = band & ~fol & (occ.s_hi[sl] >= rear)
+        if not np.any(keep):
+            need = ctx.s_end
+        else:
+            need = min(float(np.min(occ.s_stop[sl][keep])), ctx.s_end)
+        D = lon.v[-1] ** 2 / (2 * abs(a_brake)) + lon.v[-1] * fp.delta_brake
+        if front + D > need + fp.residual_tolerance:
+            return f"ends outside the invariably safe set (needs {front + D - need:.2f} m more, eq. 4)"
         return ""
 
     def _lateral(self, ctx, x0, lon: LonSolution, man, lane: LaneCorridor, fol_ego, band):

@@ -23,7 +23,8 @@ class CurvilinearFrame:
     """A reference path with the curvilinear coordinates of Fig. 5."""
 
     def __init__(self, points: np.ndarray, band: float = 25.0, max_spacing: float = 1.0) -> None:
-        pts = _densify(np.asarray(points, dtype=float), max_spacing)
+        raw = np.asarray(points, dtype=float)
+        pts = _densify(raw, max_spacing)
         if pts.ndim != 2 or pts.shape[0] < 2 or pts.shape[1] != 2 or not np.all(np.isfinite(pts)):
             raise FrameError("reference path needs >= 2 finite (x, y) points")
         seg = np.diff(pts, axis=0)
@@ -50,12 +51,19 @@ class CurvilinearFrame:
         scale = np.ones(len(pts))
         scale[1:-1] = 1.0 / np.cos(0.5 * turn)
         self.normal_vertex = nv * scale[:, None]
-        kv = np.zeros(len(pts))
-        if len(pts) > 2:
-            kv[1:-1] = turn / (0.5 * (length[:-1] + length[1:]))
-            kv[0], kv[-1] = kv[1], kv[-2]
-        self.kappa_vertex = kv
-        kmax = float(np.max(np.abs(kv))) if len(kv) else 0.0
+        # curvature from the given polyline (densifying puts all of a vertex's turn on 1 m): turn over the
+        # mean adjacent length at each given vertex, interpolated along s
+        rseg = np.diff(raw, axis=0)
+        rlen = np.hypot(rseg[:, 0], rseg[:, 1])
+        kv_raw = np.zeros(len(raw))
+        if len(raw) > 2:
+            rturn = np.diff(np.unwrap(np.arctan2(rseg[:, 1], rseg[:, 0])))
+            kv_raw[1:-1] = rturn / (0.5 * (rlen[:-1] + rlen[1:]))
+            kv_raw[0], kv_raw[-1] = kv_raw[1], kv_raw[-2]
+        self.kappa_vertex = np.interp(self.s_vertex, np.r_[0.0, np.cumsum(rlen)], kv_raw)
+        kv = self.kappa_vertex
+        kmax = max(float(np.max(np.abs(kv))) if len(kv) else 0.0,
+                   float(np.max(np.abs(turn) / np.minimum(length[:-1], length[1:]))) if len(turn) else 0.0)
         self.band = float(min(band, 0.5 / kmax if kmax > 1e-9 else band))
         self._build_hash()
 

@@ -180,6 +180,11 @@ class FailSafeTrajectory:
     lon_objective: float
     lat_objective: float
 
+    @property
+    def qp_optimal(self) -> bool:
+        """False when the longitudinal part is a closed-form fallback profile (QP not converged in budget)."""
+        return bool(np.isfinite(self.lon_objective))
+
 
 @dataclass(frozen=True, eq=False)
 class Verdict:

@@ -181,13 +181,13 @@ class LaneTables:
                 S = np.concatenate([s[:, :-1], s[:, 1:]], axis=0)
                 D = np.concatenate([d[:, :-1], d[:, 1:]], axis=0)
                 anybad = np.any(np.isnan(S), axis=0)
-                with np.errstate(all="ignore"):
-                    box = np.stack([np.nanmin(S, 0) - margin, np.nanmax(S, 0) + margin,
-                                    np.nanmin(D, 0) - margin, np.nanmax(D, 0) + margin], axis=1)
+                S = np.where(anybad[None, :], 0.0, S)
+                D = np.where(anybad[None, :], 0.0, D)
+                box = np.stack([S.min(0) - margin, S.max(0) + margin, D.min(0) - margin, D.max(0) + margin], axis=1)
                 box[anybad] = [np.inf, -np.inf, np.inf, -np.inf]   # off the reference band: irrelevant
                 hd = cf.heading_at(0.5 * (sig[:-1] + sig[1:]))
-                sm = np.where(anybad, np.nan, 0.5 * (box[:, 0] + box[:, 1]))
-                href = ref.heading_at(np.nan_to_num(sm))
+                sm = np.where(anybad, 0.0, 0.5 * (S.min(0) + S.max(0)))
+                href = ref.heading_at(sm)
                 align = np.cos(hd - href)
                 same_dir = bool(np.all(align[~anybad] > 0.9)) if np.any(~anybad) else False
                 boxes.append(box)

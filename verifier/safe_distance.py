@@ -57,9 +57,9 @@ def secants(a_ego: float, delta_brake: float, v_max: float, count: int) -> tuple
 
     The secant of a convex function lies above it on its interval, so max_i g_i >= D on [0, v_max]
     and ``s + g_i(v) <= s_b`` for all i implies ``s + D(v) <= s_b`` (eq. 26). Breakpoints are spaced
-    uniformly in v^2 (equal error per piece is at ~equal v^2 spacing for a quadratic).
+    uniformly in v: the secant error of the quadratic, (Δv)^2 / (8 |a|), is then equal on every piece.
     """
-    v = np.sqrt(np.linspace(0.0, v_max ** 2, count + 1))
+    v = np.linspace(0.0, v_max, count + 1)
     D = ego_braking_distance(v, a_ego, delta_brake)
     alpha = np.diff(D) / np.diff(v)
     beta = D[:-1] - alpha * v[:-1]

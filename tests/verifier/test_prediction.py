@@ -1,0 +1,106 @@
+"""Occupancy sets against hand-computed bounds (straight road: lane arc length = reference s)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from verifier import CurvilinearFrame, ObjClass, Obstacle, PredictionParams
+from verifier.errors import InputError
+from verifier.prediction import Predictor
+
+from .scenes import road
+
+M = 0.05   # frame margin: every box edge is widened by it (slab tables add it once more for lanes)
+
+
+@pytest.fixture(scope="module")
+def straight():
+    m = road("straight_2lane_shoulder")
+    ref = CurvilinearFrame(m.lanes["right"].centerline, band=25.0)
+    return m, Predictor(m, ref, PredictionParams())
+
+
+def boxes_of(occ, k, obj_index):
+    sl = occ.interval(k, k + 1)
+    sel = occ.obs[sl] == obj_index
+    return np.stack([occ.s_lo[sl][sel], occ.s_hi[sl][sel], occ.d_lo[sl][sel], occ.d_hi[sl][sel]], axis=1)
+
+
+def test_lane_following_car_hand_bounds(straight):
+    m, P = straight
+    car = Obstacle(1, ObjClass.CAR, 0.0, 100.0, 0.0, 0.0, 10.0, 4.0, 2.0)
+    occ = P.predict((car,), 0.0, 0.1, 40)
+    # interval k = 29: t in [2.9, 3.0]. closest: stops after 1.25 s at 6.25 m -> rear 100 + 6.25 - 2 = 104.25
+    # furthest at 3.0 s: v_s = 7.32 < v0 so a = 8*7.32/v from 10 m/s, capped at 16.7*1.2 = 20.04 m/s:
+    # v(t)^2 = 100 + 2*8*7.32 t -> reaches 20.04 at t = (20.04^2 - 100)/117.12 = 2.575 s;
+    # distance (20.04^3 - 1000)/(3*58.56) + 20.04*(3 - 2.575) = 40.02 + 8.52 = 48.54 -> front 100 + 48.54 + 2
+    b = boxes_of(occ, 29, 0)
+    own = b[np.argmin(np.abs(b[:, 2] + 1.75))]        # the box on its own lane (d in [-1.75, 1.75])
+    vm = 16.7 * 1.2
+    t1 = (vm ** 2 - 100) / (2 * 8 * 7.32)
+    far = (vm ** 3 - 1000) / (3 * 8 * 7.32) + vm * (3 - t1)
+    assert own[0] == pytest.approx(104.25 - 2 * M, abs=1.0 + 1e-6)      # slab resolution 1 m
+    assert own[0] <= 104.25 - M                                      # never tighter than the truth
+    assert own[1] >= 100 + far + 2 - 1e-6
+    assert own[1] <= 100 + far + 2 + 1.0 + 3 * M
+    assert own[2] == pytest.approx(-1.75 - 2 * M) and own[3] == pytest.approx(1.75 + 2 * M)
+    # legal lane changes: the left lane and not the shoulder (others do not drive on it)
+    lanes = sorted(round(float(x), 1) for x in b[:, 2])
+    assert lanes == [round(-1.75 - 2 * M, 1), round(1.75 - 2 * M, 1)]
+    # M1 limits the lateral spread at the start: at k = 0 the box hugs the car (no lane change yet)
+    b0 = boxes_of(occ, 0, 0)
+    assert b0[:, 2].min() == pytest.approx(-1.0 - 0.5 * 8 * 0.1 ** 2 - M, abs=1e-6)
+    assert b0[:, 3].max() == pytest.approx(1.0 + 0.5 * 8 * 0.1 ** 2 + M, abs=1e-6)
+
+
+def test_violated_speed_assumption_is_dropped(straight):
+    _, P = straight
+    legal = Obstacle(1, ObjClass.CAR, 0.0, 100.0, 0.0, 0.0, 15.0, 4.0, 2.0)
+    fast = Obstacle(1, ObjClass.CAR, 0.0, 100.0, 0.0, 0.0, 25.0, 4.0, 2.0)    # above 16.7 * 1.2
+    a = boxes_of(P.predict((legal,), 0.0, 0.1, 50), 49, 0)[:, 1].max()
+    b = boxes_of(P.predict((fast,), 0.0, 0.1, 50), 49, 0)[:, 1].max()
+    # the fast one keeps accelerating (engine-power law, no cap): 25 m/s -> more than 25 * 5 m
+    assert b > 100 + 125
+    assert a < 100 + 2 + 5 * 20.04 + 2
+
+
+def test_static_obstacle_is_its_footprint(straight):
+    _, P = straight
+    st = Obstacle(3, ObjClass.STATIC, 0.0, 50.0, 0.5, 0.0, 0.0, 4.0, 2.0)
+    occ = P.predict((st,), 0.0, 0.1, 10)
+    for k in (0, 9):
+        b = boxes_of(occ, k, 0)[0]
+        assert b == pytest.approx([48.0 - M, 52.0 + M, -0.5 - M, 1.5 + M], abs=1e-6)
+
+
+def test_pedestrian_disc_hand_bounds(straight):
+    _, P = straight
+    ped = Obstacle(4, ObjClass.PEDESTRIAN, 0.0, 60.0, -3.0, math.pi / 2, 1.5, 0.5, 0.5)
+    occ = P.predict((ped,), 0.0, 0.1, 30)
+    b = boxes_of(occ, 19, 0)[0]     # t in [1.9, 2.0]
+    # M1: centre moves +y: d from -3 + 1.5*1.9 to -3 + 1.5*2.0, disc 0.3*4 = 1.2, body 0.4
+    # speed cap: |Δ| <= 3.7917 (1.5 m/s accelerating at 0.6 to 2 m/s) + body
+    assert b[3] == pytest.approx(min(-3 + 3.0 + 1.2 + 0.4, -3 + 3.7917 + 0.4) + M, abs=1e-3)
+    assert b[2] == pytest.approx(-3 + 2.85 - 1.2 - 0.4 - M, abs=1e-3)
+    assert b[0] == pytest.approx(60 - 1.2 - 0.4 - M, abs=1e-3) and b[1] == pytest.approx(60 + 1.6 + M, abs=1e-3)
+
+
+def test_cut_in_guard_limits_lane_changes_to_ahead(straight):
+    _, P = straight
+    beside = Obstacle(5, ObjClass.CAR, 0.0, 50.0, 3.5, 0.0, 10.0, 4.5, 2.0)
+    occ = P.predict((beside,), 0.0, 0.1, 30, cut_in_guard=(frozenset({"right"}), 60.0))
+    b = boxes_of(occ, 29, 0)
+    ego_lane = b[b[:, 3] < 2.0]
+    assert ego_lane.size and np.all(ego_lane[:, 0] >= 60.0 - 2 * M)
+    free = P.predict((beside,), 0.0, 0.1, 30)
+    assert boxes_of(free, 29, 0)[:, 0].min() < 55
+
+
+def test_obstacle_far_off_the_band_that_could_reach_the_road(straight):
+    _, P = straight
+    far_ped = Obstacle(6, ObjClass.PEDESTRIAN, 0.0, 100.0, 60.0, 0.0, 1.0, 0.5, 0.5)   # cannot reach: ignored
+    assert len(P.predict((far_ped,), 0.0, 0.1, 50)) == 0
+    fast_unknown = Obstacle(7, ObjClass.UNKNOWN, 0.0, 100.0, 40.0, -1.5, 20.0, 4.0, 2.0)
+    with pytest.raises(InputError, match="outside the verification band"):
+        P.predict((fast_unknown,), 0.0, 0.1, 50)

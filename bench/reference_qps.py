@@ -18,6 +18,15 @@ from verifier.params import Params
 from verifier.safe_distance import secants
 
 
+def _solve(prob: cp.Problem, solver) -> float:
+    """Objective, or NaN when the solver fails or does not report an optimal solution."""
+    try:
+        prob.solve(solver=solver)
+    except cp.error.SolverError:
+        return float("nan")
+    return float(prob.value) if prob.status == "optimal" else float("nan")
+
+
 # ------------------------------------------------------------------------------------- longitudinal
 def _lon_problem(p: Params, x0, s_min, s_max, a_min, s1_rhs, alpha, beta):
     fp, vp = p.failsafe, p.vehicle
@@ -58,8 +67,7 @@ def _lon_args(p: Params, call):
 def lon_rebuilt(p: Params, call) -> float:
     """Objective of the longitudinal QP built from scratch and solved with ECOS (reference (i))."""
     prob, _ = _lon_problem(p, *_lon_args(p, call))
-    prob.solve(solver=cp.ECOS)
-    return float(prob.value) if prob.status == "optimal" else float("nan")
+    return _solve(prob, cp.ECOS)
 
 
 class LonDPP:
@@ -97,8 +105,7 @@ class LonDPP:
         x0, smin, smax, amin, rhs, alpha, beta = _lon_args(self.p, call)
         self.x0.value, self.smin.value, self.smax.value = x0, smin, smax
         self.amin.value, self.rhs.value, self.alpha.value = amin, rhs - beta, alpha
-        self.prob.solve(solver=cp.CLARABEL)
-        return float(self.prob.value) if self.prob.status == "optimal" else float("nan")
+        return _solve(self.prob, cp.CLARABEL)
 
 
 # ------------------------------------------------------------------------------------------ lateral
@@ -155,8 +162,7 @@ def lat_rebuilt(p: Params, call) -> float:
     cons += [X[:, 1] >= plo, X[:, 1] <= phi, X[:, 2] >= klo, X[:, 2] <= khi, X[:, 3] >= kdlo, X[:, 3] <= kdhi,
              U >= -vp.kappa_ddot_max, U <= vp.kappa_ddot_max]
     prob = cp.Problem(cp.Minimize(_lat_cost(fp, X, U, d_target, kref)), cons)
-    prob.solve(solver=cp.ECOS)
-    return float(prob.value) if prob.status == "optimal" else float("nan")
+    return _solve(prob, cp.ECOS)
 
 
 class LatDPP:
@@ -229,5 +235,4 @@ class LatDPP:
         self.klo.value, self.khi.value, self.plo.value, self.phi.value = klo, khi, plo, phi
         self.kdlo.value, self.kdhi.value = kdlo, kdhi
         self.dT.value = d_target
-        self.prob.solve(solver=cp.CLARABEL)
-        return float(self.prob.value) if self.prob.status == "optimal" else float("nan")
+        return _solve(self.prob, cp.CLARABEL)

@@ -9,7 +9,7 @@ import pytest
 from verifier import Maneuver, Verifier
 
 from .verifier.independent import collisions
-from .verifier.scenes import cut_in_scene, pedestrian_scene, static_obstacle_scene
+from verifier.examples import cut_in_scene, pedestrian_scene, static_obstacle_scene
 
 
 def run(scene_fn):

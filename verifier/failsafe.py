@@ -73,6 +73,7 @@ class FailSafePlanner:
         self.lon = LongitudinalQP(params)
         self.lat = LateralQP(params)
         self.N = params.failsafe.steps
+        self._last: dict = {}
 
     # ------------------------------------------------------------------ constraint extraction
     def _followers(self, ctx: PlanningContext, x0: FailSafeStart, lo: float, hi: float) -> np.ndarray:
@@ -290,8 +291,10 @@ class FailSafePlanner:
                         reasons.append(f"brake: {why}")
                         continue
                     try:
+                        self._warm(man, lane, ctx, x0)
                         lon = self.lon.solve(np.array([x0.s, x0.v, x0.a, x0.j]), s_min_b, s_max_b,
                                              vp.a_lon_min, s1_rhs=rhs_b)
+                        self._remember(man, lane, ctx, x0, lon)
                     except SolverError as exc:
                         # the comfort-optimal QP did not converge within its budget; the full-braking
                         # profile satisfies every hard constraint (checked above with a margin)
@@ -321,8 +324,10 @@ class FailSafePlanner:
                                              self.p.failsafe.delta_steer)
                         eva_rhs = evasive_rhs(lead_t, t_eva) - vp.center_offset - vp.front_reach
                     try:
+                        self._warm(man, lane, ctx, x0)
                         lon = self.lon.solve(np.array([x0.s, x0.v, x0.a, x0.j]), s_min_t, s_max_t, -a_brake,
                                              s1_rhs=rhs_t, eva_rhs=eva_rhs)
+                        self._remember(man, lane, ctx, x0, lon)
                     except SolverError as exc:
                         # not converged within the budget: a closed-form profile that meets every hard
                         # constraint (keep speed to pass, or brake within the friction share)
@@ -359,6 +364,20 @@ class FailSafePlanner:
         psi_b = np.minimum(abs(x0.psi) + np.cumsum(v[1:] * kb * dt), PSI_MAX)
         d_b = np.cumsum(v[1:] * psi_b * dt)
         return d_b - abs(x0.psi) * v[1:] * 0 , psi_b
+
+    def _warm(self, man: Maneuver, lane: LaneCorridor, ctx: PlanningContext, x0: FailSafeStart) -> None:
+        """Warm-start the longitudinal QP from the last solution of the same manoeuvre, shifted to this start
+        time (consecutive cycles and neighbouring time-to-react candidates differ by a few steps)."""
+        prev = self._last.get((man, lane.lane_id))
+        if prev is None:
+            return
+        t_prev, sol = prev
+        shift = int(round((ctx.t0 + x0.k0 * ctx.dt - t_prev) / ctx.dt))
+        if 0 <= shift < self.N:
+            self.lon.warm_start(sol, shift)
+
+    def _remember(self, man, lane, ctx, x0, lon: LonSolution) -> None:
+        self._last[(man, lane.lane_id)] = (ctx.t0 + x0.k0 * ctx.dt, lon)
 
     def _lateral_precheck(self, x0: FailSafeStart, lon: LonSolution, dmin, dmax) -> str:
         d_b, psi_b = self.lateral_reach(x0, lon.v, lon.a)

@@ -7,7 +7,7 @@ import pytest
 
 from verifier import EgoState, ObjClass, Obstacle, Scene, Trajectory, Verifier
 
-from .scenes import ego_from, lane_trajectory, road
+from verifier.examples import ego_from, lane_trajectory, road
 
 
 @pytest.fixture(scope="module")

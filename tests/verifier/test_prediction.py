@@ -9,7 +9,7 @@ from verifier import CurvilinearFrame, ObjClass, Obstacle, PredictionParams
 from verifier.errors import InputError
 from verifier.prediction import Predictor
 
-from .scenes import road
+from verifier.examples import road
 
 M = 0.05   # frame margin: every box edge is widened by it (slab tables add it once more for lanes)
 

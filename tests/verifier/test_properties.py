@@ -17,7 +17,7 @@ from verifier import ObjClass, Obstacle, Scene, Verifier
 from verifier.safe_distance import ego_braking_distance
 
 from .independent import collisions
-from .scenes import ego_from, lane_trajectory, road
+from verifier.examples import ego_from, lane_trajectory, road
 
 MAPS = {"straight_2lane_shoulder": ("right", "left"), "curved_3lane": ("lane0", "lane1", "lane2")}
 _VERIFIERS = {}

@@ -1,4 +1,6 @@
-"""Scene builders shared by the verifier tests and the benchmark (pure data, no assertions)."""
+"""Example scenes: the paper's three experiments and helpers to build trajectories on a lane (pure data).
+
+Used by the tests, the benchmark and `fsgw demo`."""
 
 from __future__ import annotations
 
@@ -6,7 +8,8 @@ import math
 
 import numpy as np
 
-from verifier import EgoState, ObjClass, Obstacle, Scene, Trajectory, load_road_map, sample_map_path
+from .model import EgoState, ObjClass, Obstacle, Scene, Trajectory
+from .road import load_road_map, sample_map_path
 
 
 def road(name: str):

@@ -1,0 +1,261 @@
+"""Verifier benchmark: full verification time vs obstacle count, and our QPs vs two CVXPY references.
+
+    python bench/verifier_bench.py [--json PATH] [--cycles N] [--ref-calls N]
+
+Scenes: the curved 3-lane sample map, the ego on the middle lane following it, random legal traffic on
+all three lanes; horizon 5 s, dt 0.1 s (prediction over the 5 s intended trajectory plus a 5 s fail-safe).
+Each episode is run online-style: the scene advances 0.1 s per cycle (every actor at constant speed) and
+is verified again, as the gateway does, so warm starts carry from cycle to cycle.
+QP references (on the QP problems recorded during the same run): (i) CVXPY + ECOS rebuilt per call (the
+paper's tool chain), (ii) CVXPY with parameters (DPP), built once, solved with Clarabel.
+Times are medians / p99 / max of one run on this machine (noisy: compare ratios within a run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from verifier import (EgoState, ObjClass, Obstacle, Scene, Trajectory, Verifier, load_road_map,  # noqa: E402
+                      sample_map_path)
+from verifier.errors import SolverError  # noqa: E402
+
+
+def lane_traj(lane, s0, v0, accel, duration=5.0, dt=0.1, t0=0.0):
+    n = int(round(duration / dt)) + 1
+    t = dt * np.arange(n)
+    v = np.clip(v0 + accel * t, 0.0, lane.speed_limit)
+    a = np.where((v > 0) & (v < lane.speed_limit), accel, 0.0)
+    s = s0 + np.r_[0.0, np.cumsum(0.5 * (v[:-1] + v[1:]) * dt)]
+    x, y = lane.frame.to_cartesian(s, np.zeros(n))
+    return Trajectory(t0, dt, x, y, lane.frame.heading_at(s), v, a, lane.frame.curvature_at(s))
+
+
+def idm_traj(lane, s0, v0, leaders, t0, duration=5.0, dt=0.1):
+    """The intended trajectory of a car-following planner (IDM: 1.5 s headway, 2 m gap, a 1.5, b 2)
+    behind the nearest leader in its lane, whose motion it predicts at constant speed."""
+    n = int(round(duration / dt)) + 1
+    s, v = [s0], [v0]
+    acc = []
+    v_des = lane.speed_limit
+    for k in range(n - 1):
+        t = k * dt
+        gaps = [(ls + lv * t - s[-1], lv) for ls, lv in leaders if ls + lv * t > s[-1]]
+        a = 1.5 * (1 - (v[-1] / v_des) ** 4)
+        if gaps:
+            gap, lv = min(gaps)
+            gap = max(gap - 4.5, 0.1)
+            s_star = 2.0 + v[-1] * 1.5 + v[-1] * (v[-1] - lv) / (2 * np.sqrt(1.5 * 2.0))
+            a -= 1.5 * (max(s_star, 0.0) / gap) ** 2
+        a = float(np.clip(a, -6.0, 1.5))
+        if v[-1] + a * dt < 0:
+            a = -v[-1] / dt
+        acc.append(a)
+        s.append(s[-1] + v[-1] * dt + 0.5 * a * dt * dt)
+        v.append(v[-1] + a * dt)
+    acc.append(acc[-1] if acc else 0.0)
+    s, v = np.array(s), np.array(v)
+    x, y = lane.frame.to_cartesian(s, np.zeros(n))
+    return Trajectory(t0, dt, x, y, lane.frame.heading_at(s), v, np.array(acc), lane.frame.curvature_at(s))
+
+
+def episode(road, n_obs, rng, cycles):
+    """Scenes of one episode: the ego on lane1 behind traffic, n_obs cars on the three lanes; the intended
+    trajectory comes from a car-following planner (a nominal planner, not an adversary)."""
+    lanes = ["lane0", "lane1", "lane2"]
+    ego_lane = road.lanes["lane1"]
+    s_ego = float(rng.uniform(20, 60))
+    v_ego = float(rng.uniform(8, 12))
+    cars = []
+    for i in range(n_obs):
+        ln = road.lanes[lanes[int(rng.integers(3))]]
+        while True:
+            s = float(rng.uniform(0, ln.length - 10))
+            if abs(s - s_ego) > (12 if ln is not ego_lane else 40):
+                break
+        lo = 0.3 if ln is ego_lane else 0.6
+        cars.append((ln, s, float(rng.uniform(lo, 1.0)) * ln.speed_limit))
+    out = []
+    s_now, v_now = s_ego, v_ego
+    for c in range(cycles):
+        t = 0.1 * c
+        leaders = [(s + v * t, v) for ln, s, v in cars if ln is ego_lane]
+        intended = idm_traj(ego_lane, s_now, v_now, leaders, t)
+        s_now = float(intended.x[0] * 0 + (s_now + intended.v[0] * 0.1 + 0.5 * intended.a[0] * 0.01))
+        v_now = float(max(intended.v[0] + intended.a[0] * 0.1, 0.0))
+        obs = []
+        for i, (ln, s, v) in enumerate(cars):
+            sc = min(s + v * t, ln.length - 1)
+            x, y = ln.frame.to_cartesian(sc, 0.0)
+            obs.append(Obstacle(i, ObjClass.CAR, t, float(x), float(y), float(ln.frame.heading_at(sc)), v, 4.5, 1.9))
+        ego = intended
+        out.append(Scene(EgoState(t, float(ego.x[0]), float(ego.y[0]), float(ego.yaw[0]), float(ego.v[0])),
+                         tuple(obs), intended))
+    return out
+
+
+def stats(ms):
+    a = np.asarray(ms, dtype=float)
+    if a.size == 0:
+        return {"median": float("nan"), "p99": float("nan"), "max": float("nan")}
+    return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)), "max": float(np.max(a))}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--json", type=Path, help="write the results as JSON")
+    ap.add_argument("--cycles", type=int, default=200, help="verifications per obstacle count")
+    ap.add_argument("--ref-calls", type=int, default=60, help="QP problems re-solved with each reference")
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args(argv)
+    road = load_road_map(sample_map_path("curved_3lane"))
+    verifier = Verifier(road)
+    rng = np.random.default_rng(args.seed)
+    # record the QP problems the verifier solves (arguments only; timing is re-measured below)
+    lon_calls, lat_calls = [], []
+    lon_solve, lat_solve = verifier.planner.lon.solve, verifier.planner.lat.solve
+
+    def rec_lon(*a, **k):
+        lon_calls.append((tuple(np.copy(x) if isinstance(x, np.ndarray) else x for x in a), dict(k)))
+        return lon_solve(*a, **k)
+
+    def rec_lat(*a, **k):
+        lat_calls.append((tuple(np.copy(x) if isinstance(x, np.ndarray) else x for x in a), dict(k)))
+        return lat_solve(*a, **k)
+
+    verifier.planner.lon.solve = rec_lon
+    verifier.planner.lat.solve = rec_lat
+    # warm-up: frames, lane tables, QP set-up (once per map, not per cycle)
+    t = time.perf_counter()
+    for sc in episode(road, 4, rng, 3):
+        verifier.verify(sc)
+    setup_ms = (time.perf_counter() - t) * 1e3
+    scenes_out = []
+    print(f"set-up (frames, lane tables, QPs) {setup_ms:.0f} ms\n")
+    print(f"{'obstacles':>9} {'median ms':>10} {'p99 ms':>8} {'max ms':>8} {'verified':>9} {'full':>6} "
+          f"{'fallback':>9}  stage medians (ms)")
+    for n_obs in (1, 8, 32, 64):
+        times, stages = [], {}
+        verified = full = fallback = 0
+        per_episode = 20
+        for _ in range(max(1, args.cycles // per_episode)):
+            for sc in episode(road, n_obs, rng, per_episode):
+                v = verifier.verify(sc)
+                times.append(v.timings_ms["total"])
+                for key, val in v.timings_ms.items():
+                    stages.setdefault(key, []).append(val)
+                verified += v.verified
+                full += v.verified and v.failsafe_start_index == len(sc.intended) - 1
+                fallback += v.verified and not v.failsafe.qp_optimal
+        s = stats(times)
+        stage_txt = " ".join(f"{k}={np.median(x):.2f}" for k, x in stages.items() if k != "total")
+        print(f"{n_obs:>9} {s['median']:>10.2f} {s['p99']:>8.2f} {s['max']:>8.2f} {verified:>9} {full:>6} "
+              f"{fallback:>9}  {stage_txt}")
+        scenes_out.append({"obstacles": n_obs, "median_ms": s["median"], "p99_ms": s["p99"], "max_ms": s["max"],
+                           "runs": len(times), "verified": verified, "verified_in_full": full,
+                           "fallback_profiles": fallback})
+    growth = scenes_out[-1]["median_ms"] / scenes_out[0]["median_ms"]
+    print(f"\nmedian time 64 vs 1 obstacle: x{growth:.2f}")
+
+    # ------------------------------------------------------------------ QP references
+    from bench.reference_qps import LatDPP, LonDPP, lat_rebuilt, lon_rebuilt
+    from verifier.lateral import LateralQP
+    from verifier.longitudinal import LongitudinalQP
+
+    p = verifier.params
+    sel = np.random.default_rng(7)
+
+    def pick(calls, n):
+        idx = sel.choice(len(calls), size=min(n, len(calls)), replace=False)
+        return [calls[i] for i in sorted(idx)]
+
+    lon_sample = pick(lon_calls, args.ref_calls)
+    lat_sample = pick(lat_calls, args.ref_calls)
+    print(f"\nQP problems recorded: {len(lon_calls)} longitudinal, {len(lat_calls)} lateral; "
+          f"re-solving {len(lon_sample)} + {len(lat_sample)} with each solver")
+
+    def ours(qp_cls, calls):
+        qp = qp_cls(p)
+        ms, obj = [], []
+        for a, k in calls:
+            t = time.perf_counter()
+            try:
+                r = qp.solve(*a, **k)
+                obj.append(r.objective)
+            except SolverError:
+                obj.append(float("nan"))
+            ms.append((time.perf_counter() - t) * 1e3)
+        return ms, obj
+
+    def timed(fn, calls):
+        ms, obj = [], []
+        for c in calls:
+            t = time.perf_counter()
+            obj.append(fn(c))
+            ms.append((time.perf_counter() - t) * 1e3)
+        return ms, obj
+
+    lon_ms, lon_obj = ours(LongitudinalQP, lon_sample)
+    lat_ms, lat_obj = ours(LateralQP, lat_sample)
+    rl_ms, rl_obj = timed(lambda c: lon_rebuilt(p, c), lon_sample)
+    ra_ms, ra_obj = timed(lambda c: lat_rebuilt(p, c), lat_sample)
+    dl = LonDPP(p)
+    da = LatDPP(p)
+    dl.solve(lon_sample[0])
+    da.solve(lat_sample[0])
+    dl_ms, dl_obj = timed(dl.solve, lon_sample)
+    da_ms, da_obj = timed(da.solve, lat_sample)
+
+    def rel(a, b):
+        a, b = np.asarray(a), np.asarray(b)
+        ok = np.isfinite(a) & np.isfinite(b)
+        return np.abs(a[ok] - b[ok]) / np.maximum(np.abs(b[ok]), 1e-9), int(np.sum(ok))
+
+    d1, n1 = rel(lon_obj, dl_obj)
+    d2, n2 = rel(lat_obj, da_obj)
+    fail_lon = int(np.sum(~np.isfinite(lon_obj) & np.isfinite(dl_obj)))
+    fail_lat = int(np.sum(~np.isfinite(lat_obj) & np.isfinite(da_obj)))
+    rows = [("ours OSQP lon", lon_ms), ("(i) CVXPY+ECOS rebuilt lon", rl_ms), ("(ii) CVXPY DPP+Clarabel lon", dl_ms),
+            ("ours OSQP lat", lat_ms), ("(i) CVXPY+ECOS rebuilt lat", ra_ms), ("(ii) CVXPY DPP+Clarabel lat", da_ms)]
+    print(f"\n{'solver':<30} {'median ms':>10} {'p99 ms':>8} {'max ms':>8}")
+    for name, ms in rows:
+        s = stats(ms)
+        print(f"{name:<30} {s['median']:>10.3f} {s['p99']:>8.3f} {s['max']:>8.3f}")
+    lon_speed = float(np.median(rl_ms) / np.median(lon_ms))
+    lat_speed = float(np.median(ra_ms) / np.median(lat_ms))
+    max_rel = float(max(d1.max(initial=0.0), d2.max(initial=0.0)))
+    print(f"\nspeed-up vs (i): lon x{lon_speed:.1f}, lat x{lat_speed:.1f}; max relative objective difference vs (ii) "
+          f"{max_rel:.2e} over {n1} + {n2} problems both solved; OSQP did not converge within its budget on "
+          f"{fail_lon} lon and {fail_lat} lat problems that Clarabel solved")
+    result = {
+        "scenes": scenes_out,
+        "setup_ms": setup_ms,
+        "qp_reference": {
+            "lon_speedup": lon_speed, "lat_speedup": lat_speed, "max_rel_objective_diff": max_rel,
+            "lon_ms": {k: v for k, v in stats(lon_ms).items() if k != "max"},
+            "lat_ms": {k: v for k, v in stats(lat_ms).items() if k != "max"},
+            "rebuilt_lon_ms": {k: v for k, v in stats(rl_ms).items() if k != "max"},
+            "rebuilt_lat_ms": {k: v for k, v in stats(ra_ms).items() if k != "max"},
+            "dpp_lon_ms": {k: v for k, v in stats(dl_ms).items() if k != "max"},
+            "dpp_lat_ms": {k: v for k, v in stats(da_ms).items() if k != "max"},
+            "problems": {"lon": len(lon_sample), "lat": len(lat_sample)},
+            "osqp_not_converged": {"lon": fail_lon, "lat": fail_lat},
+        },
+    }
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(result, indent=2))
+        print(f"\nwrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

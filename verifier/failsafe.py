@@ -266,7 +266,46 @@ class FailSafePlanner:
         return dmin[1:], dmax[1:]
 
     # ------------------------------------------------------------------ Fig. 7
-    def plan(self, ctx: PlanningContext, x0: FailSafeStart) -> tuple[FailSafeTrajectory | None, str]:
+    def _road_lateral(self, ctx: PlanningContext, x0: FailSafeStart) -> float:
+        """Lateral acceleration that following the road's curvature needs at the current speed."""
+        reach = x0.v * self.p.failsafe.horizon + 10.0
+        k_road = float(np.max(np.abs(ctx.ref.curvature_at(np.linspace(x0.s, x0.s + reach, 40)))))
+        return x0.v ** 2 * k_road
+
+    def braking_limit(self, ctx: PlanningContext, x0: FailSafeStart) -> float:
+        """a_min for braking along the road: the friction circle (eq. 17) minus the road's lateral
+        acceleration at the current speed (the speed only drops while braking)."""
+        vp = self.p.vehicle
+        a_lat = self._road_lateral(ctx, x0)
+        return -min(abs(vp.a_lon_min), math.sqrt(max(vp.a_max ** 2 - a_lat ** 2, 0.0)))
+
+    def brake_feasible(self, ctx: PlanningContext, x0: FailSafeStart) -> bool:
+        """Cheap test used by the time-to-react search: does a braking fail-safe exist from x0?
+
+        True means the full-braking profile meets every longitudinal constraint and the invariably safe
+        terminal set while the ego holds its lateral position, which is a fail-safe trajectory in itself
+        (plan() then computes the comfortable one). False is not a proof of infeasibility.
+        """
+        vp = self.p.vehicle
+        if abs(x0.psi) > 0.03 or abs(x0.kappa - float(ctx.ref.curvature_at(x0.s))) > 0.005:
+            return False
+        ego = ctx.ego_lane
+        hw = 0.5 * vp.width
+        lo_b, hi_b = min(x0.d, ego.d_lo + hw), max(x0.d, ego.d_hi - hw)
+        s_min_b, s_max_b, _, rhs_b = self.longitudinal_bounds(ctx, x0, lo_b, hi_b, with_followers=False)
+        a_min = self.braking_limit(ctx, x0)
+        if a_min > -0.5 or self._lon_precheck(x0, a_min, s_max_b, rhs_b):
+            return False
+        lon = self.emergency_braking(x0, a_min)
+        fol_ego = self._followers(ctx, x0, lo_b, hi_b)
+        dmin, dmax = self.lateral_bounds(ctx, x0, lon.s, ego.center, fol_ego, (lo_b, hi_b))
+        held = x0.d + self.lat.offsets * x0.psi
+        if np.any(dmin > held[None, :] + 1e-9) or np.any(dmax < held[None, :] - 1e-9):
+            return False
+        return not self.terminal_postcheck(ctx, x0, lon, float(held.min()), float(held.max()), a_min)
+
+    def plan(self, ctx: PlanningContext, x0: FailSafeStart, evasive_only: bool = False
+             ) -> tuple[FailSafeTrajectory | None, str]:
         """A fail-safe trajectory from x0, or None and the reason (Fig. 7 steps 1-9)."""
         vp = self.p.vehicle
         ego = ctx.ego_lane
@@ -281,24 +320,27 @@ class FailSafePlanner:
             man = Maneuver.EVADE_LEFT if nb.center > ego.center else Maneuver.EVADE_RIGHT
             evasions.append((man, nb))
         order = ([(Maneuver.BRAKE, ego)] + evasions) if brake_ok else (evasions + [(Maneuver.BRAKE, ego)])
+        if evasive_only:
+            order = evasions
         reasons = []
         fol_ego = self._followers(ctx, x0, lo_b, hi_b)
         for man, lane in order:
             try:
                 if man == Maneuver.BRAKE:
-                    why = self._lon_precheck(x0, vp.a_lon_min, s_max_b, rhs_b)
+                    a_min_b = self.braking_limit(ctx, x0)
+                    why = self._lon_precheck(x0, a_min_b, s_max_b, rhs_b)
                     if why:
                         reasons.append(f"brake: {why}")
                         continue
                     try:
                         self._warm(man, lane, ctx, x0)
                         lon = self.lon.solve(np.array([x0.s, x0.v, x0.a, x0.j]), s_min_b, s_max_b,
-                                             vp.a_lon_min, s1_rhs=rhs_b)
+                                             a_min_b, s1_rhs=rhs_b)
                         self._remember(man, lane, ctx, x0, lon)
                     except SolverError as exc:
                         # the comfort-optimal QP did not converge within its budget; the full-braking
                         # profile satisfies every hard constraint (checked above with a margin)
-                        lon = self.emergency_braking(x0)
+                        lon = self.emergency_braking(x0, a_min_b)
                         reasons.append(f"brake: {exc}; using the full-braking profile")
                     terminal_kind = "standstill" if lon.v[-1] < 0.05 else "safe_distance"
                 else:
@@ -306,7 +348,11 @@ class FailSafePlanner:
                     if not a_eva < vp.a_max:
                         reasons.append(f"{man.value}: evasive acceleration {a_eva:.1f} exceeds a_max")
                         continue
-                    a_brake = min(abs(vp.a_lon_min), math.sqrt(vp.a_max ** 2 - a_eva ** 2))
+                    a_lat = a_eva + self._road_lateral(ctx, x0)
+                    if not a_lat < vp.a_max:
+                        reasons.append(f"{man.value}: evasive plus road lateral acceleration exceeds a_max")
+                        continue
+                    a_brake = min(abs(vp.a_lon_min), math.sqrt(vp.a_max ** 2 - a_lat ** 2))
                     lo_t, hi_t = lane.d_lo + hw, lane.d_hi - hw
                     why = ""
                     for pass_speed in (x0.v, None):      # first: pass what can be passed; then: stay behind
@@ -342,7 +388,7 @@ class FailSafePlanner:
                     terminal_kind = "standstill" if lon.v[-1] < 0.05 else "safe_distance"
                 traj = self._lateral(ctx, x0, lon, man, lane, fol_ego, (lo_b, hi_b))
                 dN = traj[1][-1] + self.lat.offsets * float(traj[0].yaw[-1] - ctx.ref.heading_at(lon.s[-1]))
-                a_after = vp.a_lon_min if man == Maneuver.BRAKE else -a_brake
+                a_after = a_min_b if man == Maneuver.BRAKE else -a_brake
                 why = self.terminal_postcheck(ctx, x0, lon, float(dN.min()), float(dN.max()), a_after)
                 if why:
                     reasons.append(f"{man.value}: {why}")

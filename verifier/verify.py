@@ -194,34 +194,55 @@ class Verifier:
                                  float(np.clip(kdot[k], -vp.kappa_dot_max, vp.kappa_dot_max)))
 
         attempts = 0
-        cache: dict[int, tuple[FailSafeTrajectory | None, str]] = {}
+        cache: dict[tuple[int, bool], tuple[FailSafeTrajectory | None, str]] = {}
 
-        def attempt(k: int):
+        def attempt(k: int, evasive_only: bool = False):
             nonlocal attempts
-            if k not in cache:
+            key = (k, evasive_only)
+            if key not in cache:
                 attempts += 1
-                cache[k] = self.planner.plan(ctx, start(k))
-            return cache[k]
+                cache[key] = self.planner.plan(ctx, start(k), evasive_only)
+            return cache[key]
 
         best, why = attempt(k_max)
         k_star = k_max
         if best is None:
-            lo_fs, why_lo = attempt(k_min)
-            if lo_fs is None:
+            # 1. the latest braking start by bisection on the cheap closed-form test (no QP)
+            lo, hi = k_min - 1, k_max            # invariant: brake feasible at lo (or lo < k_min), not at hi
+            if self.planner.brake_feasible(ctx, start(k_min)):
+                lo = k_min
+                while hi - lo > 1:
+                    mid = (lo + hi) // 2
+                    if self.planner.brake_feasible(ctx, start(mid)):
+                        lo = mid
+                    else:
+                        hi = mid
+            k_brake = lo
+            # 2. evasion may start later than braking (Sec. VI-B): bisection above the braking start
+            e_lo, e_hi = max(k_brake, k_min - 1), k_max
+            k_eva = -1
+            while e_hi - e_lo > 1:
+                mid = (e_lo + e_hi) // 2
+                if attempt(mid, evasive_only=True)[0] is not None:
+                    e_lo, k_eva = mid, mid
+                else:
+                    e_hi = mid
+            # 3. the full plan at the chosen start (comfort QPs); step back if it still fails
+            candidates = [k_eva] if k_eva > k_brake else []
+            candidates += list(range(k_brake, k_min - 1, -1))
+            best = None
+            for k in candidates[:8]:
+                fs, why_k = cache[(k, True)] if k == k_eva else attempt(k)
+                if fs is not None:
+                    best, k_star = fs, k
+                    break
+                why = why_k
+            if best is None:
                 timings["failsafe"] = (time.perf_counter() - t) * 1e3
                 timings["total"] = (time.perf_counter() - t_start) * 1e3
                 return Verdict(False, f"no fail-safe trajectory from any state of the intended trajectory "
-                                      f"(t_TTR >= {k_min * fp.dt:.2f} s): {why_lo}", timings_ms=timings,
+                                      f"(t_TTR >= {k_min * fp.dt:.2f} s): {why}", timings_ms=timings,
                                failsafe_attempts=attempts)
-            lo, hi = k_min, k_max
-            while hi - lo > 1:
-                mid = (lo + hi) // 2
-                if attempt(mid)[0] is not None:
-                    lo = mid
-                else:
-                    hi = mid
-            k_star = lo
-            best = cache[lo][0]
         timings["failsafe"] = (time.perf_counter() - t) * 1e3
         verified = Trajectory.concatenate(intended.slice(0, k_star + 1), best.trajectory)
         timings["total"] = (time.perf_counter() - t_start) * 1e3

@@ -194,9 +194,10 @@ class LatDPP:
         del names
         X = cp.Variable((N, 4))
         U = cp.Variable(N)
-        cons = []
+        X0 = cp.Variable(4)               # pinned to the parameter: keeps every product parameter x variable
+        cons = [X0 == self.x0]
         for k in range(N):
-            p_ = self.x0 if k == 0 else X[k - 1]
+            p_ = X0 if k == 0 else X[k - 1]
             d, psi, kap, kd = p_[0], p_[1], p_[2], p_[3]
             cons += [X[k, 0] == d + self.c1[k] * psi + self.c2[k] * kap + self.c3[k] * kd + self.b0[k] * U[k]
                      + self.e0[k],
@@ -212,8 +213,7 @@ class LatDPP:
                 + fp.w_kappa * cp.sum_squares(X[:, 2] - self.kref) + fp.w_kappa_dot * cp.sum_squares(X[:, 3])
                 + fp.w_kappa_ddot * cp.sum_squares(U))
         self.prob = cp.Problem(cp.Minimize(cost), cons)
-        # products parameter*variable are not DPP; this formulation is DPP only if cvxpy accepts them
-        self.dpp = self.prob.is_dpp()
+        assert self.prob.is_dpp()
 
     def solve(self, call) -> float:
         p = self.p

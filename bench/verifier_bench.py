@@ -2,8 +2,9 @@
 
     python bench/verifier_bench.py [--json PATH] [--cycles N] [--ref-calls N]
 
-Scenes: the curved 3-lane sample map, the ego on the middle lane following it, random legal traffic on
-all three lanes; horizon 5 s, dt 0.1 s (prediction over the 5 s intended trajectory plus a 5 s fail-safe).
+Scenes: the curved 3-lane sample map, platoons of cars on all three lanes (random speeds and offsets), the
+ego in the middle lane behind one of them with a car-following (IDM) planner; horizon 5 s, dt 0.1 s
+(prediction over the 5 s intended trajectory plus a 5 s fail-safe).
 Each episode is run online-style: the scene advances 0.1 s per cycle (every actor at constant speed) and
 is verified again, as the gateway does, so warm starts carry from cycle to cycle.
 QP references (on the QP problems recorded during the same run): (i) CVXPY + ECOS rebuilt per call (the
@@ -68,28 +69,35 @@ def idm_traj(lane, s0, v0, leaders, t0, duration=5.0, dt=0.1):
 
 
 def episode(road, n_obs, rng, cycles):
-    """Scenes of one episode: the ego on lane1 behind traffic, n_obs cars on the three lanes; the intended
-    trajectory comes from a car-following planner (a nominal planner, not an adversary)."""
-    lanes = ["lane0", "lane1", "lane2"]
-    ego_lane = road.lanes["lane1"]
-    s_ego = float(rng.uniform(20, 60))
-    v_ego = float(rng.uniform(8, 12))
+    """Scenes of one episode: n_obs cars in platoons on the three lanes (each lane at one speed, gaps of a
+    1.5 s headway or more), the ego in the middle lane between two of them; its intended trajectory comes
+    from a car-following planner (a nominal planner, not an adversary)."""
+    lanes = [road.lanes[k] for k in ("lane0", "lane1", "lane2")]
+    ego_lane = lanes[1]
+    per_lane = [n_obs // 3 + (1 if i < n_obs % 3 else 0) for i in range(3)]
     cars = []
-    for i in range(n_obs):
-        ln = road.lanes[lanes[int(rng.integers(3))]]
-        while True:
-            s = float(rng.uniform(0, ln.length - 10))
-            if abs(s - s_ego) > (12 if ln is not ego_lane else 40):
-                break
-        lo = 0.3 if ln is ego_lane else 0.6
-        cars.append((ln, s, float(rng.uniform(lo, 1.0)) * ln.speed_limit))
+    s_ego, v_ego = None, None
+    for i, (ln, n) in enumerate(zip(lanes, per_lane)):
+        n_slots = n + (1 if ln is ego_lane else 0)
+        spacing = (ln.length - 20.0) / max(n_slots, 1)
+        v = float(min(ln.speed_limit * rng.uniform(0.5, 0.9), max((spacing - 5.0) / 1.6, 2.0)))
+        offset = float(rng.uniform(0, spacing))
+        slots = [(offset + j * spacing) % (ln.length - 20.0) for j in range(n_slots)]
+        if ln is ego_lane:
+            pick = int(rng.integers(max(1, n_slots // 3)))        # the ego in the first third
+            slots_sorted = sorted(slots)
+            s_ego = slots_sorted[pick]
+            v_ego = v
+            slots = [q for q in slots if q != s_ego]
+        for q in slots:
+            cars.append((ln, q, v))
     out = []
     s_now, v_now = s_ego, v_ego
     for c in range(cycles):
         t = 0.1 * c
         leaders = [(s + v * t, v) for ln, s, v in cars if ln is ego_lane]
         intended = idm_traj(ego_lane, s_now, v_now, leaders, t)
-        s_now = float(intended.x[0] * 0 + (s_now + intended.v[0] * 0.1 + 0.5 * intended.a[0] * 0.01))
+        s_now = float(s_now + intended.v[0] * 0.1 + 0.5 * intended.a[0] * 0.01)
         v_now = float(max(intended.v[0] + intended.a[0] * 0.1, 0.0))
         obs = []
         for i, (ln, s, v) in enumerate(cars):

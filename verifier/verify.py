@@ -44,6 +44,7 @@ class Verifier:
         self.planner = FailSafePlanner(self.params)
         self._routes: dict[tuple[str, ...], _Route] = {}
         self._bounds = road.bounds(50.0)
+        self._corridor_cache: dict = {}
         self.last_occupancy: OccupancySet | None = None
         self.last_route: _Route | None = None
 
@@ -64,6 +65,16 @@ class Verifier:
         return r
 
     def _choose_route(self, intended: Trajectory) -> _Route:
+        last = self.last_route
+        if last is not None:
+            # online, consecutive cycles stay on one route: keep it while the whole intended trajectory lies
+            # on it and the start is on one of its lanes in its direction
+            s, d, ok = last.frame.to_curvilinear(intended.x, intended.y)
+            if np.all(ok):
+                lane_id = next((lid for lid, a, b in last.lane_spans if a <= s[0] <= b), None)
+                if lane_id is not None and abs(d[0]) <= 0.5 * self.road.lanes[lane_id].width and abs(
+                        math.remainder(float(intended.yaw[0] - last.frame.heading_at(s[0])), 2 * math.pi)) < 0.5:
+                    return last
         hits = self.road.locate(float(intended.x[0]), float(intended.y[0]), float(intended.yaw[0]))
         hits = [h for h in hits if self.road.lanes[h[0]].kind == "driving"] or hits
         if not hits:
@@ -81,7 +92,17 @@ class Verifier:
         return best
 
     def _corridors(self, r: _Route, s0: float) -> tuple[LaneCorridor, tuple[LaneCorridor, ...], float, float]:
-        """The ego lane and its same-direction neighbours as lateral bands at s0."""
+        """The ego lane and its same-direction neighbours as lateral bands at s0 (cached per 5 m)."""
+        key = (r.chain, int(s0 // 5.0))
+        hit = self._corridor_cache.get(key)
+        if hit is None:
+            hit = self._corridors_at(r, 5.0 * (s0 // 5.0) + 2.5)
+            if len(self._corridor_cache) > 4096:
+                self._corridor_cache.clear()
+            self._corridor_cache[key] = hit
+        return hit
+
+    def _corridors_at(self, r: _Route, s0: float) -> tuple[LaneCorridor, tuple[LaneCorridor, ...], float, float]:
         lane_id = next((lid for lid, a, b in r.lane_spans if a <= s0 <= b), r.chain[-1])
 
         def band(lid: str) -> LaneCorridor | None:

@@ -48,6 +48,16 @@ class Verifier:
         self.last_occupancy: OccupancySet | None = None
         self.last_route: _Route | None = None
 
+    def prepare(self, max_length: float = 600.0) -> int:
+        """Build every route of the map up front (frames, lane tables): a process calls this at start-up so
+        that no cycle pays for it. Returns the number of routes."""
+        for lid, lane in self.road.lanes.items():
+            if lane.kind != "driving":
+                continue
+            for chain in self.road.chains_from(lid, max_length):
+                self.route(chain)
+        return len(self._routes)
+
     # ------------------------------------------------------------------ routes
     def route(self, chain: tuple[str, ...]) -> _Route:
         r = self._routes.get(chain)

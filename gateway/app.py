@@ -1,0 +1,413 @@
+"""The gateway on a given python-can Bus: receive checks, assembly, the fixed-period cycle with a compute
+budget, command output, status, and a non-blocking tap for diagnostics.
+
+    from gateway.app import Gateway
+    gw = Gateway(bus, config)          # any python-can BusABC (virtual, socketcan, udp_multicast)
+    gw.run(stop_event)                 # or gw.step(now) per cycle, for lock-step simulation
+
+One cycle: drain the bus -> validated snapshot -> verify (budgeted, in a worker thread) -> adopt or keep
+the verified trajectory -> GatewayCommand sampled from it (and VerifiedTraj*, GatewayStatus).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import enum
+import logging
+import math
+import sys
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Callable
+
+import can
+import numpy as np
+
+from verifier import EgoState, ObjClass, Obstacle, Scene, Trajectory, Verdict, Verifier
+
+from .assembly import Assembled, Assembler
+from .codec import Codec, DecodeError, Decoded
+from .command import ActiveTrajectory, Command, Mode, sample_command
+from .config import Config
+from .rx import RxState
+from .tx import Transmitter
+
+log = logging.getLogger("fsgw")
+
+
+class Fault(enum.IntFlag):
+    EGO_STALE = 1
+    OBJECTS_STALE = 2
+    TRAJ_STALE = 4
+    E2E_ERROR = 8
+    RANGE_ERROR = 16
+    DEADLINE_MISS = 32
+    SOLVER_FAILURE = 64
+    BUS_ERROR = 128
+    TX_CONFLICT = 256
+
+
+class State(enum.IntEnum):
+    STARTING = 0
+    RUNNING = 1
+    DEGRADED = 2
+    FAULT = 3
+
+
+FAULT_HOLD_S = 1.0        # an event fault (E2E, range, deadline, bus, conflict) stays raised this long
+
+
+@dataclass
+class CycleRecord:
+    """What one cycle did; the diagnostics tap gets a copy, nothing else."""
+
+    cycle: int
+    t: float
+    mode: str
+    verdict: str
+    reason: str
+    time_to_react: float
+    traj_id: int
+    faults: list[str]
+    stages_ms: dict
+    cycle_ms: float
+    input_age_ms: dict
+    adopted: bool = False
+
+
+@dataclass
+class Stats:
+    cycles: int = 0
+    deadline_misses: int = 0
+    interventions: int = 0
+    verifications: int = 0
+    verified: int = 0
+    rejected: Counter = field(default_factory=Counter)
+    frames: int = 0
+
+
+class Gateway:
+    """The gateway process logic on one bus (I/O and time live here, not in the verifier)."""
+
+    def __init__(self, bus: can.BusABC, config: Config, codec: Codec | None = None,
+                 verifier: Verifier | None = None, clock: Callable[[], float] = time.monotonic,
+                 diagnostics: Callable[[str, dict], None] | None = None,
+                 watchdog: Callable[[], None] | None = None,
+                 bus_factory: Callable[[], can.BusABC] | None = None) -> None:
+        self.cfg = config
+        self.bus = bus
+        self.bus_factory = bus_factory
+        self.codec = codec or Codec()
+        self.verifier = verifier or Verifier(config.road_map(), config.params)
+        self.verifier.prepare()                       # routes and lane tables before the first cycle
+        self.clock = clock
+        self.diag = diagnostics
+        self.watchdog = watchdog
+        self.tx = Transmitter(bus, self.codec)
+        c = config
+        self.rx = {"EgoState": RxState("EgoState", c.ego_timeout_s),
+                   "ObjectListHeader": RxState("ObjectListHeader", c.objects_timeout_s),
+                   "ObjectData": RxState("ObjectData", c.objects_timeout_s),
+                   "IntendedTrajHeader": RxState("IntendedTrajHeader", c.traj_timeout_s),
+                   "IntendedTrajPoint": RxState("IntendedTrajPoint", c.traj_timeout_s)}
+        self.objects_asm = Assembler("ListId", "NumObjects", "ObjIndex")
+        self.traj_asm = Assembler("TrajId", "NumPoints", "PointIndex")
+        self.ego: Decoded | None = None
+        self.objects: Assembled | None = None
+        self.intended: Assembled | None = None
+        self.active: ActiveTrajectory | None = None
+        self.last_mode = Mode.STANDSTILL
+        self.stats = Stats()
+        self.fault_until: dict[Fault, float] = {}
+        self.pool = cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="fsgw-verify")
+        self.pending: cf.Future | None = None
+        self._last_status = -math.inf
+        self._last_verified_intended = -1
+        self.started = clock()
+        self.last_record: CycleRecord | None = None
+        self.brake_accel = config.params.vehicle.a_lon_min
+        if sys.getswitchinterval() > 0.001:
+            sys.setswitchinterval(0.001)          # the control loop must get the GIL back quickly
+
+    # ------------------------------------------------------------------ faults
+    def raise_fault(self, f: Fault, now: float, hold: float = FAULT_HOLD_S) -> None:
+        self.fault_until[f] = max(self.fault_until.get(f, -math.inf), now + hold)
+
+    def faults(self, now: float) -> Fault:
+        out = Fault(0)
+        for f, until in self.fault_until.items():
+            if until >= now:
+                out |= f
+        if self.rx["EgoState"].stale(now):
+            out |= Fault.EGO_STALE
+        if self.objects is None or now - self.objects.header.arrival > self.cfg.objects_timeout_s or \
+                self.rx["ObjectListHeader"].invalid or self.rx["ObjectData"].invalid:
+            out |= Fault.OBJECTS_STALE
+        if self.intended is None or now - self.intended.header.arrival > self.cfg.traj_timeout_s or \
+                self.rx["IntendedTrajHeader"].invalid or self.rx["IntendedTrajPoint"].invalid:
+            out |= Fault.TRAJ_STALE
+        return out
+
+    # ------------------------------------------------------------------ receive
+    def drain(self, now: float) -> None:
+        """Read every frame waiting (a full socket buffer drops the newest: never fall behind)."""
+        for _ in range(10000):
+            try:
+                msg = self.bus.recv(timeout=0.0)
+            except (can.CanError, OSError, ValueError) as exc:
+                self.raise_fault(Fault.BUS_ERROR, now)
+                log.warning("bus receive failed: %s", exc)
+                self._reopen(now)
+                return
+            if msg is None:
+                return
+            self.stats.frames += 1
+            self.on_frame(msg, now)
+
+    def _reopen(self, now: float) -> None:
+        if self.bus_factory is None:
+            return
+        try:
+            self.bus.shutdown()
+        except Exception:  # noqa: BLE001 - the old bus is dead anyway
+            pass
+        try:
+            self.bus = self.bus_factory()
+            self.tx.bus = self.bus
+            log.warning("bus reopened")
+        except Exception as exc:  # noqa: BLE001
+            log.error("bus reopen failed: %s", exc)
+
+    def on_frame(self, msg: can.Message, now: float) -> None:
+        if msg.is_error_frame:
+            self.stats.rejected["error_frame"] += 1
+            self.raise_fault(Fault.BUS_ERROR, now)
+            return
+        if self.tx.is_own(msg):
+            self.stats.rejected["tx_conflict"] += 1
+            self.raise_fault(Fault.TX_CONFLICT, now)
+            return
+        try:
+            d = self.codec.decode(msg, now)
+        except DecodeError as exc:
+            self.stats.rejected[exc.kind] += 1
+            if exc.kind in ("crc", "dlc", "format"):
+                self.raise_fault(Fault.E2E_ERROR, now)
+            elif exc.kind == "range":
+                self.raise_fault(Fault.RANGE_ERROR, now)
+            log.debug("rejected frame: %s", exc)
+            return
+        st = self.rx.get(d.name)
+        if st is None:                                    # a valid message that is not an input of ours
+            self.stats.rejected["not_an_input"] += 1
+            return
+        if not st.check_counter(d.counter):
+            self.stats.rejected["counter"] += 1
+            self.raise_fault(Fault.E2E_ERROR, now)
+            return
+        if d.name == "EgoState":
+            if self.ego is not None and not _advances(self.ego.signals["TimestampMs"], d.signals["TimestampMs"]):
+                self.stats.rejected["timestamp"] += 1
+                return
+            self.ego = d
+            st.last = d
+        elif d.name == "ObjectListHeader":
+            self.objects_asm.on_header(d)
+            st.last = d
+            done = self.objects_asm.empty_list()
+            if done is not None:
+                self.objects = done
+        elif d.name == "ObjectData":
+            done = self.objects_asm.on_item(d)
+            st.last = d
+            if done is not None:
+                self.objects = done
+        elif d.name == "IntendedTrajHeader":
+            self.traj_asm.on_header(d)
+            st.last = d
+        elif d.name == "IntendedTrajPoint":
+            done = self.traj_asm.on_item(d)
+            st.last = d
+            if done is not None:
+                self.intended = done
+
+    # ------------------------------------------------------------------ snapshot
+    def snapshot(self, now: float) -> Scene | str:
+        """A verifier Scene at ``now`` from the latest valid inputs, or the reason why there is none."""
+        f = self.faults(now)
+        if f & Fault.EGO_STALE:
+            return "ego state stale or invalid"
+        if f & Fault.OBJECTS_STALE:
+            return "object list stale or invalid"
+        if f & Fault.TRAJ_STALE:
+            return "intended trajectory stale or invalid"
+        e = self.ego.signals
+        dt = max(0.0, now - self.ego.arrival)
+        v = max(e["Speed"] + e["LonAccel"] * dt, 0.0) if e["Speed"] >= 0 else e["Speed"]
+        dist = 0.5 * (e["Speed"] + v) * dt
+        yaw = e["Yaw"] + e["YawRate"] * dt
+        ym = e["Yaw"] + 0.5 * e["YawRate"] * dt
+        ego = EgoState(now, e["PosX"] + dist * math.cos(ym), e["PosY"] + dist * math.sin(ym), yaw, v,
+                       e["LonAccel"], e["Curvature"])
+        t_obs = self.objects.header.arrival - self.cfg.sensor_latency_s
+        obstacles = []
+        for it in self.objects.items:
+            s = it.signals
+            cls = int(s["ObjClass"])
+            obstacles.append(Obstacle(int(s["ObjId"]), ObjClass(cls) if 0 <= cls <= 6 else ObjClass.UNKNOWN, t_obs,
+                                      s["PosX"], s["PosY"], s["Yaw"], s["Speed"], s["Length"], s["Width"],
+                                      s["LonAccel"]))
+        h = self.intended.header.signals
+        pts = self.intended.items
+        arr = {k: np.array([p.signals[k] for p in pts]) for k in ("PosX", "PosY", "Yaw", "Speed", "LonAccel",
+                                                                 "Curvature")}
+        traj = Trajectory(self.intended.header.arrival, h["DtMs"] / 1e3, arr["PosX"], arr["PosY"], arr["Yaw"],
+                          arr["Speed"], arr["LonAccel"], arr["Curvature"])
+        intended = _from_time(traj, now, self.cfg.params.failsafe.dt)
+        if intended is None:
+            return "intended trajectory ends before now"
+        return Scene(ego, tuple(obstacles), intended)
+
+    # ------------------------------------------------------------------ the cycle
+    def step(self, now: float | None = None) -> Command:
+        """One cycle at ``now`` (gateway clock). Sends GatewayCommand before returning."""
+        t_start = time.perf_counter()
+        now = self.clock() if now is None else now
+        self.stats.cycles += 1
+        self.drain(now)
+        self.objects_asm.expire(now, self.cfg.period_s)
+        self.traj_asm.expire(now, self.cfg.period_s)
+        verdict: Verdict | None = None
+        reason = ""
+        adopted = False
+        stages: dict = {}
+        if self.pending is not None and not self.pending.done():
+            reason = "previous verification still running (late result will be discarded)"
+        else:
+            if self.pending is not None:
+                self.pending = None                          # a late result: discarded
+            scene = self.snapshot(now)
+            intended_id = int(self.intended.header.signals["TrajId"]) if self.intended else -1
+            if isinstance(scene, str):
+                reason = scene
+            else:
+                self.stats.verifications += 1
+                fut = self.pool.submit(self.verifier.verify, scene, self.active.traj if self.active else None)
+                remaining = self.cfg.budget_s - (time.perf_counter() - t_start)
+                try:
+                    verdict = fut.result(timeout=max(remaining, 0.0))
+                except cf.TimeoutError:
+                    self.pending = fut
+                    self.stats.deadline_misses += 1
+                    self.raise_fault(Fault.DEADLINE_MISS, now)
+                    reason = "verification missed the compute budget"
+                except Exception as exc:  # noqa: BLE001 - the verifier never raises; be safe anyway
+                    self.raise_fault(Fault.SOLVER_FAILURE, now)
+                    reason = f"verifier crashed: {exc!r}"
+                if verdict is not None:
+                    stages = dict(verdict.timings_ms)
+                    reason = verdict.reason
+                    if verdict.verified:
+                        self.stats.verified += 1
+                        self.active = ActiveTrajectory(verdict.trajectory, verdict.failsafe_start_index,
+                                                       intended_id, now)
+                        adopted = True
+                    elif "SolverError" in verdict.reason or "internal error" in verdict.reason:
+                        self.raise_fault(Fault.SOLVER_FAILURE, now)
+        ego_now = None
+        if self.ego is not None and not self.rx["EgoState"].stale(now):
+            e = self.ego.signals
+            ego_now = (e["PosX"], e["PosY"], e["Yaw"], e["Speed"])
+        cmd = sample_command(self.active, now, ego_now, self.cfg.hold_accel, self.brake_accel)
+        if cmd.mode == Mode.FAILSAFE and self.last_mode == Mode.NOMINAL:
+            self.stats.interventions += 1
+        self.last_mode = cmd.mode
+        f = self.faults(now)
+        stamp = int(now * 1000) & 0xFFFFFFFF
+        if not f & Fault.TX_CONFLICT:
+            self.tx.send("GatewayCommand", {"TimestampMs": stamp, "Mode": int(cmd.mode), "TrajId": cmd.traj_id,
+                                            "AccelRequest": cmd.accel, "CurvatureRequest": cmd.curvature})
+            if adopted:
+                self._send_verified(verdict, stamp)
+        cycle_ms = (time.perf_counter() - t_start) * 1e3
+        if now - self._last_status >= self.cfg.status_period_s - 1e-9:
+            self._last_status = now
+            state = State.STARTING if self.active is None else (State.RUNNING if not f else State.DEGRADED)
+            if f & (Fault.TX_CONFLICT | Fault.BUS_ERROR):
+                state = State.FAULT
+            self.tx.send("GatewayStatus", {"State": int(state), "FaultFlags": int(f),
+                                           "CycleTimeUs": min(int(cycle_ms * 1e3), 2 ** 32 - 1),
+                                           "DeadlineMisses": self.stats.deadline_misses % 2 ** 32,
+                                           "Interventions": self.stats.interventions % 2 ** 32})
+        rec = CycleRecord(self.stats.cycles, now, cmd.mode.name,
+                          "VERIFIED" if adopted else "NOT_VERIFIED", reason,
+                          verdict.time_to_react if verdict is not None and verdict.verified else float("nan"),
+                          cmd.traj_id, [x.name for x in Fault if x in f], stages, cycle_ms,
+                          {k: (s.age(now) * 1e3 if math.isfinite(s.age(now)) else None) for k, s in self.rx.items()},
+                          adopted)
+        self.last_record = rec
+        if self.diag is not None:
+            self.diag("cycle", rec)
+            if adopted:
+                self.diag("trajectory", verdict)
+        if self.watchdog is not None:
+            self.watchdog()
+        return cmd
+
+    def _send_verified(self, verdict: Verdict, stamp: int) -> None:
+        tr = verdict.trajectory
+        n = min(len(tr), 255)
+        tid = self.active.traj_id if self.active else 0
+        self.tx.send("VerifiedTrajHeader", {"TimestampMs": stamp, "TrajId": tid, "NumPoints": n,
+                                            "DtMs": int(round(tr.dt * 1000)),
+                                            "FailSafeStartIndex": min(verdict.failsafe_start_index, 254),
+                                            "Verdict": 0})
+        for i in range(n):
+            self.tx.send("VerifiedTrajPoint", {"TrajId": tid, "PointIndex": i, "PosX": float(tr.x[i]),
+                                               "PosY": float(tr.y[i]),
+                                               "Yaw": float(math.remainder(tr.yaw[i], 2 * math.pi)),
+                                               "Speed": float(np.clip(tr.v[i], -100, 100)),
+                                               "LonAccel": float(np.clip(tr.a[i], -20, 20)),
+                                               "Curvature": float(np.clip(tr.kappa[i], -0.3, 0.3))})
+
+    def run(self, stop: threading.Event, max_cycles: int | None = None) -> None:
+        """The fixed-period loop on the monotonic clock until ``stop`` is set."""
+        period = self.cfg.period_s
+        next_t = self.clock()
+        n = 0
+        while not stop.is_set():
+            self.step(next_t if self.clock() - next_t < period else self.clock())
+            n += 1
+            if max_cycles is not None and n >= max_cycles:
+                break
+            next_t += period
+            late = self.clock() - next_t
+            if late > period:                              # fell behind by a whole period: resynchronise
+                next_t = self.clock()
+            else:
+                stop.wait(max(0.0, next_t - self.clock()))
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _advances(prev: float, new: float) -> bool:
+    diff = (int(new) - int(prev)) % 2 ** 32
+    return 0 < diff < 2 ** 31
+
+
+def _from_time(traj: Trajectory, now: float, dt: float) -> Trajectory | None:
+    """The part of ``traj`` from ``now`` on, resampled every dt (None if it ends before now + dt)."""
+    end = traj.t0 + traj.duration
+    if end < now + dt:
+        return None
+    n = int(math.floor((end - now) / dt + 1e-9)) + 1
+    ts = now + dt * np.arange(n)
+    src = traj.times
+    yaw = np.unwrap(traj.yaw)
+    t_clip = np.clip(ts, src[0], src[-1])
+    return Trajectory(now, dt, np.interp(t_clip, src, traj.x), np.interp(t_clip, src, traj.y),
+                      np.interp(t_clip, src, yaw), np.interp(t_clip, src, traj.v), np.interp(t_clip, src, traj.a),
+                      np.interp(t_clip, src, traj.kappa))

@@ -1,0 +1,164 @@
+"""Gateway configuration: one TOML file -> typed, validated ``Config``; errors name the key.
+
+See ``systemd/fsgw.toml`` for a commented example with every key.
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+from verifier import Params
+from verifier.errors import ParameterError
+
+
+class ConfigError(ValueError):
+    """An invalid configuration; the message names the key."""
+
+
+@dataclass(frozen=True)
+class CanConfig:
+    interface: str = "virtual"          # virtual | socketcan | udp_multicast
+    channel: str = "fsgw"
+    fd: bool = True
+
+
+@dataclass(frozen=True)
+class ZenohConfig:
+    enabled: bool = True
+    listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
+    connect: tuple[str, ...] = ()
+    queue_size: int = 256
+
+
+@dataclass(frozen=True)
+class Config:
+    vehicle_id: str = "ego"
+    map_path: str = "sample:straight_2lane_shoulder"
+    can: CanConfig = field(default_factory=CanConfig)
+    period_s: float = 0.05
+    budget_s: float = 0.03
+    ego_timeout_s: float = 0.06
+    objects_timeout_s: float = 0.15
+    traj_timeout_s: float = 0.3
+    sensor_latency_s: float = 0.05
+    hold_accel: float = -3.0            # AccelRequest while STANDSTILL
+    zenoh: ZenohConfig = field(default_factory=ZenohConfig)
+    params: Params = field(default_factory=Params)
+    status_period_s: float = 0.1
+
+    def road_map(self):
+        from verifier import load_road_map, sample_map_path
+
+        if self.map_path.startswith("sample:"):
+            return load_road_map(sample_map_path(self.map_path.split(":", 1)[1]))
+        return load_road_map(self.map_path)
+
+
+_TOP = {"vehicle_id", "can", "map", "cycle", "timeouts", "zenoh", "verifier", "command"}
+
+
+def load_config(path: str | os.PathLike, trusted_only: bool = True) -> Config:
+    """Read and validate a TOML file. With ``trusted_only``, refuse world-writable files."""
+    p = Path(path)
+    try:
+        st = p.stat()
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read ({exc.strerror})") from exc
+    if trusted_only and st.st_mode & stat.S_IWOTH:
+        raise ConfigError(f"{p}: refusing a world-writable configuration file")
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{p}: {exc}") from exc
+    return parse_config(data, base=p.parent)
+
+
+def parse_config(data: Mapping[str, Any], base: Path | None = None) -> Config:
+    unknown = set(data) - _TOP
+    if unknown:
+        raise ConfigError(f"unknown key(s): {', '.join(sorted(unknown))}")
+    vid = _get(data, "vehicle_id", str, "ego")
+    if not vid or not all(c.isalnum() or c in "-_" for c in vid):
+        raise ConfigError("vehicle_id: use letters, digits, '-' and '_' only (it is a Zenoh key segment)")
+    can_t = _table(data, "can", {"interface", "channel", "fd"})
+    iface = _get(can_t, "can.interface", str, "virtual", key="interface")
+    if iface not in ("virtual", "socketcan", "udp_multicast"):
+        raise ConfigError(f"can.interface: expected virtual, socketcan or udp_multicast, got {iface!r}")
+    can_cfg = CanConfig(iface, _get(can_t, "can.channel", str, "fsgw", key="channel"),
+                        _get(can_t, "can.fd", bool, True, key="fd"))
+    map_t = _table(data, "map", {"path"})
+    map_path = _get(map_t, "map.path", str, "sample:straight_2lane_shoulder", key="path")
+    if not map_path.startswith("sample:") and base is not None and not Path(map_path).is_absolute():
+        map_path = str((base / map_path).resolve())
+    cyc = _table(data, "cycle", {"period_ms", "budget_ms", "status_period_ms"})
+    period = _num(cyc, "cycle.period_ms", 50, 5, 1000, key="period_ms") / 1e3
+    budget = _num(cyc, "cycle.budget_ms", 30, 1, 1000, key="budget_ms") / 1e3
+    if budget >= period:
+        raise ConfigError("cycle.budget_ms must be smaller than cycle.period_ms")
+    status = _num(cyc, "cycle.status_period_ms", 100, 10, 10000, key="status_period_ms") / 1e3
+    to = _table(data, "timeouts", {"ego_state_ms", "object_list_ms", "intended_traj_ms", "sensor_latency_ms"})
+    cmd = _table(data, "command", {"hold_accel"})
+    zt = _table(data, "zenoh", {"enabled", "listen", "connect", "queue_size"})
+    listen = tuple(_list(zt, "zenoh.listen", ["tcp/127.0.0.1:7447"], key="listen"))
+    connect = tuple(_list(zt, "zenoh.connect", [], key="connect"))
+    for ep in listen + connect:
+        if "/" not in ep:
+            raise ConfigError(f"zenoh: endpoint {ep!r} must look like tcp/127.0.0.1:7447")
+    zen = ZenohConfig(_get(zt, "zenoh.enabled", bool, True, key="enabled"), listen, connect,
+                      int(_num(zt, "zenoh.queue_size", 256, 1, 100000, key="queue_size")))
+    ver = data.get("verifier", {})
+    if not isinstance(ver, Mapping):
+        raise ConfigError("verifier: expected a table")
+    try:
+        params = Params.from_dict(ver)
+    except ParameterError as exc:
+        raise ConfigError(f"verifier.{exc}") from exc
+    return Config(vid, map_path, can_cfg, period, budget,
+                  _num(to, "timeouts.ego_state_ms", 60, 1, 10000, key="ego_state_ms") / 1e3,
+                  _num(to, "timeouts.object_list_ms", 150, 1, 10000, key="object_list_ms") / 1e3,
+                  _num(to, "timeouts.intended_traj_ms", 300, 1, 10000, key="intended_traj_ms") / 1e3,
+                  _num(to, "timeouts.sensor_latency_ms", 50, 0, 5000, key="sensor_latency_ms") / 1e3,
+                  _num(cmd, "command.hold_accel", -3.0, -10.0, 0.0, key="hold_accel"), zen, params, status)
+
+
+def _table(data, name, keys):
+    t = data.get(name, {})
+    if not isinstance(t, Mapping):
+        raise ConfigError(f"{name}: expected a table")
+    unknown = set(t) - keys
+    if unknown:
+        raise ConfigError(f"{name}: unknown key(s): {', '.join(sorted(unknown))}")
+    return t
+
+
+def _get(t, where, typ, default, key=None):
+    v = t.get(key or where, default)
+    if not isinstance(v, typ) or (typ is not bool and isinstance(v, bool)):
+        raise ConfigError(f"{where}: expected {typ.__name__}, got {v!r}")
+    return v
+
+
+def _num(t, where, default, lo, hi, key=None):
+    v = t.get(key or where, default)
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ConfigError(f"{where}: expected a number, got {v!r}")
+    if not (lo <= v <= hi):
+        raise ConfigError(f"{where}: {v} outside [{lo}, {hi}]")
+    return float(v)
+
+
+def _list(t, where, default, key=None):
+    v = t.get(key or where, default)
+    if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+        raise ConfigError(f"{where}: expected a list of strings")
+    return v

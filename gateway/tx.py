@@ -1,0 +1,44 @@
+"""Transmit side: only the gateway's own message IDs, each with its counter and CRC; detection of another
+node sending one of those IDs (TX_CONFLICT)."""
+
+from __future__ import annotations
+
+from collections import Counter
+from typing import Mapping
+
+import can
+
+from .codec import Codec
+
+OWN_MESSAGES = ("GatewayCommand", "VerifiedTrajHeader", "VerifiedTrajPoint", "GatewayStatus")
+
+
+class Transmitter:
+    """Sends from the control loop (never the kernel's cyclic sender: it would keep going if we hang)."""
+
+    def __init__(self, bus: can.BusABC, codec: Codec) -> None:
+        self.bus = bus
+        self.codec = codec
+        self.counters = {name: 0 for name in OWN_MESSAGES}
+        self.own_ids = frozenset(codec.by_name[n].frame_id for n in OWN_MESSAGES)
+        self.sent: Counter = Counter()
+        self.errors: Counter = Counter()
+
+    def send(self, name: str, signals: Mapping[str, float]) -> bool:
+        if name not in self.counters:
+            raise ValueError(f"{name} is not one of the gateway's own messages (TX whitelist)")
+        msg = self.codec.encode(name, signals, self.counters[name])
+        if msg.arbitration_id not in self.own_ids:          # defence in depth: the whitelist by ID
+            raise ValueError(f"frame id 0x{msg.arbitration_id:x} not whitelisted")
+        try:
+            self.bus.send(msg, timeout=0.005)
+        except (can.CanError, OSError) as exc:
+            self.errors[type(exc).__name__] += 1
+            return False
+        self.counters[name] = (self.counters[name] + 1) % 16
+        self.sent[name] += 1
+        return True
+
+    def is_own(self, msg: can.Message) -> bool:
+        """A frame carrying one of our IDs that we did not send (the bus does not echo our own frames)."""
+        return (not msg.is_extended_id) and msg.arbitration_id in self.own_ids

@@ -1,0 +1,276 @@
+"""The real Gateway on python-can's virtual bus, in-process, closed loop in lock-step."""
+
+import math
+import time
+
+import can
+import pytest
+
+from gateway.app import Fault, Gateway
+from gateway.command import Mode, sample_command
+from gateway.config import Config, ZenohConfig
+
+from .harness import Loop, car, front_x, mode_names, static
+
+
+@pytest.fixture
+def loop():
+    lp = Loop()
+    yield lp
+    lp.close()
+
+
+def test_valid_stream_gives_nominal_commands_following_the_intended_trajectory():
+    lp = Loop(accel=1.0)
+    try:
+        cmds = lp.run(30)
+        assert mode_names(cmds[2:]) == ["NOMINAL"] * 28
+        rec = lp.gw.last_record
+        assert rec.verdict == "VERIFIED" and rec.faults == []
+        # the command follows the intended trajectory: acceleration ~1 m/s^2 (feed-forward + speed feedback)
+        assert all(abs(c["AccelRequest"] - 1.0) < 0.5 for c in cmds[5:])
+        assert lp.vehicle.v == pytest.approx(8.0 + 1.0 * 30 * 0.05, abs=0.5)
+        assert abs(lp.vehicle.y) < 0.2
+        # verified trajectories were announced with consistent frames
+        heads = [o for o in lp.outputs if o.name == "VerifiedTrajHeader"]
+        pts = [o for o in lp.outputs if o.name == "VerifiedTrajPoint"]
+        assert heads and len(pts) == sum(int(h.signals["NumPoints"]) for h in heads)
+        status = [o for o in lp.outputs if o.name == "GatewayStatus"]
+        assert 10 <= len(status) <= 20                  # 10 Hz over 1.5 s
+        assert status[-1].signals["State"] == 1         # RUNNING
+    finally:
+        lp.close()
+
+
+def test_dangerous_intended_trajectory_yields_failsafe_and_no_collision():
+    lp = Loop(accel=2.0, obstacles=[static(90.0, 0.0)], map_name="urban_crossing", lane="east_in", s0=20.0,
+              v0=6.0)
+    try:
+        lp.obstacles = [static(70.0, -1.75)]            # a static obstacle in the single east-bound lane
+        cmds = lp.run(180)
+        modes = mode_names(cmds)
+        assert "FAILSAFE" in modes
+        assert lp.gw.stats.interventions >= 1
+        assert modes[-1] == "STANDSTILL" and lp.vehicle.v < 0.05
+        # independent: the executed motion stops before the obstacle's rear (70 - 2)
+        assert front_x(lp) < 68.0
+        assert abs(lp.vehicle.y + 1.75) < 0.3
+    finally:
+        lp.close()
+
+
+def _warm(lp, n=6):
+    cmds = lp.run(n)
+    assert mode_names(cmds)[-1] == "NOMINAL"
+    return lp.gw.active
+
+
+def _frame(lp, name, signals, counter=None):
+    c = lp.sender.counters[name] if counter is None else counter
+    return lp.codec.encode(name, signals, c)
+
+
+def _ego_signals(lp, dx=0.0):
+    v = lp.vehicle
+    return {"TimestampMs": lp.ms() + 1, "PosX": v.x + dx, "PosY": v.y, "Yaw": v.yaw, "Speed": v.v, "LonAccel": 0.0,
+            "YawRate": 0.0, "Curvature": 0.0}
+
+
+def test_wrong_crc_is_rejected(loop):
+    _warm(loop)
+    f = _frame(loop, "EgoState", _ego_signals(loop, dx=50.0))
+    f.data[0] ^= 0x5A
+    loop.cycle(inject=[f])
+    assert loop.gw.stats.rejected["crc"] == 1
+    assert "E2E_ERROR" in loop.gw.last_record.faults
+    assert abs(loop.gw.ego.signals["PosX"] - loop.vehicle.x) < 5.0      # the corrupted one was not used
+
+
+def test_counter_jump_and_repeat_are_rejected(loop):
+    _warm(loop)
+    sent = loop.sender
+    loop.send_ego = False
+    good = sent.frame("EgoState", _ego_signals(loop))
+    jump = _frame(loop, "EgoState", dict(_ego_signals(loop, dx=30.0), TimestampMs=loop.ms() + 2),
+                  counter=(sent.counters["EgoState"] + 5) % 16)
+    loop.cycle(inject=[good, good, jump])                    # repeat (replay) and a jump of 6
+    r = loop.gw.rx["EgoState"].errors
+    assert r["counter_repeat"] == 1 and r["counter_jump"] == 1
+    assert loop.gw.stats.rejected["counter"] == 2
+    assert "E2E_ERROR" in loop.gw.last_record.faults
+    assert abs(loop.gw.ego.signals["PosX"] - loop.vehicle.x) < 5.0
+
+
+def test_repeated_counter_errors_invalidate_until_recovery(loop):
+    active = _warm(loop)
+    loop.send_ego = False
+    f = loop.sender.frame("EgoState", _ego_signals(loop))
+    cmds = [loop.cycle(inject=[f, f, f, f]) for _ in range(2)]       # replays: score saturates
+    assert loop.gw.rx["EgoState"].invalid
+    assert "EGO_STALE" in loop.gw.last_record.faults
+    assert loop.gw.active is active or loop.gw.active.adopted_at <= active.adopted_at + 0.2
+    loop.send_ego = True
+    for _ in range(6):
+        loop.cycle()
+    assert not loop.gw.rx["EgoState"].invalid and loop.gw.last_record.verdict == "VERIFIED"
+    del cmds
+
+
+def test_wrong_dlc_and_unknown_id_are_rejected(loop):
+    _warm(loop)
+    f = _frame(loop, "EgoState", _ego_signals(loop))
+    short = can.Message(arbitration_id=f.arbitration_id, data=bytes(f.data[:20]), is_fd=True, is_extended_id=False)
+    unknown = can.Message(arbitration_id=0x3A5, data=bytes(8), is_extended_id=False)
+    loop.cycle(inject=[short, unknown])
+    assert loop.gw.stats.rejected["dlc"] == 1 and loop.gw.stats.rejected["unknown_id"] == 1
+    assert loop.gw.last_record.verdict == "VERIFIED"           # the valid stream goes on
+
+
+def test_out_of_range_value_is_rejected(loop):
+    _warm(loop)
+    m = loop.codec.by_name["EgoState"]
+    sig = _ego_signals(loop)
+    sig.update(Counter=loop.sender.counters["EgoState"], CRC=0, Speed=300.0)   # raw fits 16 bits, DBC max 100
+    raw = bytearray(m.encode(sig, strict=False, padding=True))
+    from cantools.autosar import compute_profile2_crc
+    raw[0] = compute_profile2_crc(bytes(raw), loop.codec.data_id["EgoState"])
+    f = can.Message(arbitration_id=m.frame_id, data=bytes(raw), is_fd=True, is_extended_id=False)
+    loop.cycle(inject=[f])
+    assert loop.gw.stats.rejected["range"] == 1
+    assert "RANGE_ERROR" in loop.gw.last_record.faults
+    assert loop.gw.ego.signals["Speed"] < 100
+
+
+def test_incomplete_object_list_and_mismatched_ids_are_rejected(loop):
+    _warm(loop)
+    loop.send_objects = False
+    s = loop.sender
+    s.list_id += 1
+    hdr = s.frame("ObjectListHeader", {"TimestampMs": loop.ms() + 3, "ListId": s.list_id, "NumObjects": 2})
+    one = s.frame("ObjectData", dict(static(200.0, 0.0), ListId=s.list_id, ObjIndex=0))
+    before = loop.gw.objects
+    loop.cycle(inject=[hdr, one])
+    loop.cycle()                                                        # expires after one period
+    assert loop.gw.objects_asm.errors["incomplete"] >= 1
+    assert loop.gw.objects is before                                    # never used
+    # a trajectory whose points carry another TrajId
+    loop.send_traj = False
+    s.traj_id += 1
+    th = s.frame("IntendedTrajHeader", {"TimestampMs": loop.ms() + 4, "TrajId": s.traj_id, "NumPoints": 2,
+                                        "DtMs": 100})
+    pt = s.frame("IntendedTrajPoint", {"TrajId": s.traj_id + 1, "PointIndex": 0, "PosX": 1.0, "PosY": 0.0})
+    before_t = loop.gw.intended
+    loop.cycle(inject=[th, pt])
+    assert loop.gw.traj_asm.errors["id_mismatch"] == 1
+    assert loop.gw.intended is before_t
+
+
+@pytest.mark.parametrize("stream, flag", [("send_ego", "EGO_STALE"), ("send_traj", "TRAJ_STALE"),
+                                          ("send_objects", "OBJECTS_STALE")])
+def test_stale_inputs_continue_the_last_verified_trajectory(stream, flag):
+    lp = Loop(accel=0.5)
+    try:
+        active = _warm(lp)
+        setattr(lp, stream, False)
+        seen = []
+        for _ in range(115):                       # past the end of the verified intended part (5 s)
+            c = lp.cycle()
+            seen.append((c, lp.t - lp.cfg.period_s))
+        assert flag in lp.gw.last_record.faults
+        assert lp.gw.last_record.verdict == "NOT_VERIFIED"
+        # nothing new adopted after the stream stopped (allow the first timeout window)
+        assert lp.gw.active.adopted_at <= active.adopted_at + 0.35
+        last = lp.gw.active
+        for c, t in seen[-20:]:
+            exp = sample_command(last, t, None, lp.cfg.hold_accel, lp.cfg.params.vehicle.a_lon_min)
+            assert int(c["Mode"]) == int(exp.mode)
+        # the intended part ran out: the vehicle executes the fail-safe part (or has stopped)
+        assert mode_names([seen[-1][0]])[0] in ("FAILSAFE", "STANDSTILL")
+        assert "FAILSAFE" in mode_names([c for c, _ in seen])
+    finally:
+        lp.close()
+
+
+def test_before_anything_is_verified_mode_is_standstill():
+    lp = Loop(send_traj=False)
+    try:
+        cmds = lp.run(5)
+        assert mode_names(cmds) == ["STANDSTILL"] * 5
+        assert all(c["AccelRequest"] < 0 for c in cmds)
+    finally:
+        lp.close()
+
+
+def test_deadline_miss_still_sends_on_time():
+    lp = Loop()
+    try:
+        _warm(lp)
+        real = lp.gw.verifier.verify
+
+        def slow(*a, **k):
+            time.sleep(0.06)                       # past the 30 ms budget
+            return real(*a, **k)
+
+        lp.gw.verifier.verify = slow
+        durations = []
+        for _ in range(10):                        # paced in real time, as the service runs
+            t = time.perf_counter()
+            lp.cycle()
+            durations.append(time.perf_counter() - t)
+            time.sleep(max(0.0, lp.cfg.period_s - (time.perf_counter() - t)))
+        assert lp.gw.stats.deadline_misses >= 3
+        assert "DEADLINE_MISS" in lp.gw.last_record.faults
+        assert max(durations) < lp.cfg.budget_s + 0.015      # the cycle returned with its command on time
+        assert len(lp.commands) == 16
+    finally:
+        lp.close()
+
+
+def test_tx_conflict_stops_commands():
+    lp = Loop()
+    try:
+        _warm(lp)
+        foreign = lp.codec.encode("GatewayCommand", {"TimestampMs": 1, "Mode": 1, "TrajId": 1,
+                                                      "AccelRequest": 3.0, "CurvatureRequest": 0.0}, 0)
+        lp.sim_bus.send(foreign)
+        lp.gw.step(lp.t)
+        outs = [o.name for o in __import__("hil_sim.frames", fromlist=["x"]).read_outputs(lp.sim_bus, lp.codec)]
+        assert "GatewayCommand" not in outs
+        assert Fault.TX_CONFLICT in lp.gw.faults(lp.t)
+        with pytest.raises(ValueError, match="whitelist"):
+            lp.gw.tx.send("EgoState", {})
+    finally:
+        lp.close()
+
+
+def test_error_frames_raise_bus_error(loop):
+    _warm(loop)
+    loop.cycle(inject=[can.Message(is_error_frame=True, arbitration_id=0x20000080, data=bytes(8))])
+    assert "BUS_ERROR" in loop.gw.last_record.faults
+
+
+def test_gateway_runs_on_a_given_bus_in_real_time():
+    """The documented entry point: Gateway(bus, config).run(stop) on its own thread."""
+    import threading
+
+    ch = "fsgw-rt"
+    gw_bus = can.Bus(interface="virtual", channel=ch, receive_own_messages=False, ignore_config=True)
+    probe = can.Bus(interface="virtual", channel=ch, receive_own_messages=False, ignore_config=True)
+    gw = Gateway(gw_bus, Config(zenoh=ZenohConfig(enabled=False)))
+    stop = threading.Event()
+    th = threading.Thread(target=gw.run, args=(stop,), daemon=True)
+    th.start()
+    t0 = time.monotonic()
+    got = []
+    while time.monotonic() - t0 < 0.6:
+        m = probe.recv(timeout=0.1)
+        if m is not None and m.arbitration_id == 0x200:
+            got.append(time.monotonic())
+    stop.set()
+    th.join(2)
+    gw.close()
+    gw_bus.shutdown()
+    probe.shutdown()
+    assert 8 <= len(got) <= 14                       # 20 Hz over 0.6 s
+    gaps = [b - a for a, b in zip(got, got[1:])]
+    assert max(gaps) < 0.1

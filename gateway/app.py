@@ -124,6 +124,7 @@ class Gateway:
         self.pool = cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="fsgw-verify")
         self.pending: cf.Future | None = None
         self._last_status = -math.inf
+        self._last_diag_status = -math.inf
         self._last_verified_intended = -1
         self.started = clock()
         self.last_record: CycleRecord | None = None
@@ -352,9 +353,23 @@ class Gateway:
             self.diag("cycle", rec)
             if adopted:
                 self.diag("trajectory", verdict)
+            if now - self._last_diag_status >= 1.0:
+                self._last_diag_status = now
+                self.diag("status", self.status_record(now, f))
         if self.watchdog is not None:
             self.watchdog()
         return cmd
+
+    def status_record(self, now: float, f: Fault | None = None) -> dict:
+        """Counters, faults and uptime (the 1 Hz diagnostics status)."""
+        f = self.faults(now) if f is None else f
+        st = self.stats
+        return {"t": now, "uptime_s": now - self.started, "cycles": st.cycles, "verifications": st.verifications,
+                "verified": st.verified, "deadline_misses": st.deadline_misses, "interventions": st.interventions,
+                "frames": st.frames, "rejected": dict(st.rejected), "faults": [x.name for x in Fault if x in f],
+                "tx": dict(self.tx.sent), "tx_errors": dict(self.tx.errors),
+                "counter_errors": {k: dict(v.errors) for k, v in self.rx.items() if v.errors},
+                "assembly_errors": {"objects": dict(self.objects_asm.errors), "trajectory": dict(self.traj_asm.errors)}}
 
     def _send_verified(self, verdict: Verdict, stamp: int) -> None:
         tr = verdict.trajectory

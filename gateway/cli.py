@@ -38,11 +38,52 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0 if ok else 1
 
 
+def cmd_check_config(args: argparse.Namespace) -> int:
+    """Validate a configuration file (and the map it names); print a summary or the error."""
+    from .config import ConfigError, load_config
+
+    try:
+        cfg = load_config(args.file)
+        road = cfg.road_map()
+    except (ConfigError, ValueError) as exc:
+        print(f"fsgw: invalid configuration: {exc}", file=sys.stderr)
+        return 2
+    print(f"{args.file}: OK - vehicle {cfg.vehicle_id}, CAN {cfg.can.interface}:{cfg.can.channel} "
+          f"(FD {cfg.can.fd}), map {road.name} ({len(road.lanes)} lanes), period {cfg.period_s * 1e3:.0f} ms, "
+          f"budget {cfg.budget_s * 1e3:.0f} ms, zenoh {'on ' + ','.join(cfg.zenoh.listen) if cfg.zenoh.enabled else 'off'}")
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """Run the gateway service until SIGTERM/SIGINT."""
+    import logging
+
+    from .config import ConfigError, load_config
+    from .service import run_service
+
+    logging.basicConfig(level=getattr(logging, args.log_level.upper(), logging.INFO),
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    try:
+        cfg = load_config(args.config)
+        cfg.road_map()
+    except (ConfigError, ValueError) as exc:
+        print(f"fsgw: invalid configuration: {exc}", file=sys.stderr)
+        return 2
+    return run_service(cfg)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="fsgw", description="fail-safe verification gateway")
     sub = ap.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("demo", help="run the paper's experiments through the verifier")
     p.set_defaults(func=cmd_demo)
+    p = sub.add_parser("run", help="run the gateway service")
+    p.add_argument("--config", required=True, help="TOML configuration file")
+    p.add_argument("--log-level", default="info")
+    p.set_defaults(func=cmd_run)
+    p = sub.add_parser("check-config", help="validate a configuration file")
+    p.add_argument("file")
+    p.set_defaults(func=cmd_check_config)
     args = ap.parse_args(argv)
     return args.func(args)
 

@@ -274,3 +274,43 @@ def test_gateway_runs_on_a_given_bus_in_real_time():
     assert 8 <= len(got) <= 14                       # 20 Hz over 0.6 s
     gaps = [b - a for a, b in zip(got, got[1:])]
     assert max(gaps) < 0.1
+
+
+def test_bus_gone_is_reopened():
+    """A dead interface (ENODEV on recv) raises BUS_ERROR and the gateway reopens its bus."""
+    import errno
+
+    ch = "fsgw-reopen"
+
+    class DeadBus(can.BusABC):
+        def __init__(self):
+            super().__init__(channel=ch)
+
+        def _recv_internal(self, timeout):
+            raise can.CanOperationError("interface gone", error_code=errno.ENODEV)
+
+        def send(self, msg, timeout=None):
+            raise can.CanOperationError("no such device", error_code=errno.ENXIO)
+
+    opened = []
+
+    def factory():
+        b = can.Bus(interface="virtual", channel=ch, receive_own_messages=False, ignore_config=True)
+        opened.append(b)
+        return b
+
+    probe = can.Bus(interface="virtual", channel=ch, receive_own_messages=False, ignore_config=True)
+    gw = Gateway(DeadBus(), Config(zenoh=ZenohConfig(enabled=False)), bus_factory=factory, clock=lambda: 5.0)
+    try:
+        gw.step(5.0)
+        assert Fault.BUS_ERROR in gw.faults(5.0) and len(opened) == 1
+        gw.step(5.05)
+        m = probe.recv(1.0)
+        while m is not None and m.arbitration_id != 0x200:
+            m = probe.recv(0.2)
+        assert m is not None                               # commands flow again on the reopened bus
+        assert Fault.BUS_ERROR not in gw.faults(5.05 + 1.1)
+    finally:
+        gw.close()
+        for b in opened + [probe]:
+            b.shutdown()

@@ -1,0 +1,143 @@
+"""Zenoh diagnostics: a side tap that can never block or slow the cycle.
+
+The cycle hands records to ``publish`` (a deque append: bounded, drop-oldest); a separate thread owns the
+Zenoh session, serialises to JSON and publishes. Keys (schema in DIAGNOSTICS.md):
+``fsgw/<vehicle_id>/diag/cycle`` (every cycle), ``.../diag/status`` (1 Hz), ``.../diag/trajectory`` (each
+adopted verified trajectory) and the liveliness token ``fsgw/<vehicle_id>/alive``.
+The session is peer mode with multicast scouting off and explicit endpoints; it declares no subscriber
+and no queryable: nothing received over Zenoh can change the gateway's behaviour.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+import threading
+from collections import deque
+from typing import Any
+
+import numpy as np
+
+from .config import ZenohConfig
+
+log = logging.getLogger("fsgw.diag")
+SCHEMA_VERSION = 1
+
+
+def zenoh_config(zc: ZenohConfig):
+    import zenoh
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("listen/endpoints", json.dumps(list(zc.listen)))
+    conf.insert_json5("connect/endpoints", json.dumps(list(zc.connect)))
+    return conf
+
+
+def _clean(x: Any) -> Any:
+    """JSON-safe: NaN/inf -> None, numpy -> Python, dataclasses -> dicts."""
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        return {f.name: _clean(getattr(x, f.name)) for f in dataclasses.fields(x)}
+    if isinstance(x, dict):
+        return {str(k): _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return [v if not isinstance(v, float) or math.isfinite(v) else None for v in x.tolist()]
+    if isinstance(x, (np.floating, float)):
+        v = float(x)
+        return v if math.isfinite(v) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+def trajectory_payload(verdict) -> dict:
+    tr = verdict.trajectory
+    fs = verdict.failsafe
+    return {"schema": SCHEMA_VERSION, "t0": tr.t0, "dt": tr.dt, "failsafe_start_index": verdict.failsafe_start_index,
+            "time_to_react": verdict.time_to_react, "maneuver": fs.maneuver.value if fs else None,
+            "target_lane": fs.target_lane if fs else None, "qp_optimal": fs.qp_optimal if fs else None,
+            "x": tr.x, "y": tr.y, "yaw": tr.yaw, "v": tr.v, "a": tr.a, "kappa": tr.kappa}
+
+
+class Diagnostics:
+    """Publishes from its own thread; ``publish`` is O(1) and never waits."""
+
+    def __init__(self, vehicle_id: str, zc: ZenohConfig) -> None:
+        self.vid = vehicle_id
+        self.zc = zc
+        self.queue: deque = deque(maxlen=zc.queue_size)
+        self.dropped = 0
+        self.published = 0
+        self.errors = 0
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.ready = threading.Event()
+
+    def publish(self, kind: str, payload: Any) -> None:
+        if len(self.queue) == self.queue.maxlen:
+            self.dropped += 1
+        self.queue.append((kind, payload))
+        self._wake.set()
+
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._run, name="fsgw-diag", daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout: float = 1.0) -> None:
+        self._stop.set()
+        self._wake.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+
+    def _run(self) -> None:
+        try:
+            import zenoh
+
+            session = zenoh.open(zenoh_config(self.zc))
+        except Exception as exc:  # noqa: BLE001 - diagnostics must never take the gateway down
+            log.error("zenoh session could not be opened: %s", exc)
+            self.ready.set()
+            return
+        token = None
+        pubs = {}
+        try:
+            token = session.liveliness().declare_token(f"fsgw/{self.vid}/alive")
+            for kind in ("cycle", "status", "trajectory"):
+                pubs[kind] = session.declare_publisher(f"fsgw/{self.vid}/diag/{kind}",
+                                                       congestion_control=zenoh.CongestionControl.DROP)
+            self.ready.set()
+            while not self._stop.is_set():
+                self._wake.wait(0.2)
+                self._wake.clear()
+                while self.queue:
+                    kind, payload = self.queue.popleft()
+                    try:
+                        body = self._encode(kind, payload)
+                        pubs[kind].put(body)
+                        self.published += 1
+                    except Exception as exc:  # noqa: BLE001
+                        self.errors += 1
+                        log.warning("diagnostics publish failed: %s", exc)
+        finally:
+            try:
+                if token is not None:
+                    token.undeclare()
+                session.close()
+            except Exception:  # noqa: BLE001
+                pass
+
+    def _encode(self, kind: str, payload: Any) -> bytes:
+        if kind == "trajectory":
+            doc = trajectory_payload(payload)
+        else:
+            doc = _clean(payload)
+            if isinstance(doc, dict):
+                doc.setdefault("schema", SCHEMA_VERSION)
+        doc["vehicle_id"] = self.vid
+        return json.dumps(_clean(doc), separators=(",", ":"), allow_nan=False).encode()

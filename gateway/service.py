@@ -1,0 +1,86 @@
+"""``fsgw run``: the gateway as a long-running service (bus from the config, Zenoh diagnostics,
+sd_notify, clean shutdown on SIGTERM within a second)."""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+import time
+
+import can
+
+from .app import Gateway
+from .config import Config
+from .diagnostics import Diagnostics
+from .notify import Notifier
+
+log = logging.getLogger("fsgw")
+
+
+def open_bus(cfg: Config) -> can.BusABC:
+    kw = dict(interface=cfg.can.interface, channel=cfg.can.channel, receive_own_messages=False,
+              ignore_config=True)
+    if cfg.can.interface == "socketcan":
+        kw["fd"] = cfg.can.fd
+    return can.Bus(**kw)
+
+
+def run_service(cfg: Config, stop: threading.Event | None = None, bus: can.BusABC | None = None) -> int:
+    stop = stop or threading.Event()
+    notifier = Notifier()
+    diag = None
+    if cfg.zenoh.enabled:
+        diag = Diagnostics(cfg.vehicle_id, cfg.zenoh)
+        diag.start()
+    own_bus = bus is None
+    bus = bus or open_bus(cfg)
+    ping_every = notifier.watchdog_interval() or 0.5
+    last_ping = [0.0]
+
+    def watchdog() -> None:                       # from the control loop, only when a cycle completed
+        t = time.monotonic()
+        if t - last_ping[0] >= min(ping_every, 1.0):
+            last_ping[0] = t
+            notifier.watchdog()
+
+    gw = Gateway(bus, cfg, diagnostics=diag.publish if diag else None, watchdog=watchdog,
+                 bus_factory=(lambda: open_bus(cfg)) if own_bus else None)
+
+    def on_signal(signum, _frame) -> None:
+        log.info("signal %d: stopping", signum)
+        notifier.stopping()
+        stop.set()
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, on_signal)
+        signal.signal(signal.SIGINT, on_signal)
+    notifier.ready(f"running on {cfg.can.interface}:{cfg.can.channel}, map {cfg.map_path}")
+    log.info("fsgw running: vehicle %s, %s:%s, period %.0f ms, budget %.0f ms", cfg.vehicle_id, cfg.can.interface,
+             cfg.can.channel, cfg.period_s * 1e3, cfg.budget_s * 1e3)
+    status_t = [0.0]
+    try:
+        period = cfg.period_s
+        next_t = time.monotonic()
+        while not stop.is_set():
+            now = time.monotonic()
+            gw.step(now)
+            if now - status_t[0] >= 5.0:
+                status_t[0] = now
+                s = gw.stats
+                notifier.status(f"cycles {s.cycles}, verified {s.verified}/{s.verifications}, "
+                                f"deadline misses {s.deadline_misses}, interventions {s.interventions}")
+            next_t += period
+            if time.monotonic() - next_t > period:
+                next_t = time.monotonic()
+            stop.wait(max(0.0, next_t - time.monotonic()))
+    finally:
+        notifier.stopping()
+        gw.close()
+        if diag is not None:
+            diag.stop(0.5)
+        try:
+            gw.bus.shutdown()
+        except Exception:  # noqa: BLE001
+            pass
+    return 0

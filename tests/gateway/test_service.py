@@ -1,0 +1,289 @@
+"""Configuration, CLI, sd_notify, Zenoh diagnostics and the systemd unit."""
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gateway.app import Gateway
+from gateway.config import Config, ConfigError, ZenohConfig, load_config, parse_config
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+# ------------------------------------------------------------------ configuration
+@pytest.mark.parametrize("doc, key", [
+    ({"cycle": {"period_ms": 50, "budget_ms": 60}}, "cycle.budget_ms"),
+    ({"cycle": {"period_ms": "fast"}}, "cycle.period_ms"),
+    ({"can": {"interface": "pcan"}}, "can.interface"),
+    ({"can": {"fd": "yes"}}, "can.fd"),
+    ({"can": {"bitrate": 500000}}, "can: unknown key"),
+    ({"timeouts": {"ego_state_ms": -1}}, "timeouts.ego_state_ms"),
+    ({"zenoh": {"listen": "tcp/127.0.0.1:7447"}}, "zenoh.listen"),
+    ({"zenoh": {"listen": ["localhost"]}}, "zenoh: endpoint"),
+    ({"vehicle_id": "ego/1"}, "vehicle_id"),
+    ({"verifier": {"vehicle": {"length": -4}}}, "length"),
+    ({"verifier": {"vehicle": {"lenght": 4}}}, "lenght"),
+    ({"colour": 1}, "unknown key"),
+])
+def test_config_errors_name_the_key(doc, key):
+    with pytest.raises(ConfigError, match=key):
+        parse_config(doc)
+
+
+def test_config_file_and_check_config(tmp_path):
+    p = tmp_path / "fsgw.toml"
+    p.write_text('vehicle_id = "car7"\n[map]\npath = "sample:curved_3lane"\n[cycle]\nperiod_ms = 40\nbudget_ms = 25\n')
+    os.chmod(p, 0o644)
+    cfg = load_config(p)
+    assert cfg.vehicle_id == "car7" and cfg.period_s == pytest.approx(0.04) and cfg.budget_s == pytest.approx(0.025)
+    out = subprocess.run([sys.executable, "-m", "gateway.cli", "check-config", str(p)], capture_output=True,
+                         text=True, cwd=ROOT)
+    assert out.returncode == 0 and "OK" in out.stdout and "curved_3lane" in out.stdout
+    os.chmod(p, 0o666)
+    with pytest.raises(ConfigError, match="world-writable"):
+        load_config(p)
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[cycle]\nperiod_ms = 10\nbudget_ms = 20\n")
+    out = subprocess.run([sys.executable, "-m", "gateway.cli", "check-config", str(bad)], capture_output=True,
+                         text=True, cwd=ROOT)
+    assert out.returncode == 2 and "cycle.budget_ms" in out.stderr
+
+
+def test_example_config_is_valid_apart_from_its_map():
+    with pytest.raises((ConfigError, ValueError), match="map.json"):
+        load_config(ROOT / "systemd" / "fsgw.toml").road_map()
+
+
+# ------------------------------------------------------------------ sd_notify
+def _notify_socket(tmp_path):
+    path = str(tmp_path / "notify.sock")
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    s.bind(path)
+    s.settimeout(0.05)
+    return s, path
+
+
+def _collect(sock, seconds):
+    out = []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        try:
+            out.append((time.monotonic(), sock.recv(4096).decode()))
+        except socket.timeout:
+            pass
+    return out
+
+
+def test_sd_notify_ready_watchdog_and_stall(tmp_path, monkeypatch):
+    from gateway import service
+
+    sock, path = _notify_socket(tmp_path)
+    monkeypatch.setenv("NOTIFY_SOCKET", path)
+    monkeypatch.setenv("WATCHDOG_USEC", "400000")            # ping every 0.2 s
+    stall = threading.Event()
+    real_step = Gateway.step
+
+    def step(self, now=None):
+        while stall.is_set():
+            time.sleep(0.01)
+        return real_step(self, now)
+
+    monkeypatch.setattr(Gateway, "step", step)
+    stop = threading.Event()
+    cfg = Config(zenoh=ZenohConfig(enabled=False), can=__import__("gateway.config", fromlist=["x"]).CanConfig(
+        "virtual", "fsgw-notify"))
+    th = threading.Thread(target=service.run_service, args=(cfg, stop), daemon=True)
+    th.start()
+    msgs = _collect(sock, 1.5)
+    ready = [t for t, m in msgs if "READY=1" in m]
+    pings = [t for t, m in msgs if m == "WATCHDOG=1"]
+    assert ready, msgs
+    assert 5 <= len(pings) <= 9                               # ~ every 0.2 s over ~1.4 s
+    assert max(np.diff(pings)) < 0.35
+    stall.set()                                               # the control loop hangs
+    time.sleep(0.1)
+    stalled = [m for _, m in _collect(sock, 0.8) if m == "WATCHDOG=1"]
+    assert stalled == []
+    stall.clear()
+    resumed = [m for _, m in _collect(sock, 0.8) if m == "WATCHDOG=1"]
+    assert resumed
+    stop.set()
+    th.join(2)
+    assert any("STOPPING=1" in m for _, m in _collect(sock, 0.3))
+
+
+def test_sigterm_stops_the_service_within_a_second(tmp_path):
+    sock, path = _notify_socket(tmp_path)
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[can]\ninterface = "virtual"\nchannel = "fsgw-sig"\n[zenoh]\nenabled = false\n')
+    env = dict(os.environ, NOTIFY_SOCKET=path)
+    p = subprocess.Popen([sys.executable, "-m", "gateway.cli", "run", "--config", str(cfg)], cwd=ROOT, env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        msgs = []
+        end = time.monotonic() + 30
+        while time.monotonic() < end and not any("READY=1" in m for _, m in msgs):
+            msgs += _collect(sock, 0.2)
+        assert any("READY=1" in m for _, m in msgs), p.stderr.read().decode() if p.poll() is not None else msgs
+        t = time.monotonic()
+        p.send_signal(signal.SIGTERM)
+        rc = p.wait(5)
+        assert time.monotonic() - t < 1.0
+        assert rc == 0
+        assert any("STOPPING=1" in m for _, m in _collect(sock, 0.2))
+    finally:
+        if p.poll() is None:
+            p.kill()
+
+
+# ------------------------------------------------------------------ systemd unit
+def _unit_with_real_exec(tmp_path):
+    text = (ROOT / "systemd" / "fsgw.service").read_text()
+    text = text.replace("ExecStart=/opt/fsgw/bin/fsgw", f"ExecStart={sys.executable} -m gateway.cli")
+    p = tmp_path / "fsgw.service"
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze not installed")
+def test_systemd_unit_verifies_and_is_hardened(tmp_path):
+    unit = _unit_with_real_exec(tmp_path)
+    out = subprocess.run(["systemd-analyze", "verify", str(unit)], capture_output=True, text=True)
+    assert out.returncode == 0 and out.stdout == "" and out.stderr == "", out.stdout + out.stderr
+    sec = subprocess.run(["systemd-analyze", "security", "--offline=true", str(unit)], capture_output=True,
+                         text=True)
+    line = [x for x in sec.stdout.splitlines() if "Overall exposure level" in x][0]
+    score = float(line.split(":")[1].split()[0])
+    print(f"systemd-analyze security: {score}")
+    assert score <= 2.5
+    text = unit.read_text()
+    for key in ("Type=notify", "WatchdogSec=", "Restart=on-failure", "User=fsgw", "CapabilityBoundingSet=\n"):
+        assert key in text
+
+
+# ------------------------------------------------------------------ Zenoh diagnostics
+def _free_port():
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def _subscriber(endpoint, got, live):
+    import zenoh
+
+    from gateway.diagnostics import zenoh_config
+
+    sess = zenoh.open(zenoh_config(ZenohConfig(True, (), (endpoint,))))
+    sub = sess.declare_subscriber("fsgw/**", lambda s: got.append((str(s.key_expr), s.payload.to_bytes())))
+    lsub = sess.liveliness().declare_subscriber("fsgw/*/alive", lambda s: live.append((str(s.key_expr),
+                                                                                       str(s.kind))), history=True)
+    return sess, sub, lsub
+
+
+def test_zenoh_diagnostics_schema_and_liveliness():
+    from .harness import Loop, static
+
+    port = _free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    zc = ZenohConfig(True, (ep,), ())
+    from gateway.diagnostics import Diagnostics
+
+    diag = Diagnostics("veh-test", zc)
+    diag.start()
+    assert diag.ready.wait(5)
+    got, live = [], []
+    sess, sub, lsub = _subscriber(ep, got, live)
+    time.sleep(0.5)
+    lp = Loop(accel=1.0, obstacles=[static(150.0, 0.0)])
+    lp.gw.diag = diag.publish
+    try:
+        lp.run(30)
+        time.sleep(0.5)
+    finally:
+        lp.close()
+    keys = {k for k, _ in got}
+    assert {"fsgw/veh-test/diag/cycle", "fsgw/veh-test/diag/status", "fsgw/veh-test/diag/trajectory"} <= keys
+    cyc = [json.loads(b) for k, b in got if k.endswith("/cycle")]
+    assert len(cyc) >= 25
+    for field in ("cycle", "t", "mode", "verdict", "reason", "time_to_react", "faults", "stages_ms", "cycle_ms",
+                  "input_age_ms", "vehicle_id", "schema"):
+        assert field in cyc[-1]
+    assert cyc[-1]["mode"] == "NOMINAL" and "prediction" in cyc[-1]["stages_ms"]
+    st = json.loads([b for k, b in got if k.endswith("/status")][-1])
+    for field in ("uptime_s", "cycles", "deadline_misses", "interventions", "faults", "rejected"):
+        assert field in st
+    tr = json.loads([b for k, b in got if k.endswith("/trajectory")][-1])
+    assert len(tr["x"]) == len(tr["v"]) and 0 <= tr["failsafe_start_index"] < len(tr["x"])
+    assert ("fsgw/veh-test/alive", "SampleKind.PUT") in live
+    diag.stop()
+    time.sleep(0.5)
+    assert ("fsgw/veh-test/alive", "SampleKind.DELETE") in live
+    sess.close()
+
+
+def test_diagnostics_never_slow_the_cycle():
+    """Cycle time with no subscriber and with a subscriber that stalls is the same as without Zenoh."""
+    from gateway.diagnostics import Diagnostics
+
+    from .harness import Loop
+
+    def timed(diag):
+        lp = Loop(accel=0.5)
+        if diag is not None:
+            lp.gw.diag = diag.publish
+        try:
+            lp.run(5)
+            ts = []
+            for _ in range(40):
+                t = time.perf_counter()
+                lp.gw.step(lp.t)
+                ts.append(time.perf_counter() - t)
+                lp.sim_bus.recv(0)
+                lp.send_inputs()
+                lp.t += lp.cfg.period_s
+                lp.k += 1
+            return float(np.median(ts))
+        finally:
+            lp.close()
+
+    base = timed(None)
+    ep = f"tcp/127.0.0.1:{_free_port()}"
+    d1 = Diagnostics("nosub", ZenohConfig(True, (ep,), (), 8))
+    d1.start()
+    d1.ready.wait(5)
+    alone = timed(d1)
+    stall = threading.Event()
+    got = []
+
+    def slow(sample):
+        got.append(1)
+        stall.wait(5)                                # a subscriber callback that blocks
+
+    import zenoh
+
+    from gateway.diagnostics import zenoh_config
+    sess = zenoh.open(zenoh_config(ZenohConfig(True, (), (ep,))))
+    sub = sess.declare_subscriber("fsgw/**", slow)
+    time.sleep(0.3)
+    stalled = timed(d1)
+    stall.set()
+    d1.stop()
+    sess.close()
+    del sub
+    print(f"median cycle: no zenoh {base * 1e3:.2f} ms, no subscriber {alone * 1e3:.2f} ms, "
+          f"stalled subscriber {stalled * 1e3:.2f} ms, dropped {d1.dropped}")
+    assert alone < base * 1.5 + 0.002
+    assert stalled < base * 1.5 + 0.002

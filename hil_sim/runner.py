@@ -1,0 +1,185 @@
+"""The closed loop: simulator (vehicle, traffic, sensor, planner) <-> CAN <-> gateway.
+
+Lock-step (default, in-process virtual bus): the simulation advances 10 ms at a time and the gateway's
+cycle is stepped at its period on the simulation clock, faster than real time. Real time
+(``realtime=True``): the same loop paced by the wall clock. ``gateway=False`` is the control
+experiment: the planner's trajectory is executed directly (the same tracking controller).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import can
+import numpy as np
+
+from gateway.app import Gateway
+from gateway.codec import Codec
+from gateway.command import ActiveTrajectory, Mode, sample_command
+from gateway.config import Config, ZenohConfig
+
+from .frames import InputSender
+from .judge import Judge
+from .planners import make_planner
+from .scenario import Scenario, build_agents
+from .sensors import Sensor
+from .traffic import World
+from .vehicle import VehicleModel
+
+SIM_DT = 0.01
+_chan = itertools.count()
+
+
+@dataclass
+class RunResult:
+    name: str
+    gateway: bool
+    collision: bool
+    assumptions_kept: bool
+    collided_with: list
+    interventions: int
+    time_failsafe_s: float
+    min_distance: float | None
+    max_decel: float
+    max_accel: float
+    max_lat_acc: float
+    max_jerk: float
+    cycle_ms_median: float | None
+    cycle_ms_p99: float | None
+    deadline_misses: int
+    final: dict
+    violations: list
+    trace: dict = field(default_factory=dict, repr=False)
+
+    def row(self) -> dict:
+        d = {k: v for k, v in self.__dict__.items() if k != "trace"}
+        return d
+
+
+def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, config: Config | None = None,
+                 bus_pair: tuple[can.BusABC, can.BusABC] | None = None, record: bool = False,
+                 external_gateway: bool = False) -> RunResult:
+    """Run one scenario. ``bus_pair`` = (gateway side, simulator side); default: a fresh virtual channel.
+    ``external_gateway``: the gateway is another process on the bus (the simulator only exchanges frames)."""
+    road = sc.road()
+    ego_lane = road.lanes[sc.ego["lane"]]
+    s0 = float(sc.ego["s"])
+    x, y = ego_lane.frame.to_cartesian(s0, float(sc.ego.get("d", 0.0)))
+    veh = VehicleModel(float(x), float(y), float(ego_lane.frame.heading_at(s0)), float(sc.ego["v"]))
+    world = World(road, [])
+    world.agents = build_agents(sc, road, world)
+    pl = dict(sc.planner)
+    kind = pl.pop("kind", "nominal")
+    seed = int(pl.pop("seed", sc.seed))
+    if "a_range" in pl:
+        pl["a_range"] = tuple(pl["a_range"])
+    planner = make_planner(kind, road, seed=seed, **pl) if kind == "malicious" else make_planner(kind, road, **pl)
+    sensor = Sensor(float(sc.sensor.get("range", 120.0)), float(sc.sensor.get("noise", 0.0)),
+                    float(sc.sensor.get("drop", 0.0)), seed)
+    cfg = config or Config(zenoh=ZenohConfig(enabled=False))
+    cfg = replace(cfg, map_path=sc.map if sc.map.endswith(".json") else f"sample:{sc.map}")
+    codec = Codec()
+    own = bus_pair is None
+    if own:
+        ch = f"hil-{next(_chan)}"
+        gw_bus = can.Bus(interface="virtual", channel=ch, receive_own_messages=False, ignore_config=True)
+        sim_bus = can.Bus(interface="virtual", channel=ch, receive_own_messages=False, ignore_config=True)
+    else:
+        gw_bus, sim_bus = bus_pair
+    t_base = 100.0
+    clock_now = [t_base]
+    gw = None
+    if gateway and not external_gateway:
+        gw = Gateway(gw_bus, cfg, codec=codec, clock=lambda: clock_now[0])
+    sender = InputSender(sim_bus, codec)
+    judge = Judge(cfg.params.vehicle.length, cfg.params.vehicle.width, cfg.params.vehicle.rear_overhang)
+    cmd = (0, cfg.hold_accel, 0.0)          # mode, accel, curvature
+    modes, cycle_ms, intended_direct = [], [], None
+    trace = {"t": [], "x": [], "y": [], "yaw": [], "v": [], "a": [], "mode": [], "agents": [], "intended": [],
+             "verified": []}
+    steps = int(round(sc.duration / SIM_DT))
+    gw_every = max(1, int(round(cfg.period_s / SIM_DT)))
+    objects = []
+    wall0 = time.perf_counter()
+    last_intended = None
+    for k in range(steps):
+        t = k * SIM_DT
+        now = t_base + t
+        clock_now[0] = now
+        ms = int(now * 1000) & 0xFFFFFFFF
+        world.ego_state = (veh.x, veh.y, veh.yaw, veh.v)
+        if k % 2 == 0:
+            sender.ego(ms, veh.x, veh.y, veh.yaw, veh.v, veh.a, veh.v * veh.kappa, veh.kappa)
+        if k % 5 == 0:
+            objects = sensor.detect(veh, world.present())
+            sender.objects(ms, objects)
+        if k % 10 == 0:
+            traj = planner.plan(veh, objects, now)
+            if traj is not None:
+                sender.trajectory(ms, traj)
+                last_intended = traj
+                if not gateway:
+                    intended_direct = ActiveTrajectory(traj, len(traj), sender.traj_id, now)
+                if record:
+                    trace["intended"].append((t, traj.x.copy(), traj.y.copy()))
+        if k % gw_every == 0:
+            if gw is not None:
+                gw.step(now)
+                if gw.last_record is not None:
+                    cycle_ms.append(gw.last_record.cycle_ms)
+                    if record and gw.last_record.adopted and gw.active is not None:
+                        a = gw.active
+                        trace["verified"].append((t, a.traj.x.copy(), a.traj.y.copy(), a.failsafe_start))
+            if gateway:
+                while True:
+                    m = sim_bus.recv(timeout=0.0 if not external_gateway else 0.0)
+                    if m is None:
+                        break
+                    if m.arbitration_id == codec.by_name["GatewayCommand"].frame_id:
+                        try:
+                            d = codec.decode(m, now)
+                        except Exception:  # noqa: BLE001 - a corrupt command is ignored (keep the last)
+                            continue
+                        s = d.signals
+                        cmd = (int(s["Mode"]), s["AccelRequest"], s["CurvatureRequest"])
+            else:
+                c = sample_command(intended_direct, now, (veh.x, veh.y, veh.yaw, veh.v), cfg.hold_accel,
+                                   cfg.params.vehicle.a_lon_min)
+                cmd = (int(c.mode), c.accel, c.curvature)
+            modes.append(cmd[0])
+        veh.step(cmd[1], cmd[2], SIM_DT, substeps=2)
+        world.step(SIM_DT)
+        judge.check(t, veh, world.present())
+        if record and k % 5 == 0:
+            trace["t"].append(t)
+            for key, val in (("x", veh.x), ("y", veh.y), ("yaw", veh.yaw), ("v", veh.v), ("a", veh.a),
+                             ("mode", cmd[0])):
+                trace[key].append(val)
+            trace["agents"].append([(a.x, a.y, a.yaw, a.length, a.width) for a in world.present()])
+        if realtime:
+            lag = (k + 1) * SIM_DT - (time.perf_counter() - wall0)
+            if lag > 0:
+                time.sleep(lag)
+    m = judge.metrics()
+    violations = [f"agent {a.obj_id}: {v}" for a in world.agents for v in a.violations[:1]]
+    modes_arr = np.array(modes)
+    interventions = gw.stats.interventions if gw is not None else int(
+        np.sum((modes_arr[1:] == int(Mode.FAILSAFE)) & (modes_arr[:-1] == int(Mode.NOMINAL)))) if len(modes) else 0
+    if gw is not None:
+        gw.close()
+    if own:
+        gw_bus.shutdown()
+        sim_bus.shutdown()
+    del last_intended
+    return RunResult(sc.name, gateway, m["collision"], not violations, m["collided_with"], int(interventions),
+                     float(np.sum(modes_arr == int(Mode.FAILSAFE)) * cfg.period_s) if len(modes) else 0.0,
+                     m["min_distance"], m["max_decel"], m["max_accel"], m["max_lat_acc"], m["max_jerk"],
+                     float(np.median(cycle_ms)) if cycle_ms else None,
+                     float(np.percentile(cycle_ms, 99)) if cycle_ms else None,
+                     gw.stats.deadline_misses if gw is not None else 0,
+                     {"x": veh.x, "y": veh.y, "v": veh.v, "yaw": veh.yaw,
+                      "lane": (road.locate(veh.x, veh.y) or [("off-road",)])[0][0]},
+                     violations, trace)

@@ -1,7 +1,6 @@
 """``fsgw`` command line: one function per subcommand.
 
-Implemented so far: ``demo`` (the paper's three experiments through the verifier, printed as a table).
-The closed-loop demo with the gateway and the simulator on an in-process bus arrives with hil_sim.
+``run`` (the service), ``check-config`` and ``demo`` (the closed-loop scenario suite, in-process).
 """
 
 from __future__ import annotations
@@ -9,33 +8,36 @@ from __future__ import annotations
 import argparse
 import sys
 
-import numpy as np
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    """Run the verifier on the paper's experiments and print what it decided."""
-    from verifier import Verifier
-    from verifier.examples import cut_in_scene, pedestrian_scene, static_obstacle_scene
+    """The embedded default: the scenario library closed-loop, the gateway and the simulator on an
+    in-process bus (no hardware, no root); prints the results table and writes a plot per run."""
+    import warnings
+    from pathlib import Path
 
-    rows = []
-    ok = True
-    for name, fn, expect in (("static obstacle (VI-A)", static_obstacle_scene, "brake"),
-                             ("cut-in (VI-B)", cut_in_scene, "evade_right"),
-                             ("pedestrian (VI-C)", pedestrian_scene, "evade_left")):
-        road, scene = fn()
-        verdict = Verifier(road).verify(scene)
-        fs = verdict.failsafe
-        man = fs.maneuver.value if fs else "-"
-        ok &= verdict.verified and man == expect
-        lat = float(np.max(np.abs(fs.trajectory.v ** 2 * fs.trajectory.kappa))) if fs else float("nan")
-        rows.append((name, "yes" if verdict.verified else "no", f"{verdict.time_to_react:.2f}", man,
-                     fs.target_lane if fs else "-", f"{fs.trajectory.v[-1]:.1f}" if fs else "-", f"{lat:.1f}",
-                     f"{verdict.timings_ms.get('total', float('nan')):.1f}"))
-    head = ("scenario", "verified", "t_TTR [s]", "fail-safe", "lane", "v_end [m/s]", "max a_lat", "ms")
-    widths = [max(len(str(r[i])) for r in rows + [head]) for i in range(len(head))]
-    for r in [head] + rows:
-        print("  ".join(str(c).ljust(w) for c, w in zip(r, widths)))
-    return 0 if ok else 1
+    warnings.filterwarnings("ignore")
+    from hil_sim.cli import _expectations
+    from hil_sim.plots import plot_run
+    from hil_sim.report import table
+    from hil_sim.runner import run_scenario
+    from hil_sim.scenario import library, load_scenario
+
+    out = Path(args.plot)
+    results, problems = [], []
+    names = args.scenario or library()
+    for name in names:
+        sc = load_scenario(name)
+        print(f"running {name} ({sc.duration:.0f} s simulated) ...", file=sys.stderr, flush=True)
+        r = run_scenario(sc, record=True)
+        results.append(r)
+        plot_run(r, sc.road(), out / f"{name}.png")
+        problems += [f"{name}: {m}" for m in _expectations(sc, r)]
+    print(table(results))
+    print(f"\nplots written to {out.resolve()}/")
+    for p in problems:
+        print(f"expectation not met: {p}")
+    return 1 if problems or any(r.collision for r in results) else 0
 
 
 def cmd_check_config(args: argparse.Namespace) -> int:
@@ -75,7 +77,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="fsgw", description="fail-safe verification gateway")
     sub = ap.add_subparsers(dest="cmd", required=True)
-    p = sub.add_parser("demo", help="run the paper's experiments through the verifier")
+    p = sub.add_parser("demo", help="closed-loop demo: the scenario library, gateway + simulator in-process")
+    p.add_argument("--plot", default="fsgw-demo-plots", help="directory for the plots (default ./fsgw-demo-plots)")
+    p.add_argument("scenario", nargs="*", help="scenario names (default: the whole library)")
     p.set_defaults(func=cmd_demo)
     p = sub.add_parser("run", help="run the gateway service")
     p.add_argument("--config", required=True, help="TOML configuration file")

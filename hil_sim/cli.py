@@ -1,0 +1,141 @@
+"""``hil-sim``: run a scenario or a batch of a randomized family closed-loop against the gateway.
+
+    hil-sim run SCENARIO [--transport virtual|udp_multicast|socketcan] [--plot DIR] [--json PATH]
+    hil-sim batch FAMILY --seeds N [--start S] [--json PATH] [--no-gateway] [--jobs J]
+    hil-sim list
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import sys
+import time
+import warnings
+from pathlib import Path
+
+
+def _one(args):
+    family, seed, gateway = args
+    warnings.filterwarnings("ignore")
+    from .runner import run_scenario
+    from .scenario import family as fam
+
+    return run_scenario(fam(family, seed), gateway=gateway)
+
+
+def run_batch(family: str, seeds: range, gateway: bool = True, jobs: int = 2, progress=True):
+    results = []
+    t0 = time.perf_counter()
+    work = [(family, s, gateway) for s in seeds]
+    ctx = mp.get_context("fork" if sys.platform != "win32" else "spawn")
+    with ctx.Pool(max(1, jobs)) as pool:
+        for i, r in enumerate(pool.imap(_one, work), 1):
+            results.append(r)
+            if progress and (i % 10 == 0 or i == len(work)):
+                el = time.perf_counter() - t0
+                print(f"  [{i}/{len(work)}] {el:.0f} s elapsed, ~{el / i * (len(work) - i):.0f} s left, "
+                      f"collisions {sum(x.collision for x in results)}", file=sys.stderr, flush=True)
+    return results
+
+
+def cmd_run(a) -> int:
+    from .report import table
+    from .runner import run_scenario
+    from .scenario import load_scenario
+
+    sc = load_scenario(a.scenario)
+    if a.transport != "virtual":
+        from .transports import run_external
+
+        r = run_external(sc, a.transport, channel=a.channel)
+    else:
+        r = run_scenario(sc, record=bool(a.plot), realtime=a.realtime)
+    print(table([r]))
+    if a.plot:
+        from .plots import plot_run
+
+        print(f"plot: {plot_run(r, sc.road(), Path(a.plot) / f'{sc.name}.png')}")
+    if a.json:
+        Path(a.json).write_text(json.dumps(r.row(), indent=2, default=str))
+    ok = _expectations(sc, r)
+    for msg in ok:
+        print(f"expectation not met: {msg}")
+    return 1 if ok or r.collision else 0
+
+
+def _expectations(sc, r) -> list[str]:
+    bad = []
+    e = sc.expect
+    if "collision" in e and bool(e["collision"]) != r.collision:
+        bad.append(f"collision {r.collision}")
+    if "final_lane" in e and r.final.get("lane") != e["final_lane"]:
+        bad.append(f"final lane {r.final.get('lane')} (expected {e['final_lane']})")
+    if "final_mode" in e and e["final_mode"] == "standstill" and r.final["v"] > 0.1:
+        bad.append(f"not at standstill (v = {r.final['v']:.2f})")
+    if "stop_before_x" in e:
+        import math
+        front = r.final["x"] + math.cos(r.final["yaw"]) * (4.5 - 0.75)
+        if front > e["stop_before_x"]:
+            bad.append(f"front at x = {front:.2f} beyond {e['stop_before_x']}")
+    if "min_interventions" in e and r.interventions < e["min_interventions"]:
+        bad.append(f"interventions {r.interventions} < {e['min_interventions']}")
+    return bad
+
+
+def cmd_batch(a) -> int:
+    from .report import summary, table
+
+    res = run_batch(a.family, range(a.start, a.start + a.seeds), gateway=not a.no_gateway, jobs=a.jobs)
+    s = summary(res)
+    if a.verbose:
+        print(table(res))
+    print(json.dumps(s))
+    if a.json:
+        Path(a.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(a.json).write_text(json.dumps(dict(s, family=a.family, gateway=not a.no_gateway,
+                                                seeds=[a.start, a.start + a.seeds],
+                                                collided=[r.name for r in res if r.collision]), indent=2))
+    return 0
+
+
+def cmd_list(a) -> int:
+    from .scenario import SCENARIO_DIR, library, load_scenario
+
+    for name in library():
+        print(f"{name:18s} {load_scenario(name).description}")
+    fams = sorted(p.stem for p in (SCENARIO_DIR / "families").glob("*.toml"))
+    print("families:", ", ".join(fams))
+    return 0
+
+
+def main(argv=None) -> int:
+    warnings.filterwarnings("ignore", category=RuntimeWarning)
+    ap = argparse.ArgumentParser(prog="hil-sim", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("run", help="run one scenario (a library name or a TOML file)")
+    p.add_argument("scenario")
+    p.add_argument("--transport", default="virtual", choices=["virtual", "udp_multicast", "socketcan"])
+    p.add_argument("--channel", default=None, help="socketcan interface (default vcan0)")
+    p.add_argument("--plot", metavar="DIR")
+    p.add_argument("--json", metavar="PATH")
+    p.add_argument("--realtime", action="store_true", help="pace the simulation by the wall clock")
+    p.set_defaults(func=cmd_run)
+    p = sub.add_parser("batch", help="run seeds of a randomized family")
+    p.add_argument("family")
+    p.add_argument("--seeds", type=int, default=20)
+    p.add_argument("--start", type=int, default=0)
+    p.add_argument("--json", metavar="PATH")
+    p.add_argument("--no-gateway", action="store_true", help="control experiment: execute the planner directly")
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("-v", "--verbose", action="store_true")
+    p.set_defaults(func=cmd_batch)
+    p = sub.add_parser("list", help="the scenario library")
+    p.set_defaults(func=cmd_list)
+    a = ap.parse_args(argv)
+    return a.func(a)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,37 @@
+"""A batch of >= 200 seeded random malicious-planner runs: zero collisions where obstacles kept the
+assumptions, real interventions; and the control experiment without the gateway does collide."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from hil_sim.cli import run_batch
+from hil_sim.report import summary
+
+SEEDS = range(0, 200)
+
+
+def test_random_malicious_batch_and_control_experiment(tmp_path):
+    with_gw = run_batch("random-malicious", SEEDS, gateway=True, jobs=2, progress=False)
+    s = summary(with_gw)
+    print("with gateway:", s)
+    assert s["runs"] == 200
+    assert s["collisions_assumptions_kept"] == 0, [r.name for r in with_gw if r.collision]
+    assert s["interventions"] > 0 and s["runs_with_intervention"] >= 10
+    without = run_batch("random-malicious", SEEDS, gateway=False, jobs=2, progress=False)
+    c = summary(without)
+    print("without gateway:", c)
+    assert c["collisions"] >= 5                         # the judge can see a collision
+
+
+def test_batch_cli_json(tmp_path):
+    out = tmp_path / "b.json"
+    root = Path(__file__).resolve().parents[2]
+    p = subprocess.run([sys.executable, "-m", "hil_sim.cli", "batch", "random-malicious", "--seeds", "4",
+                        "--json", str(out)], cwd=root, capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    doc = json.loads(out.read_text())
+    for key in ("runs", "collisions", "collisions_assumptions_kept", "interventions", "runs_with_intervention"):
+        assert key in doc
+    assert doc["runs"] == 4

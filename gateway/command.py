@@ -47,7 +47,10 @@ def sample_command(active: ActiveTrajectory | None, now: float, ego=None, hold_a
     its last curvature (the control law of the invariably safe set S1).
     """
     if active is None:
-        return Command(Mode.STANDSTILL, hold_accel, 0.0, 0)
+        # nothing verified yet: hold; a vehicle that is still moving brakes fully (the base case of the
+        # method is standstill, so this only happens when the gateway starts on a moving vehicle)
+        moving = ego is not None and math.isfinite(ego[3]) and ego[3] > 0.3
+        return Command(Mode.STANDSTILL, brake_accel if moving else hold_accel, 0.0, 0)
     tr = active.traj
     u = (now - tr.t0) / tr.dt
     if u > len(tr) - 1:

@@ -186,6 +186,8 @@ class Gateway:
             self.stats.rejected["error_frame"] += 1
             self.raise_fault(Fault.BUS_ERROR, now)
             return
+        if msg.arbitration_id in self.tx.own_ids and self.tx.is_echo(msg):
+            return                                         # our own frame echoed by the transport
         if self.tx.is_own(msg):
             self.stats.rejected["tx_conflict"] += 1
             self.raise_fault(Fault.TX_CONFLICT, now)

@@ -3,7 +3,7 @@ node sending one of those IDs (TX_CONFLICT)."""
 
 from __future__ import annotations
 
-from collections import Counter
+from collections import Counter, deque
 from typing import Mapping
 
 import can
@@ -23,6 +23,7 @@ class Transmitter:
         self.own_ids = frozenset(codec.by_name[n].frame_id for n in OWN_MESSAGES)
         self.sent: Counter = Counter()
         self.errors: Counter = Counter()
+        self._recent: deque = deque(maxlen=256)     # (id, payload) of what we sent: transports that echo
 
     def send(self, name: str, signals: Mapping[str, float]) -> bool:
         if name not in self.counters:
@@ -37,8 +38,13 @@ class Transmitter:
             return False
         self.counters[name] = (self.counters[name] + 1) % 16
         self.sent[name] += 1
+        self._recent.append((msg.arbitration_id, bytes(msg.data)))
         return True
 
+    def is_echo(self, msg: can.Message) -> bool:
+        """Our own frame coming back (udp_multicast echoes what a node sends)."""
+        return (msg.arbitration_id, bytes(msg.data)) in self._recent
+
     def is_own(self, msg: can.Message) -> bool:
-        """A frame carrying one of our IDs that we did not send (the bus does not echo our own frames)."""
-        return (not msg.is_extended_id) and msg.arbitration_id in self.own_ids
+        """A frame carrying one of our IDs that we did not send: another node transmits as us."""
+        return (not msg.is_extended_id) and msg.arbitration_id in self.own_ids and not self.is_echo(msg)

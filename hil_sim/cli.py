@@ -133,6 +133,13 @@ def main(argv=None) -> int:
     p.set_defaults(func=cmd_batch)
     p = sub.add_parser("list", help="the scenario library")
     p.set_defaults(func=cmd_list)
+    p = sub.add_parser("_sim", help=argparse.SUPPRESS)      # the simulator side of an external run
+    p.add_argument("scenario")
+    p.add_argument("--transport", required=True)
+    p.add_argument("--channel", required=True)
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=lambda a: __import__("hil_sim.transports", fromlist=["x"]).simulate_on_bus(
+        a.scenario, a.transport, a.channel, Path(a.out)))
     a = ap.parse_args(argv)
     return a.func(a)
 

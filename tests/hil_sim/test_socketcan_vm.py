@@ -1,0 +1,88 @@
+"""Real SocketCAN: boot a Debian kernel with virtme-ng under qemu, create vcan0 (CAN FD), run the gateway
+and the simulator as separate processes on it, capture the bus with candump, and check the capture with
+cantools against dbc/fsgw.dbc: the outcome, and a valid CRC and counter on every gateway frame.
+Timing inside the VM is meaningless (software emulation): only functional properties are asserted."""
+
+import glob
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import cantools
+from cantools.autosar import compute_profile2_crc
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _setup():
+    r = subprocess.run(["bash", str(ROOT / "scripts" / "vm_setup.sh")], capture_output=True, text=True,
+                       env=dict(os.environ, VENV_PY=sys.executable))
+    assert r.returncode == 0, r.stdout + r.stderr
+    kernels = sorted(glob.glob(str(ROOT / ".cache" / "fsgw-kernel" / "boot" / "vmlinuz-*")))
+    assert kernels, "no kernel extracted"
+    vng = shutil.which("vng", path=str(Path(sys.executable).parent) + os.pathsep + os.environ.get("PATH", ""))
+    assert vng, "virtme-ng (vng) not installed"
+    return kernels[-1], vng
+
+
+def test_socketcan_hil_in_a_vm(tmp_path):
+    kernel, vng = _setup()
+    out = tmp_path / "out"
+    out.mkdir()
+    script = out / "run.sh"
+    script.write_text(textwrap.dedent(f"""\
+        #!/bin/bash
+        exec > {out}/log 2>&1
+        set -x
+        modprobe vcan && ip link add dev vcan0 type vcan && ip link set vcan0 mtu 72 && ip link set vcan0 up
+        candump -L vcan0 > {out}/capture.log &
+        DUMP=$!
+        cd {ROOT}
+        {sys.executable} -m hil_sim.cli run static-obstacle --transport socketcan --channel vcan0 --json {out}/result.json
+        echo $? > {out}/sim_rc
+        sleep 0.5
+        kill $DUMP
+        echo done > {out}/rc
+        """))
+    script.chmod(0o755)
+    subprocess.run([vng, "--run", kernel, "--user", "root", "--disable-kvm", "--memory", "2G", "--rwdir", str(out),
+                    "--exec", f"bash {script}"], capture_output=True, text=True, timeout=900)
+    log = (out / "log").read_text() if (out / "log").exists() else ""
+    assert (out / "rc").exists(), f"the VM script did not finish:\n{log[-3000:]}"
+    res = json.loads((out / "result.json").read_text())
+    assert not res["collision"], res
+    front = res["final"]["x"] + math.cos(res["final"]["yaw"]) * (4.5 - 0.75)
+    assert front < 58.0 and res["final"]["v"] < 0.1          # stopped before the obstacle
+    db = cantools.database.load_file(str(ROOT / "dbc" / "fsgw.dbc"), strict=True)
+    own = {m.frame_id: m for m in db.messages if m.senders == ["FSGW"]}
+    data_id = {m.frame_id: int(m.dbc.attributes["DataID"].value) for m in db.messages}
+    last = {}
+    n = {k: 0 for k in own}
+    for line in (out / "capture.log").read_text().splitlines():
+        # (timestamp) vcan0 ID##FDATA   (CAN FD in candump -L: "##" then a flags nibble)
+        parts = line.split()
+        if len(parts) < 3 or "##" not in parts[2]:
+            continue
+        ident, rest = parts[2].split("##")
+        fid = int(ident, 16)
+        payload = bytes.fromhex(rest[1:])
+        if fid not in own:
+            continue
+        m = own[fid]
+        assert len(payload) == m.length
+        assert payload[0] == compute_profile2_crc(payload, data_id[fid]), f"bad CRC in {m.name}: {line}"
+        db.decode_message(fid, payload)
+        c = payload[1] & 0xF
+        if fid in last:
+            assert c == (last[fid] + 1) % 16, f"counter gap in {m.name}: {last[fid]} -> {c}"
+        last[fid] = c
+        n[fid] += 1
+    cmd = db.get_message_by_name("GatewayCommand").frame_id
+    status = db.get_message_by_name("GatewayStatus").frame_id
+    print({own[k].name: v for k, v in n.items()})
+    assert n[cmd] > 100 and n[status] > 20

@@ -47,7 +47,6 @@ def main(argv=None) -> int:
     codec = Codec()
     gw = Gateway(gw_bus, cfg, codec=codec)
     road = gw.verifier.road
-    rng = np.random.default_rng(3)
     lanes = [road.lanes[k] for k in ("lane0", "lane1", "lane2")]
     cars = []
     per = [args.objects // 3 + (1 if i < args.objects % 3 else 0) for i in range(3)]

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -77,7 +76,7 @@ def episode(road, n_obs, rng, cycles):
     per_lane = [n_obs // 3 + (1 if i < n_obs % 3 else 0) for i in range(3)]
     cars = []
     s_ego, v_ego = None, None
-    for i, (ln, n) in enumerate(zip(lanes, per_lane)):
+    for ln, n in zip(lanes, per_lane):
         n_slots = n + (1 if ln is ego_lane else 0)
         spacing = (ln.length - 20.0) / max(n_slots, 1)
         v = float(min(ln.speed_limit * rng.uniform(0.5, 0.9), max((spacing - 5.0) / 1.6, 2.0)))

@@ -52,7 +52,8 @@ def cmd_check_config(args: argparse.Namespace) -> int:
         return 2
     print(f"{args.file}: OK - vehicle {cfg.vehicle_id}, CAN {cfg.can.interface}:{cfg.can.channel} "
           f"(FD {cfg.can.fd}), map {road.name} ({len(road.lanes)} lanes), period {cfg.period_s * 1e3:.0f} ms, "
-          f"budget {cfg.budget_s * 1e3:.0f} ms, zenoh {'on ' + ','.join(cfg.zenoh.listen) if cfg.zenoh.enabled else 'off'}")
+          f"budget {cfg.budget_s * 1e3:.0f} ms, "
+          f"zenoh {'on ' + ','.join(cfg.zenoh.listen) if cfg.zenoh.enabled else 'off'}")
     return 0
 
 

@@ -112,7 +112,8 @@ def cmd_list(a) -> int:
 
 def main(argv=None) -> int:
     warnings.filterwarnings("ignore", category=RuntimeWarning)
-    ap = argparse.ArgumentParser(prog="hil-sim", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(prog="hil-sim", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("run", help="run one scenario (a library name or a TOML file)")
     p.add_argument("scenario")

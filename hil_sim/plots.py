@@ -27,9 +27,9 @@ def plot_run(result, road, path: Path) -> Path:
             x, y = f.to_cartesian(s, np.full_like(s, d))
             ax.plot(x, y, style, color="0.75" if lane.kind == "driving" else "0.85", lw=0.8)
     x, y = np.array(tr["x"]), np.array(tr["y"])
-    for t, ix, iy in tr["intended"][::5]:
+    for _, ix, iy in tr["intended"][::5]:
         ax.plot(ix, iy, color="tab:blue", alpha=0.25, lw=0.8)
-    for t, vx, vy, k in tr["verified"][::5]:
+    for _, vx, vy, k in tr["verified"][::5]:
         ax.plot(vx[:k + 1], vy[:k + 1], color="tab:green", alpha=0.35, lw=1)
         ax.plot(vx[k:], vy[k:], color="tab:red", alpha=0.35, lw=1)
     ax.plot(x, y, color="k", lw=2, label="executed")

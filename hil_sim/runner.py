@@ -9,7 +9,6 @@ experiment: the planner's trajectory is executed directly (the same tracking con
 from __future__ import annotations
 
 import itertools
-import math
 import time
 from dataclasses import dataclass, field, replace
 

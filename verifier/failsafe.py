@@ -159,7 +159,6 @@ class FailSafePlanner:
             tp = np.minimum(tt, t1)
             s = v0 * tp + 0.5 * a0 * tp ** 2 + j * tp ** 3 / 6
             v = v0 + a0 * tp + 0.5 * j * tp ** 2
-            a = a0 + j * tp
             tq = np.maximum(tt - t1, 0.0)
             return s + v * tq + 0.5 * a_min * tq ** 2, v + a_min * tq
 
@@ -205,7 +204,7 @@ class FailSafePlanner:
 
     def _lon_precheck(self, x0: FailSafeStart, a_min: float, s_max: np.ndarray, s1_rhs: float) -> str:
         """Exact-enough necessary condition for the longitudinal QP with upper bounds only (cheap)."""
-        fp, vp = self.p.failsafe, self.p.vehicle
+        fp = self.p.failsafe
         s, v = self.min_position_profile(x0, a_min)
         tol = -fp.precheck_margin       # borderline problems are rejected: slow for OSQP and barely safe
         bad = np.nonzero(s > s_max + tol)[0]

@@ -439,16 +439,8 @@ class Predictor:
         """Vehicles on no lane (or wrong-way, or unknown class): M1 with a speed cap only."""
         cap = lim.v_max_absolute if o.v <= lim.v_max_absolute else math.inf
         reach = _capped_reach(abs(o.v), tb, a_max, cap)
-        self._require_in_band(o, float(reach[-1]) if len(reach) else 0.0)
-        b = [q[0] for q in self._disc_boxes([o], ta[None], tb[None], np.array([a_max]), limit_width=math.inf)]
-        s0, d0, ok = self.ref.to_curvilinear(o.x, o.y)
-        hd = math.hypot(o.length, o.width) / 2
-        if ok[0]:
-            b[0] = np.maximum(b[0], s0[0] - reach - hd)
-            b[1] = np.minimum(b[1], s0[0] + reach + hd)
-            b[2] = np.maximum(b[2], d0[0] - reach - hd)
-            b[3] = np.minimum(b[3], d0[0] + reach + hd)
-        return self._rows(i, k, b, margin, a_max)
+        return self._disc_within_reach(i, o, k, ta, tb, a_max, reach, math.hypot(o.length, o.width) / 2, None,
+                                       margin)
 
     def _pedestrian(self, i, o, k, ta, tb, margin):
         p = self.p
@@ -456,9 +448,13 @@ class Predictor:
         a_max = max(p.pedestrian_a_max, abs(o.a))
         body = max(p.pedestrian_radius, 0.5 * math.hypot(o.length, o.width))
         reach = pedestrian_reach(o.v, tb, a_max, vmax)
+        return self._disc_within_reach(i, o, k, ta, tb, a_max, reach, body, np.array([body]), margin)
+
+    def _disc_within_reach(self, i, o, k, ta, tb, a_max, reach, body, disc_body, margin):
+        """M1 intersected with the disc of all positions within ``reach`` (+ body) of the start."""
         self._require_in_band(o, float(reach[-1]) if len(reach) else 0.0)
         b = [q[0] for q in self._disc_boxes([o], ta[None], tb[None], np.array([a_max]), limit_width=math.inf,
-                                            body=np.array([body]))]
+                                            body=disc_body)]
         s0, d0, ok = self.ref.to_curvilinear(o.x, o.y)
         if ok[0]:
             b[0] = np.maximum(b[0], s0[0] - reach - body)

@@ -1,16 +1,15 @@
 """The real Gateway on python-can's virtual bus, in-process, closed loop in lock-step."""
 
-import math
 import time
 
 import can
 import pytest
 
 from gateway.app import Fault, Gateway
-from gateway.command import Mode, sample_command
+from gateway.command import sample_command
 from gateway.config import Config, ZenohConfig
 
-from .harness import Loop, car, front_x, mode_names, static
+from .harness import Loop, front_x, mode_names, static
 
 
 @pytest.fixture

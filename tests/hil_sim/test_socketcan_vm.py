@@ -43,7 +43,8 @@ def test_socketcan_hil_in_a_vm(tmp_path):
         candump -L vcan0 > {out}/capture.log &
         DUMP=$!
         cd {ROOT}
-        {sys.executable} -m hil_sim.cli run static-obstacle --transport socketcan --channel vcan0 --json {out}/result.json
+        {sys.executable} -m hil_sim.cli run static-obstacle --transport socketcan --channel vcan0 \\
+            --json {out}/result.json
         echo $? > {out}/sim_rc
         sleep 0.5
         kill $DUMP

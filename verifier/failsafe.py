@@ -334,7 +334,8 @@ class FailSafePlanner:
                     try:
                         self._warm(man, lane, ctx, x0)
                         lon = self.lon.solve(np.array([x0.s, x0.v, x0.a, x0.j]), s_min_b, s_max_b,
-                                             a_min_b, s1_rhs=rhs_b)
+                                             a_min_b, s1_rhs=rhs_b,
+                                             time_limit=self.p.failsafe.osqp_time_limit_brake)
                         self._remember(man, lane, ctx, x0, lon)
                     except SolverError as exc:
                         # the comfort-optimal QP did not converge within its budget; the full-braking

@@ -179,7 +179,8 @@ class LongitudinalQP:
         self.qp.warm_start(np.r_[X, u, np.maximum(fp.a_lim1 - a, 0.0), np.maximum(fp.a_lim2 - a, 0.0)])
 
     def solve(self, x0: np.ndarray, s_min: np.ndarray, s_max: np.ndarray, a_min: float,
-              s1_rhs: float = np.inf, eva_rhs: float = np.inf, t_eva: float = 1.0) -> LonSolution:
+              s1_rhs: float = np.inf, eva_rhs: float = np.inf, t_eva: float = 1.0,
+              time_limit: float | None = None) -> LonSolution:
         """x0 = (s, v, a, j) absolute; bounds for steps 1..N on the reference point (rear axle).
 
         ``s1_rhs``: s_N + g_i(v_N) <= s1_rhs for every secant (eq. 26); ``eva_rhs``: s_N + t_eva v_N <=
@@ -205,6 +206,7 @@ class LongitudinalQP:
         l, u = self._bounds(rel, np.asarray(s_min, dtype=float) - s0, np.asarray(s_max, dtype=float) - s0,
                             a_min, s1_rhs - s0, eva_rhs - s0, alpha, t_eva)
         self.qp.update(l=l, u=u, Ax=Ax)
+        self.qp.set_time_limit(self.params.failsafe.osqp_time_limit if time_limit is None else time_limit)
         if Ax is not None:
             self._alpha, self._teva = alpha, t_eva
         res = self.qp.solve()

@@ -141,6 +141,7 @@ class FailSafeParams:
     osqp_eps_rel: float = 1e-4
     osqp_max_iter: int = 2000
     osqp_time_limit: float = 0.005  # seconds per solve: bounds the tail; a failed solve is "no trajectory"
+    osqp_time_limit_brake: float = 0.002  # braking has a closed-form fallback: spend less on its QP
     residual_tolerance: float = 0.02  # metres / m/s; below prediction.frame_margin, so still sound
     precheck_margin: float = 0.3    # a fail-safe must clear its bounds by this much under full braking
     constraint_tolerance: float = 2e-3   # accepted violation when re-checking a QP solution

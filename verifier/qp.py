@@ -69,6 +69,7 @@ class CheckedQP:
                           self.q * c, sp.csc_matrix((A.data * self._a_scale, A.indices, A.indptr), shape=A.shape),
                           np.maximum(self.l, -INF), np.minimum(self.u, INF), **self.settings)
         self.last: QPResult | None = None
+        self._time_limit = self.settings.get("time_limit", 0.0)
 
     # ------------------------------------------------------------------ checks
     def _check_vec(self, q=None, l=None, u=None) -> None:
@@ -130,6 +131,12 @@ class CheckedQP:
             self.solver.warm_start(x=x / self.c)
         else:
             self.solver.warm_start(x=x / self.c, y=y)
+
+    def set_time_limit(self, seconds: float) -> None:
+        """Bound the next solves (0: no limit)."""
+        if seconds != self._time_limit:
+            self.solver.update_settings(time_limit=seconds)
+            self._time_limit = seconds
 
     def solve(self) -> QPResult:
         """Solve; SolverError unless OSQP says solved and the primal residual is within tolerance."""

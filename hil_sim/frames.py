@@ -8,7 +8,7 @@ from typing import Iterable
 
 import can
 
-from gateway.codec import Codec, DecodeError, Decoded
+from gateway.codec import Codec, Decoded
 
 INPUTS = ("EgoState", "ObjectListHeader", "ObjectData", "IntendedTrajHeader", "IntendedTrajPoint")
 
@@ -74,7 +74,4 @@ def read_outputs(bus: can.BusABC, codec: Codec, arrival: float = 0.0) -> list[De
         msg = bus.recv(timeout=0.0)
         if msg is None:
             return out
-        try:
-            out.append(codec.decode(msg, arrival))
-        except DecodeError:
-            raise
+        out.append(codec.decode(msg, arrival))

@@ -103,7 +103,6 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
     gw_every = max(1, int(round(cfg.period_s / SIM_DT)))
     objects = []
     wall0 = time.perf_counter()
-    last_intended = None
     for k in range(steps):
         t = k * SIM_DT
         now = t_base + t
@@ -119,7 +118,6 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
             traj = planner.plan(veh, objects, now)
             if traj is not None:
                 sender.trajectory(ms, traj)
-                last_intended = traj
                 if not gateway:
                     intended_direct = ActiveTrajectory(traj, len(traj), sender.traj_id, now)
                 if record:
@@ -134,7 +132,7 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
                         trace["verified"].append((t, a.traj.x.copy(), a.traj.y.copy(), a.failsafe_start))
             if gateway:
                 while True:
-                    m = sim_bus.recv(timeout=0.0 if not external_gateway else 0.0)
+                    m = sim_bus.recv(timeout=0.0)
                     if m is None:
                         break
                     if m.arbitration_id == codec.by_name["GatewayCommand"].frame_id:
@@ -172,7 +170,6 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
     if own:
         gw_bus.shutdown()
         sim_bus.shutdown()
-    del last_intended
     return RunResult(sc.name, gateway, m["collision"], not violations, m["collided_with"], int(interventions),
                      float(np.sum(modes_arr == int(Mode.FAILSAFE)) * cfg.period_s) if len(modes) else 0.0,
                      m["min_distance"], m["max_decel"], m["max_accel"], m["max_lat_acc"], m["max_jerk"],

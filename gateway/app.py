@@ -128,6 +128,7 @@ class Gateway:
         self._last_verified_intended = -1
         self.started = clock()
         self.last_record: CycleRecord | None = None
+        self._traj_cache: tuple | None = None
         self.brake_accel = config.params.vehicle.a_lon_min
         if sys.getswitchinterval() > 0.001:
             sys.setswitchinterval(0.001)          # the control loop must get the GIL back quickly
@@ -262,16 +263,22 @@ class Gateway:
             obstacles.append(Obstacle(int(s["ObjId"]), ObjClass(cls) if 0 <= cls <= 6 else ObjClass.UNKNOWN, t_obs,
                                       s["PosX"], s["PosY"], s["Yaw"], s["Speed"], s["Length"], s["Width"],
                                       s["LonAccel"]))
-        h = self.intended.header.signals
-        pts = self.intended.items
-        arr = {k: np.array([p.signals[k] for p in pts]) for k in ("PosX", "PosY", "Yaw", "Speed", "LonAccel",
-                                                                 "Curvature")}
-        traj = Trajectory(self.intended.header.arrival, h["DtMs"] / 1e3, arr["PosX"], arr["PosY"], arr["Yaw"],
-                          arr["Speed"], arr["LonAccel"], arr["Curvature"])
-        intended = _from_time(traj, now, self.cfg.params.failsafe.dt)
+        intended = _from_time(self._intended_trajectory(), now, self.cfg.params.failsafe.dt)
         if intended is None:
             return "intended trajectory ends before now"
         return Scene(ego, tuple(obstacles), intended)
+
+    def _intended_trajectory(self) -> Trajectory:
+        """The latest intended trajectory as arrays, built once per received trajectory (10 Hz, not 20 Hz)."""
+        if self._traj_cache is None or self._traj_cache[0] is not self.intended:
+            h = self.intended.header.signals
+            pts = self.intended.items
+            arr = {k: np.array([p.signals[k] for p in pts]) for k in ("PosX", "PosY", "Yaw", "Speed", "LonAccel",
+                                                                     "Curvature")}
+            traj = Trajectory(self.intended.header.arrival, h["DtMs"] / 1e3, arr["PosX"], arr["PosY"], arr["Yaw"],
+                              arr["Speed"], arr["LonAccel"], arr["Curvature"])
+            self._traj_cache = (self.intended, traj)
+        return self._traj_cache[1]
 
     # ------------------------------------------------------------------ the cycle
     def step(self, now: float | None = None) -> Command:

@@ -155,8 +155,11 @@ def _unit_with_real_exec(tmp_path):
     return p
 
 
-@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze not installed")
 def test_systemd_unit_verifies_and_is_hardened(tmp_path):
+    if shutil.which("systemd-analyze") is None:          # the test installs what it needs (CI runs as root)
+        subprocess.run(["apt-get", "install", "-y", "-qq", "systemd"], capture_output=True,
+                       env=dict(os.environ, DEBIAN_FRONTEND="noninteractive"))
+    assert shutil.which("systemd-analyze"), "systemd-analyze is needed and could not be installed"
     unit = _unit_with_real_exec(tmp_path)
     out = subprocess.run(["systemd-analyze", "verify", str(unit)], capture_output=True, text=True)
     assert out.returncode == 0 and out.stdout == "" and out.stderr == "", out.stdout + out.stderr

@@ -8,6 +8,22 @@ from pathlib import Path
 import numpy as np
 
 
+def _occupancy_to_show(tr):
+    """The occupancy at the time-to-react of the verified trajectory in execution when the first fail-safe
+    command was sent (or of the last adopted one if there was none)."""
+    occ = tr.get("occupancy") or []
+    if not occ:
+        return None
+    modes = np.array(tr["mode"])
+    first_fs = np.nonzero(modes == 2)[0]
+    if first_fs.size:
+        t_fs = tr["t"][first_fs[0]]
+        before = [o for o in occ if o[0] <= t_fs]
+        if before:
+            return before[-1]
+    return occ[-1]
+
+
 def plot_run(result, road, path: Path) -> Path:
     import matplotlib
 
@@ -33,6 +49,12 @@ def plot_run(result, road, path: Path) -> Path:
         ax.plot(vx[:k + 1], vy[:k + 1], color="tab:green", alpha=0.35, lw=1)
         ax.plot(vx[k:], vy[k:], color="tab:red", alpha=0.35, lw=1)
     ax.plot(x, y, color="k", lw=2, label="executed")
+    occ = _occupancy_to_show(tr)
+    if occ is not None:
+        t_occ, polys = occ
+        for pts in polys:
+            ax.add_patch(MPoly(pts, closed=True, fc="tab:purple", ec="tab:purple", alpha=0.15))
+        ax.plot([], [], color="tab:purple", alpha=0.4, lw=6, label=f"occupancy at t_TTR (verified at {t_occ:.1f} s)")
     if tr["agents"]:
         for i in range(0, len(tr["agents"]), max(1, len(tr["agents"]) // 6)):
             for (ax_, ay_, ayaw, L, W) in tr["agents"][i]:

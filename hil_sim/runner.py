@@ -32,6 +32,21 @@ SIM_DT = 0.01
 _chan = itertools.count()
 
 
+def _occupancy_at(verifier, k: int) -> list:
+    """The verifier's occupancy boxes of interval k (the time-to-react) as map-frame polygons, for plots."""
+    occ, route = verifier.last_occupancy, verifier.last_route
+    if occ is None or route is None:
+        return []
+    polys = []
+    for s_lo, s_hi, d_lo, d_hi in occ.at(min(k, occ.steps - 1)):
+        ss = np.linspace(s_lo, s_hi, 8)
+        ring_s = np.r_[ss, ss[::-1]]
+        ring_d = np.r_[np.full(8, d_lo), np.full(8, d_hi)]
+        x, y = route.frame.to_cartesian(ring_s, ring_d)
+        polys.append(np.c_[x, y])
+    return polys
+
+
 @dataclass
 class RunResult:
     name: str
@@ -98,7 +113,7 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
     cmd = (0, cfg.hold_accel, 0.0)          # mode, accel, curvature
     modes, cycle_ms, intended_direct = [], [], None
     trace = {"t": [], "x": [], "y": [], "yaw": [], "v": [], "a": [], "mode": [], "agents": [], "intended": [],
-             "verified": []}
+             "verified": [], "occupancy": []}
     steps = int(round(sc.duration / SIM_DT))
     gw_every = max(1, int(round(cfg.period_s / SIM_DT)))
     objects = []
@@ -130,6 +145,7 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
                     if record and gw.last_record.adopted and gw.active is not None:
                         a = gw.active
                         trace["verified"].append((t, a.traj.x.copy(), a.traj.y.copy(), a.failsafe_start))
+                        trace["occupancy"].append((t, _occupancy_at(gw.verifier, a.failsafe_start)))
             if gateway:
                 while True:
                     m = sim_bus.recv(timeout=0.0)

@@ -75,6 +75,8 @@ class CycleRecord:
     cycle_ms: float
     input_age_ms: dict
     adopted: bool = False
+    ego: dict | None = None           # x, y, yaw, v of the latest valid ego state (map frame)
+    budget_ms: float = float("nan")
 
 
 @dataclass
@@ -356,7 +358,9 @@ class Gateway:
                           verdict.time_to_react if verdict is not None and verdict.verified else float("nan"),
                           cmd.traj_id, [x.name for x in Fault if x in f], stages, cycle_ms,
                           {k: (s.age(now) * 1e3 if math.isfinite(s.age(now)) else None) for k, s in self.rx.items()},
-                          adopted)
+                          adopted,
+                          {"x": ego_now[0], "y": ego_now[1], "yaw": ego_now[2], "v": ego_now[3]} if ego_now else None,
+                          self.cfg.budget_s * 1e3)
         self.last_record = rec
         if self.diag is not None:
             self.diag("cycle", rec)

@@ -1,6 +1,7 @@
 """``fsgw`` command line: one function per subcommand.
 
-``run`` (the service), ``check-config`` and ``demo`` (the closed-loop scenario suite, in-process).
+``run`` (the service), ``check-config``, ``demo`` (the closed-loop scenario suite, in-process), and the
+diagnostics viewers ``dash`` (web) and ``top`` (terminal).
 """
 
 from __future__ import annotations
@@ -75,6 +76,65 @@ def cmd_run(args: argparse.Namespace) -> int:
     return run_service(cfg)
 
 
+def _source(args: argparse.Namespace):
+    from .dash.source import ZenohSource
+    from .dash.store import FleetStore
+
+    store = FleetStore()
+    src = ZenohSource(store, args.connect or ["tcp/127.0.0.1:7447"], args.zenoh_listen or [])
+    src.start()
+    return store, src
+
+
+def cmd_dash(args: argparse.Namespace) -> int:
+    """Serve the live web dashboard of every gateway reachable on the Zenoh endpoints."""
+    import logging
+    import signal
+    import threading
+
+    from .dash.server import DashServer, parse_listen
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    try:
+        addr = parse_listen(args.listen)
+    except ValueError as exc:
+        print(f"fsgw dash: {exc}", file=sys.stderr)
+        return 2
+    store, src = _source(args)
+    try:
+        server = DashServer(addr, store)
+    except OSError as exc:
+        src.close()
+        print(f"fsgw dash: cannot listen on {args.listen}: {exc}", file=sys.stderr)
+        return 2
+    print(f"fsgw dash: {server.url} (zenoh: {', '.join(src.connect)})", flush=True)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, lambda *_: threading.Thread(target=server.shutdown, daemon=True).start())
+    try:
+        server.serve_forever(poll_interval=0.2)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.stopping.set()
+        server.server_close()
+        src.close()
+    return 0
+
+
+def cmd_top(args: argparse.Namespace) -> int:
+    """Mode, verdict, cycle-time percentiles, faults and interventions per vehicle, in the terminal."""
+    from .dash.top import run_top
+
+    store, src = _source(args)
+    try:
+        run_top(store, args.interval, args.iterations)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        src.close()
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="fsgw", description="fail-safe verification gateway")
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -89,6 +149,19 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("check-config", help="validate a configuration file")
     p.add_argument("file")
     p.set_defaults(func=cmd_check_config)
+    for name, func, helptext in (("dash", cmd_dash, "web dashboard of the gateways' Zenoh diagnostics"),
+                                 ("top", cmd_top, "terminal view of the gateways' Zenoh diagnostics")):
+        p = sub.add_parser(name, help=helptext)
+        p.add_argument("--connect", action="append", metavar="ENDPOINT",
+                       help="Zenoh endpoint of a gateway (repeatable; default tcp/127.0.0.1:7447)")
+        p.add_argument("--zenoh-listen", action="append", metavar="ENDPOINT",
+                       help="also listen for gateways connecting to this viewer")
+        if name == "dash":
+            p.add_argument("--listen", default="127.0.0.1:8765", help="HTTP address (default 127.0.0.1:8765)")
+        else:
+            p.add_argument("--interval", type=float, default=0.5, help="refresh period in s")
+            p.add_argument("--iterations", type=int, default=None, help="stop after N refreshes")
+        p.set_defaults(func=func)
     args = ap.parse_args(argv)
     return args.func(args)
 

@@ -3,7 +3,8 @@
 The cycle hands records to ``publish`` (a deque append: bounded, drop-oldest); a separate thread owns the
 Zenoh session, serialises to JSON and publishes. Keys (schema in DIAGNOSTICS.md):
 ``fsgw/<vehicle_id>/diag/cycle`` (every cycle), ``.../diag/status`` (1 Hz), ``.../diag/trajectory`` (each
-adopted verified trajectory) and the liveliness token ``fsgw/<vehicle_id>/alive``.
+adopted verified trajectory), ``.../diag/map`` (the lanes, at start and every 3 s, for viewers) and the
+liveliness token ``fsgw/<vehicle_id>/alive``.
 The session is peer mode with multicast scouting off and explicit endpoints; it declares no subscriber
 and no queryable: nothing received over Zenoh can change the gateway's behaviour.
 """
@@ -15,6 +16,7 @@ import json
 import logging
 import math
 import threading
+import time
 from collections import deque
 from typing import Any
 
@@ -64,12 +66,31 @@ def trajectory_payload(verdict) -> dict:
             "x": tr.x, "y": tr.y, "yaw": tr.yaw, "v": tr.v, "a": tr.a, "kappa": tr.kappa}
 
 
+def map_payload(road, max_points: int = 200) -> dict:
+    """The lanes as boundary polylines (map frame), decimated to at most ``max_points`` per lane."""
+    lanes = []
+    for lane in road.lanes.values():
+        n = int(min(max_points, max(2, len(lane.centerline) * 2)))
+        s = np.linspace(0.0, lane.length, n)
+        half = np.full(n, lane.width / 2)
+        lx, ly = lane.frame.to_cartesian(s, half)
+        rx, ry = lane.frame.to_cartesian(s, -half)
+        lanes.append({"id": lane.id, "kind": lane.kind, "width": lane.width,
+                      "left": np.round(np.column_stack([lx, ly]), 2).tolist(),
+                      "right": np.round(np.column_stack([rx, ry]), 2).tolist()})
+    return {"schema": SCHEMA_VERSION, "name": road.name, "lanes": lanes}
+
+
+MAP_PERIOD_S = 3.0           # late-joining viewers get the lanes within this time
+
+
 class Diagnostics:
     """Publishes from its own thread; ``publish`` is O(1) and never waits."""
 
-    def __init__(self, vehicle_id: str, zc: ZenohConfig) -> None:
+    def __init__(self, vehicle_id: str, zc: ZenohConfig, road=None) -> None:
         self.vid = vehicle_id
         self.zc = zc
+        self.map_doc = map_payload(road) if road is not None else None
         self.queue: deque = deque(maxlen=zc.queue_size)
         self.dropped = 0
         self.published = 0
@@ -108,13 +129,22 @@ class Diagnostics:
         pubs = {}
         try:
             token = session.liveliness().declare_token(f"fsgw/{self.vid}/alive")
-            for kind in ("cycle", "status", "trajectory"):
+            for kind in ("cycle", "status", "trajectory", "map"):
                 pubs[kind] = session.declare_publisher(f"fsgw/{self.vid}/diag/{kind}",
                                                        congestion_control=zenoh.CongestionControl.DROP)
             self.ready.set()
+            map_t = -math.inf
             while not self._stop.is_set():
                 self._wake.wait(0.2)
                 self._wake.clear()
+                if self.map_doc is not None and time.monotonic() - map_t >= MAP_PERIOD_S:
+                    map_t = time.monotonic()
+                    try:
+                        pubs["map"].put(self._encode("map", self.map_doc))
+                        self.published += 1
+                    except Exception as exc:  # noqa: BLE001
+                        self.errors += 1
+                        log.warning("diagnostics publish failed: %s", exc)
                 while self.queue:
                     kind, payload = self.queue.popleft()
                     try:

@@ -31,7 +31,7 @@ def run_service(cfg: Config, stop: threading.Event | None = None, bus: can.BusAB
     notifier = Notifier()
     diag = None
     if cfg.zenoh.enabled:
-        diag = Diagnostics(cfg.vehicle_id, cfg.zenoh)
+        diag = Diagnostics(cfg.vehicle_id, cfg.zenoh, road=cfg.road_map())
         diag.start()
     own_bus = bus is None
     bus = bus or open_bus(cfg)

@@ -51,7 +51,12 @@ def cmd_run(a) -> int:
 
         r = run_external(sc, a.transport, channel=a.channel)
     else:
-        r = run_scenario(sc, record=bool(a.plot), realtime=a.realtime)
+        from .runner import diagnostics_config
+
+        cfg = diagnostics_config(a.zenoh, a.vehicle_id)
+        r = None
+        for _ in range(max(1, a.repeat)):
+            r = run_scenario(sc, record=bool(a.plot), realtime=a.realtime, config=cfg)
     print(table([r]))
     if a.plot:
         from .plots import plot_run
@@ -122,6 +127,10 @@ def main(argv=None) -> int:
     p.add_argument("--plot", metavar="DIR")
     p.add_argument("--json", metavar="PATH")
     p.add_argument("--realtime", action="store_true", help="pace the simulation by the wall clock")
+    p.add_argument("--zenoh", metavar="ENDPOINT", action="append",
+                   help="publish the gateway's diagnostics over Zenoh, listening on ENDPOINT (e.g. tcp/127.0.0.1:7447)")
+    p.add_argument("--vehicle-id", default="sim", help="vehicle id in the diagnostics keys (default sim)")
+    p.add_argument("--repeat", type=int, default=1, help="run the scenario N times in a row (for watching)")
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("batch", help="run seeds of a randomized family")
     p.add_argument("family")

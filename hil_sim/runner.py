@@ -19,6 +19,7 @@ from gateway.app import Gateway
 from gateway.codec import Codec
 from gateway.command import ActiveTrajectory, Mode, sample_command
 from gateway.config import Config, ZenohConfig
+from gateway.diagnostics import Diagnostics
 
 from .frames import InputSender
 from .judge import Judge
@@ -73,6 +74,13 @@ class RunResult:
         return d
 
 
+def diagnostics_config(listen: list[str] | None, vehicle_id: str = "sim", connect: list[str] | None = None) -> Config:
+    """A default Config whose gateway publishes diagnostics on ``listen`` (None: Zenoh off)."""
+    if not listen and not connect:
+        return Config(zenoh=ZenohConfig(enabled=False))
+    return Config(vehicle_id=vehicle_id, zenoh=ZenohConfig(True, tuple(listen or ()), tuple(connect or ()), 256))
+
+
 def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, config: Config | None = None,
                  bus_pair: tuple[can.BusABC, can.BusABC] | None = None, record: bool = False,
                  external_gateway: bool = False) -> RunResult:
@@ -106,8 +114,14 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
     t_base = 100.0
     clock_now = [t_base]
     gw = None
+    diag = None
     if gateway and not external_gateway:
-        gw = Gateway(gw_bus, cfg, codec=codec, clock=lambda: clock_now[0])
+        if cfg.zenoh.enabled:                  # diagnostics over Zenoh, as the service publishes them
+            diag = Diagnostics(cfg.vehicle_id, cfg.zenoh, road=road)
+            diag.start()
+            diag.ready.wait(5.0)
+        gw = Gateway(gw_bus, cfg, codec=codec, clock=lambda: clock_now[0],
+                     diagnostics=diag.publish if diag is not None else None)
     sender = InputSender(sim_bus, codec)
     judge = Judge(cfg.params.vehicle.length, cfg.params.vehicle.width, cfg.params.vehicle.rear_overhang)
     cmd = (0, cfg.hold_accel, 0.0)          # mode, accel, curvature
@@ -183,6 +197,8 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
         np.sum((modes_arr[1:] == int(Mode.FAILSAFE)) & (modes_arr[:-1] == int(Mode.NOMINAL)))) if len(modes) else 0
     if gw is not None:
         gw.close()
+    if diag is not None:
+        diag.stop(1.0)
     if own:
         gw_bus.shutdown()
         sim_bus.shutdown()

@@ -1,0 +1,69 @@
+"""The Zenoh side of the viewers: subscribe to ``fsgw/**`` and the liveliness tokens, feed a FleetStore.
+
+Peer mode, multicast scouting off, explicit endpoints (the gateway's listen endpoints); the viewer only
+subscribes: it publishes nothing and declares no queryable.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+
+from .store import FleetStore
+
+log = logging.getLogger("fsgw.dash")
+
+
+def viewer_config(connect: list[str], listen: list[str] | None = None):
+    import zenoh
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    conf.insert_json5("listen/endpoints", json.dumps(list(listen or [])))
+    return conf
+
+
+class ZenohSource:
+    """Owns the viewer's Zenoh session; samples go to ``store`` from Zenoh's callback threads."""
+
+    def __init__(self, store: FleetStore, connect: list[str], listen: list[str] | None = None,
+                 prefix: str = "fsgw") -> None:
+        self.store = store
+        self.connect = connect
+        self.listen = listen
+        self.prefix = prefix
+        self.session = None
+        self._subs: list = []
+
+    def start(self) -> None:
+        import zenoh
+
+        self.session = zenoh.open(viewer_config(self.connect, self.listen))
+        store = self.store
+
+        def on_sample(sample) -> None:
+            try:
+                store.ingest(str(sample.key_expr), sample.payload.to_bytes())
+            except Exception:  # noqa: BLE001 - never let a sample kill Zenoh's callback thread
+                store.counters["malformed"] += 1
+
+        def on_alive(sample) -> None:
+            store.liveliness(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+
+        self._subs.append(self.session.declare_subscriber(f"{self.prefix}/**", on_sample))
+        self._subs.append(self.session.liveliness().declare_subscriber(f"{self.prefix}/*/alive", on_alive,
+                                                                       history=True))
+
+    def close(self) -> None:
+        for s in self._subs:
+            try:
+                s.undeclare()
+            except Exception:  # noqa: BLE001
+                pass
+        if self.session is not None:
+            try:
+                self.session.close()
+            except Exception:  # noqa: BLE001
+                pass

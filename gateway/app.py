@@ -134,6 +134,20 @@ class Gateway:
         self.brake_accel = config.params.vehicle.a_lon_min
         if sys.getswitchinterval() > 0.001:
             sys.setswitchinterval(0.001)          # the control loop must get the GIL back quickly
+        self.flushed = self._flush_backlog()
+
+    def _flush_backlog(self) -> int:
+        """Discard frames queued while starting up (the map and lane tables take a while): their age is
+        unknown, so the first cycle only sees frames that arrived after start-up."""
+        n = 0
+        try:
+            while n < 100000 and self.bus.recv(timeout=0.0) is not None:
+                n += 1
+        except (can.CanError, OSError, ValueError):
+            pass
+        if n:
+            log.info("discarded %d frames queued during start-up", n)
+        return n
 
     # ------------------------------------------------------------------ faults
     def raise_fault(self, f: Fault, now: float, hold: float = FAULT_HOLD_S) -> None:
@@ -211,6 +225,10 @@ class Gateway:
             return
         if not st.check_counter(d.counter):
             self.stats.rejected["counter"] += 1
+            self.raise_fault(Fault.E2E_ERROR, now)
+            return
+        if "TimestampMs" in d.signals and not st.check_delay(d.signals["TimestampMs"], now, self.cfg.max_delay_s):
+            self.stats.rejected["late"] += 1
             self.raise_fault(Fault.E2E_ERROR, now)
             return
         if d.name == "EgoState":
@@ -339,9 +357,12 @@ class Gateway:
         f = self.faults(now)
         stamp = int(now * 1000) & 0xFFFFFFFF
         if not f & Fault.TX_CONFLICT:
-            self.tx.send("GatewayCommand", {"TimestampMs": stamp, "Mode": int(cmd.mode), "TrajId": cmd.traj_id,
-                                            "AccelRequest": cmd.accel, "CurvatureRequest": cmd.curvature})
-            if adopted:
+            if not self.tx.send("GatewayCommand", {"TimestampMs": stamp, "Mode": int(cmd.mode),
+                                                   "TrajId": cmd.traj_id, "AccelRequest": cmd.accel,
+                                                   "CurvatureRequest": cmd.curvature}):
+                self.raise_fault(Fault.BUS_ERROR, now)
+                f |= Fault.BUS_ERROR
+            elif adopted:
                 self._send_verified(verdict, stamp)
         cycle_ms = (time.perf_counter() - t_start) * 1e3
         if now - self._last_status >= self.cfg.status_period_s - 1e-9:

@@ -38,6 +38,10 @@ class ZenohConfig:
     listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
     connect: tuple[str, ...] = ()
     queue_size: int = 256
+    allow_remote: bool = False          # listen endpoints other than loopback must be asked for explicitly
+    tls_certificate: str = ""           # for tls/ endpoints: this node's certificate and key (PEM) ...
+    tls_private_key: str = ""
+    tls_root_ca: str = ""               # ... and the CA that peers' certificates must chain to
 
 
 @dataclass(frozen=True)
@@ -55,13 +59,37 @@ class Config:
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
     params: Params = field(default_factory=Params)
     status_period_s: float = 0.1
+    max_delay_s: float = 0.1            # a frame later than this (by its sender timestamp) is rejected
 
-    def road_map(self):
+    def road_map(self, trusted_only: bool = True):
         from verifier import load_road_map, sample_map_path
 
         if self.map_path.startswith("sample:"):
             return load_road_map(sample_map_path(self.map_path.split(":", 1)[1]))
+        if trusted_only:
+            check_trusted(self.map_path, "road map")
         return load_road_map(self.map_path)
+
+
+def check_trusted(path: str | os.PathLike, what: str) -> None:
+    """Refuse files that someone other than their owner could have written: a world-writable file, or a
+    world-writable directory on the way to it without the sticky bit (anyone could swap the file)."""
+    p = Path(path)
+    try:
+        st = p.stat()
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read {what} ({exc.strerror})") from exc
+    if not stat.S_ISREG(st.st_mode):
+        raise ConfigError(f"{p}: {what} is not a regular file")
+    if st.st_mode & stat.S_IWOTH:
+        raise ConfigError(f"{p}: refusing a world-writable {what} file")
+    for d in p.resolve().parents:
+        try:
+            ds = d.stat()
+        except OSError:
+            continue
+        if ds.st_mode & stat.S_IWOTH and not ds.st_mode & stat.S_ISVTX:
+            raise ConfigError(f"{p}: refusing a {what} in the world-writable directory {d} (no sticky bit)")
 
 
 _TOP = {"vehicle_id", "can", "map", "cycle", "timeouts", "zenoh", "verifier", "command"}
@@ -70,12 +98,8 @@ _TOP = {"vehicle_id", "can", "map", "cycle", "timeouts", "zenoh", "verifier", "c
 def load_config(path: str | os.PathLike, trusted_only: bool = True) -> Config:
     """Read and validate a TOML file. With ``trusted_only``, refuse world-writable files."""
     p = Path(path)
-    try:
-        st = p.stat()
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read ({exc.strerror})") from exc
-    if trusted_only and st.st_mode & stat.S_IWOTH:
-        raise ConfigError(f"{p}: refusing a world-writable configuration file")
+    if trusted_only:
+        check_trusted(p, "configuration")
     try:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
@@ -106,16 +130,32 @@ def parse_config(data: Mapping[str, Any], base: Path | None = None) -> Config:
     if budget >= period:
         raise ConfigError("cycle.budget_ms must be smaller than cycle.period_ms")
     status = _num(cyc, "cycle.status_period_ms", 100, 10, 10000, key="status_period_ms") / 1e3
-    to = _table(data, "timeouts", {"ego_state_ms", "object_list_ms", "intended_traj_ms", "sensor_latency_ms"})
+    to = _table(data, "timeouts", {"ego_state_ms", "object_list_ms", "intended_traj_ms", "sensor_latency_ms",
+                                   "max_delay_ms"})
     cmd = _table(data, "command", {"hold_accel"})
-    zt = _table(data, "zenoh", {"enabled", "listen", "connect", "queue_size"})
+    zt = _table(data, "zenoh", {"enabled", "listen", "connect", "queue_size", "allow_remote", "tls"})
     listen = tuple(_list(zt, "zenoh.listen", ["tcp/127.0.0.1:7447"], key="listen"))
     connect = tuple(_list(zt, "zenoh.connect", [], key="connect"))
+    allow_remote = _get(zt, "zenoh.allow_remote", bool, False, key="allow_remote")
     for ep in listen + connect:
         if "/" not in ep:
             raise ConfigError(f"zenoh: endpoint {ep!r} must look like tcp/127.0.0.1:7447")
+    for ep in listen:
+        if not allow_remote and not is_loopback_endpoint(ep):
+            raise ConfigError(f"zenoh.listen: {ep!r} is not a loopback address; diagnostics stay on the vehicle "
+                              "PC unless zenoh.allow_remote = true (then prefer a tls/ endpoint)")
+    tls = _table(zt, "zenoh.tls", {"certificate", "private_key", "root_ca"})
+    tls_files = {k: _get(tls, f"zenoh.tls.{k}", str, "", key=k) for k in ("certificate", "private_key", "root_ca")}
+    for k, v in tls_files.items():
+        if v and base is not None and not Path(v).is_absolute():
+            tls_files[k] = str((base / v).resolve())
+    if any(ep.startswith("tls/") for ep in listen) and not (tls_files["certificate"] and tls_files["private_key"]):
+        raise ConfigError("zenoh.tls: a tls/ listen endpoint needs zenoh.tls.certificate and zenoh.tls.private_key")
+    if any(ep.startswith("tls/") for ep in connect) and not tls_files["root_ca"]:
+        raise ConfigError("zenoh.tls: a tls/ connect endpoint needs zenoh.tls.root_ca")
     zen = ZenohConfig(_get(zt, "zenoh.enabled", bool, True, key="enabled"), listen, connect,
-                      int(_num(zt, "zenoh.queue_size", 256, 1, 100000, key="queue_size")))
+                      int(_num(zt, "zenoh.queue_size", 256, 1, 100000, key="queue_size")), allow_remote,
+                      tls_files["certificate"], tls_files["private_key"], tls_files["root_ca"])
     ver = data.get("verifier", {})
     if not isinstance(ver, Mapping):
         raise ConfigError("verifier: expected a table")
@@ -128,7 +168,22 @@ def parse_config(data: Mapping[str, Any], base: Path | None = None) -> Config:
                   _num(to, "timeouts.object_list_ms", 150, 1, 10000, key="object_list_ms") / 1e3,
                   _num(to, "timeouts.intended_traj_ms", 300, 1, 10000, key="intended_traj_ms") / 1e3,
                   _num(to, "timeouts.sensor_latency_ms", 50, 0, 5000, key="sensor_latency_ms") / 1e3,
-                  _num(cmd, "command.hold_accel", -3.0, -10.0, 0.0, key="hold_accel"), zen, params, status)
+                  _num(cmd, "command.hold_accel", -3.0, -10.0, 0.0, key="hold_accel"), zen, params, status,
+                  _num(to, "timeouts.max_delay_ms", 100, 1, 10000, key="max_delay_ms") / 1e3)
+
+
+def is_loopback_endpoint(ep: str) -> bool:
+    """tcp/127.0.0.1:7447, tcp/[::1]:7447, tcp/localhost:7447 (any locator protocol) are loopback."""
+    import ipaddress
+
+    addr = ep.split("/", 1)[1].split("#", 1)[0]
+    host = addr.rsplit(":", 1)[0].strip("[]") if ":" in addr else addr
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 def _table(data, name, keys):

@@ -36,6 +36,11 @@ def zenoh_config(zc: ZenohConfig):
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("listen/endpoints", json.dumps(list(zc.listen)))
     conf.insert_json5("connect/endpoints", json.dumps(list(zc.connect)))
+    tls = {"listen_certificate": zc.tls_certificate, "listen_private_key": zc.tls_private_key,
+           "root_ca_certificate": zc.tls_root_ca}
+    for key, path in tls.items():
+        if path:
+            conf.insert_json5(f"transport/link/tls/{key}", json.dumps(path))
     return conf
 
 

@@ -59,17 +59,23 @@ def run_service(cfg: Config, stop: threading.Event | None = None, bus: can.BusAB
     log.info("fsgw running: vehicle %s, %s:%s, period %.0f ms, budget %.0f ms", cfg.vehicle_id, cfg.can.interface,
              cfg.can.channel, cfg.period_s * 1e3, cfg.budget_s * 1e3)
     status_t = [0.0]
+    errors = 0
     try:
         period = cfg.period_s
         next_t = time.monotonic()
         while not stop.is_set():
             now = time.monotonic()
-            gw.step(now)
+            try:
+                gw.step(now)
+            except Exception:  # noqa: BLE001 - log and go on; no WATCHDOG=1 this cycle, so a persistent
+                log.exception("cycle failed")   # failure lets systemd's watchdog restart the service
+                errors += 1
             if now - status_t[0] >= 5.0:
                 status_t[0] = now
                 s = gw.stats
                 notifier.status(f"cycles {s.cycles}, verified {s.verified}/{s.verifications}, "
-                                f"deadline misses {s.deadline_misses}, interventions {s.interventions}")
+                                f"deadline misses {s.deadline_misses}, interventions {s.interventions}, "
+                                f"cycle errors {errors}")
             next_t += period
             if time.monotonic() - next_t > period:
                 next_t = time.monotonic()

@@ -33,7 +33,7 @@ class Transmitter:
             raise ValueError(f"frame id 0x{msg.arbitration_id:x} not whitelisted")
         try:
             self.bus.send(msg, timeout=0.005)
-        except (can.CanError, OSError) as exc:
+        except (can.CanError, OSError, ValueError) as exc:   # ValueError: a closed socket (interface gone)
             self.errors[type(exc).__name__] += 1
             return False
         self.counters[name] = (self.counters[name] + 1) % 16

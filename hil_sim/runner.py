@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 import time
+from typing import Callable
 from dataclasses import dataclass, field, replace
 
 import can
@@ -74,6 +75,10 @@ class RunResult:
         return d
 
 
+VEHICLE_CMD_TIMEOUT_S = 0.25    # the simulated vehicle brakes on its own without a GatewayCommand this long
+VEHICLE_TIMEOUT_BRAKE = -6.0
+
+
 def diagnostics_config(listen: list[str] | None, vehicle_id: str = "sim", connect: list[str] | None = None) -> Config:
     """A default Config whose gateway publishes diagnostics on ``listen`` (None: Zenoh off)."""
     if not listen and not connect:
@@ -83,9 +88,15 @@ def diagnostics_config(listen: list[str] | None, vehicle_id: str = "sim", connec
 
 def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, config: Config | None = None,
                  bus_pair: tuple[can.BusABC, can.BusABC] | None = None, record: bool = False,
-                 external_gateway: bool = False) -> RunResult:
+                 external_gateway: bool = False, gw: Gateway | None = None, t_base: float = 100.0,
+                 wrap_gateway_bus: Callable[[can.BusABC, Callable[[], float]], can.BusABC] | None = None,
+                 on_gateway: Callable[[Gateway], None] | None = None,
+                 on_cycle: Callable[[Gateway, float, tuple], None] | None = None) -> RunResult:
     """Run one scenario. ``bus_pair`` = (gateway side, simulator side); default: a fresh virtual channel.
-    ``external_gateway``: the gateway is another process on the bus (the simulator only exchanges frames)."""
+    ``external_gateway``: the gateway is another process on the bus (the simulator only exchanges frames).
+    ``gw``: reuse a running Gateway (its bus must be the gateway side of ``bus_pair``; it is not closed), with
+    ``t_base`` the gateway clock at the start. ``wrap_gateway_bus(bus, clock)``: e.g. a fault injector.
+    ``on_gateway(gw)`` once after construction, ``on_cycle(gw, t, command)`` after every gateway cycle."""
     road = sc.road()
     ego_lane = road.lanes[sc.ego["lane"]]
     s0 = float(sc.ego["s"])
@@ -111,23 +122,30 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
         sim_bus = can.Bus(interface="virtual", channel=ch, receive_own_messages=False, ignore_config=True)
     else:
         gw_bus, sim_bus = bus_pair
-    t_base = 100.0
     clock_now = [t_base]
-    gw = None
+    reused = gw is not None
     diag = None
-    if gateway and not external_gateway:
+    if wrap_gateway_bus is not None:
+        gw_bus = wrap_gateway_bus(gw_bus, lambda: clock_now[0])
+    if gw is not None:
+        gw.clock = lambda: clock_now[0]
+    elif gateway and not external_gateway:
         if cfg.zenoh.enabled:                  # diagnostics over Zenoh, as the service publishes them
             diag = Diagnostics(cfg.vehicle_id, cfg.zenoh, road=road)
             diag.start()
             diag.ready.wait(5.0)
         gw = Gateway(gw_bus, cfg, codec=codec, clock=lambda: clock_now[0],
                      diagnostics=diag.publish if diag is not None else None)
+    if gw is not None and on_gateway is not None:
+        on_gateway(gw)
+    base_int, base_miss = (gw.stats.interventions, gw.stats.deadline_misses) if gw is not None else (0, 0)
     sender = InputSender(sim_bus, codec)
     judge = Judge(cfg.params.vehicle.length, cfg.params.vehicle.width, cfg.params.vehicle.rear_overhang)
     cmd = (0, cfg.hold_accel, 0.0)          # mode, accel, curvature
+    last_cmd_t = t_base
     modes, cycle_ms, intended_direct = [], [], None
     trace = {"t": [], "x": [], "y": [], "yaw": [], "v": [], "a": [], "mode": [], "agents": [], "intended": [],
-             "verified": [], "occupancy": []}
+             "verified": [], "occupancy": [], "cmd_t": [], "cmd_mode": []}
     steps = int(round(sc.duration / SIM_DT))
     gw_every = max(1, int(round(cfg.period_s / SIM_DT)))
     objects = []
@@ -172,6 +190,14 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
                             continue
                         s = d.signals
                         cmd = (int(s["Mode"]), s["AccelRequest"], s["CurvatureRequest"])
+                        last_cmd_t = now
+                        if record:
+                            trace["cmd_t"].append(t)
+                            trace["cmd_mode"].append(cmd[0])
+                if now - last_cmd_t > VEHICLE_CMD_TIMEOUT_S:     # the vehicle's own watchdog: no command
+                    cmd = (0, VEHICLE_TIMEOUT_BRAKE, 0.0)
+                if gw is not None and on_cycle is not None:
+                    on_cycle(gw, now, cmd)
             else:
                 c = sample_command(intended_direct, now, (veh.x, veh.y, veh.yaw, veh.v), cfg.hold_accel,
                                    cfg.params.vehicle.a_lon_min)
@@ -193,21 +219,22 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
     m = judge.metrics()
     violations = [f"agent {a.obj_id}: {v}" for a in world.agents for v in a.violations[:1]]
     modes_arr = np.array(modes)
-    interventions = gw.stats.interventions if gw is not None else int(
+    interventions = gw.stats.interventions - base_int if gw is not None else int(
         np.sum((modes_arr[1:] == int(Mode.FAILSAFE)) & (modes_arr[:-1] == int(Mode.NOMINAL)))) if len(modes) else 0
-    if gw is not None:
+    if gw is not None and not reused:
         gw.close()
     if diag is not None:
         diag.stop(1.0)
     if own:
         gw_bus.shutdown()
         sim_bus.shutdown()
+
     return RunResult(sc.name, gateway, m["collision"], not violations, m["collided_with"], int(interventions),
                      float(np.sum(modes_arr == int(Mode.FAILSAFE)) * cfg.period_s) if len(modes) else 0.0,
                      m["min_distance"], m["max_decel"], m["max_accel"], m["max_lat_acc"], m["max_jerk"],
                      float(np.median(cycle_ms)) if cycle_ms else None,
                      float(np.percentile(cycle_ms, 99)) if cycle_ms else None,
-                     gw.stats.deadline_misses if gw is not None else 0,
+                     gw.stats.deadline_misses - base_miss if gw is not None else 0,
                      {"x": veh.x, "y": veh.y, "v": veh.v, "yaw": veh.yaw,
                       "lane": (road.locate(veh.x, veh.y) or [("off-road",)])[0][0]},
                      violations, trace)

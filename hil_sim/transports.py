@@ -68,8 +68,11 @@ def _gateway_config(transport: str, channel: str, map_name: str, path: Path) -> 
     os.chmod(path, 0o644)
 
 
-def run_external(sc, transport: str, channel: str | None = None, log_dir: Path | None = None):
-    """Run scenario ``sc`` with the gateway as a separate process on ``transport``; returns RunResult."""
+def run_external(sc, transport: str, channel: str | None = None, log_dir: Path | None = None,
+                 kill_at: float | None = None, restart_after: float = 1.0):
+    """Run scenario ``sc`` with the gateway as a separate process on ``transport``; returns RunResult.
+    ``kill_at``: SIGKILL the gateway this many seconds into the scenario and start a new one
+    ``restart_after`` seconds later (its trace shows what the vehicle was commanded meanwhile)."""
     channel = channel or (UDP_GROUP if transport == "udp_multicast" else "vcan0")
     tmp = Path(tempfile.mkdtemp(prefix="fsgw-hil-"))
     cfg = tmp / "gateway.toml"
@@ -77,25 +80,43 @@ def run_external(sc, transport: str, channel: str | None = None, log_dir: Path |
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     if transport == "udp_multicast":
         with Netns() as ns:
-            return _run_pair(sc, ns.prefix(), cfg, transport, channel, env, tmp, log_dir)
-    return _run_pair(sc, [], cfg, transport, channel, env, tmp, log_dir)
+            return _run_pair(sc, ns.prefix(), cfg, transport, channel, env, tmp, log_dir, kill_at, restart_after)
+    return _run_pair(sc, [], cfg, transport, channel, env, tmp, log_dir, kill_at, restart_after)
 
 
-def _run_pair(sc, prefix, cfg, transport, channel, env, tmp, log_dir):
+def _run_pair(sc, prefix, cfg, transport, channel, env, tmp, log_dir, kill_at=None, restart_after=1.0):
     from .runner import RunResult
 
     log_dir = Path(log_dir or tmp)
     gw_log = open(log_dir / "gateway.log", "w")
-    gw = subprocess.Popen(prefix + [sys.executable, "-m", "gateway.cli", "run", "--config", str(cfg)],
-                          cwd=ROOT, env=env, stdout=gw_log, stderr=subprocess.STDOUT)
+    gw_cmd = prefix + [sys.executable, "-m", "gateway.cli", "run", "--config", str(cfg)]
+    gw = subprocess.Popen(gw_cmd, cwd=ROOT, env=env, stdout=gw_log, stderr=subprocess.STDOUT)
     out = tmp / "result.json"
+    started = tmp / "started"
+    events = {}
     try:
-        sim = subprocess.run(prefix + [sys.executable, "-m", "hil_sim.cli", "_sim", sc.name if not
-                                       Path(sc.name).exists() else sc.name, "--transport", transport,
-                                       "--channel", channel, "--out", str(out)],
-                             cwd=ROOT, env=env, capture_output=True, text=True, timeout=sc.duration * 4 + 120)
+        sim = subprocess.Popen(prefix + [sys.executable, "-m", "hil_sim.cli", "_sim", sc.name, "--transport",
+                                         transport, "--channel", channel, "--out", str(out)],
+                               cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        if kill_at is not None:
+            deadline = time.monotonic() + 90
+            while not started.exists() and sim.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.01)
+            t0 = float(started.read_text()) if started.exists() else time.monotonic()
+            time.sleep(max(0.0, t0 + kill_at - time.monotonic()))
+            gw.kill()                                        # SIGKILL: no clean shutdown of any kind
+            gw.wait()
+            events["killed_at"] = time.monotonic() - t0
+            time.sleep(restart_after)
+            gw = subprocess.Popen(gw_cmd, cwd=ROOT, env=env, stdout=gw_log, stderr=subprocess.STDOUT)
+            events["restarted_at"] = time.monotonic() - t0
+        try:
+            _, err = sim.communicate(timeout=sc.duration * 4 + 120)
+        except subprocess.TimeoutExpired:
+            sim.kill()
+            raise TransportError("simulator timed out") from None
         if sim.returncode != 0:
-            raise TransportError(f"simulator failed: {sim.stderr[-2000:]}")
+            raise TransportError(f"simulator failed: {err[-2000:]}")
     finally:
         gw.terminate()
         try:
@@ -104,8 +125,9 @@ def _run_pair(sc, prefix, cfg, transport, channel, env, tmp, log_dir):
             gw.kill()
         gw_log.close()
     d = json.loads(out.read_text())
-    d.pop("trace", None)
-    return RunResult(**d, trace={})
+    trace = d.pop("trace", None) or {}
+    trace.update(events)
+    return RunResult(**d, trace=trace)
 
 
 def simulate_on_bus(scenario_name: str, transport: str, channel: str, out: Path) -> int:
@@ -122,7 +144,11 @@ def simulate_on_bus(scenario_name: str, transport: str, channel: str, out: Path)
             break
     else:
         raise TransportError("no GatewayStatus from the gateway process within 60 s")
-    r = run_scenario(sc, gateway=True, realtime=True, bus_pair=(None, bus), external_gateway=True)
+    (out.parent / "started").write_text(repr(time.monotonic()))   # CLOCK_MONOTONIC is system-wide
+    r = run_scenario(sc, gateway=True, realtime=True, bus_pair=(None, bus), external_gateway=True, record=True)
     bus.shutdown()
-    out.write_text(json.dumps(r.row(), default=str))
+    row = r.row()
+    row["trace"] = {"t": r.trace["t"], "mode": r.trace["mode"], "cmd_t": r.trace.get("cmd_t", []),
+                    "cmd_mode": r.trace.get("cmd_mode", [])}
+    out.write_text(json.dumps(row, default=str))
     return 0

@@ -1,0 +1,97 @@
+"""Bus-off by injected error frames, and the CAN interface deleted and recreated: on a real vcan0 in a
+virtme-ng VM, with `fsgw run` as its own process. Asserted from the gateway's own frames on the bus
+(GatewayStatus.FaultFlags, GatewayCommand): BUS_ERROR is raised, the process survives, it reopens the
+interface and commands again, and BUS_ERROR clears. Timing inside the VM is meaningless (software
+emulation): the budget is widened so that verification can finish there, and only order is asserted."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+
+from tests.hil_sim.test_socketcan_vm import ROOT, _setup
+
+BUS_ERROR = 128
+
+
+def test_error_frames_and_interface_loss_on_real_vcan(tmp_path):
+    kernel, vng = _setup()
+    out = tmp_path / "out"
+    out.mkdir()
+    cfg = out / "gw.toml"
+    cfg.write_text(textwrap.dedent("""\
+        vehicle_id = "vm"
+        [can]
+        interface = "socketcan"
+        channel = "vcan0"
+        fd = true
+        [map]
+        path = "sample:straight_2lane_shoulder"
+        [cycle]
+        period_ms = 500
+        budget_ms = 450
+        status_period_ms = 500
+        [timeouts]
+        ego_state_ms = 1000
+        object_list_ms = 1500
+        intended_traj_ms = 2000
+        max_delay_ms = 1000
+        [zenoh]
+        enabled = false
+        """))
+    cfg.chmod(0o644)
+    script = out / "run.sh"
+    script.write_text(textwrap.dedent(f"""\
+        #!/bin/bash
+        exec > {out}/log 2>&1
+        set -x
+        modprobe vcan && ip link add dev vcan0 type vcan && ip link set vcan0 mtu 72 && ip link set vcan0 up
+        cd {ROOT}
+        {sys.executable} -m gateway.cli run --config {cfg} > {out}/gateway.log 2>&1 &
+        GW=$!
+        {sys.executable} -m tests.faults.vm_bus_faults {out}/timeline.json
+        echo $? > {out}/feeder_rc
+        kill -0 $GW && echo alive > {out}/gw_alive
+        kill -TERM $GW; wait $GW; echo $? > {out}/gw_rc
+        echo done > {out}/rc
+        """))
+    script.chmod(0o755)
+    subprocess.run([vng, "--run", kernel, "--user", "root", "--disable-kvm", "--memory", "2G", "--rwdir", str(out),
+                    "--exec", f"bash {script}"], capture_output=True, text=True, timeout=1200)
+    log = (out / "log").read_text() if (out / "log").exists() else ""
+    gwlog = (out / "gateway.log").read_text() if (out / "gateway.log").exists() else ""
+    assert (out / "rc").exists(), f"the VM script did not finish:\n{log[-3000:]}\n{gwlog[-3000:]}"
+    assert (out / "feeder_rc").read_text().strip() == "0", log[-3000:]
+    assert (out / "gw_alive").exists(), f"the gateway died:\n{gwlog[-3000:]}"
+    tl = json.loads((out / "timeline.json").read_text())
+    ev = tl["events"]
+    st = tl["status"]
+    cmd = tl["cmd"]
+    print({k: v for k, v in tl.items() if k not in ("cmd", "status")}, len(cmd), len(st))
+    from tests.faults.vm_bus_faults import STORM
+
+    storm_on, storm_off = STORM
+    during_storm = [f for t, f, _ in st if storm_on + 0.5 <= t < storm_off]
+    assert during_storm and all(f & BUS_ERROR for f in during_storm), "BUS_ERROR not raised by the error frames"
+    before = [f for t, f, _ in st if storm_on - 4.0 <= t < storm_on]
+    assert before and not any(f & BUS_ERROR for f in before)
+    between = [f for t, f, _ in st if storm_off + 2.0 <= t < ev["deleted"]]
+    assert between and not any(f & BUS_ERROR for f in between), "BUS_ERROR did not clear after the storm"
+    assert "Traceback" not in gwlog, gwlog[-3000:]
+    assert "bus reopened" in gwlog and "bus receive failed" in gwlog, gwlog[-3000:]
+    after = [(t, f) for t, f, _ in st if t > ev["recreated"]]
+    assert after, "no GatewayStatus after vcan0 was recreated: the gateway did not reopen the interface"
+    assert [c for c in cmd if c[0] > ev["recreated"]], "no GatewayCommand after vcan0 was recreated"
+    t_first = after[0][0] - ev["recreated"]
+    clear = [t for t, f in after if not f & BUS_ERROR]
+    assert clear, "BUS_ERROR never cleared after the interface came back"
+    modes_after = sorted({m for t, m in cmd if t > ev["recreated"] + 3})
+    print(f"first status {t_first:.2f} s after recreation, BUS_ERROR clear after {clear[0] - ev['recreated']:.2f} s, "
+          f"modes after: {modes_after}; modes before: {sorted({m for t, m in cmd if storm_on - 6 < t < storm_on})}")
+    (ROOT / "artifacts").mkdir(exist_ok=True)
+    (ROOT / "artifacts" / "vm_bus_faults.json").write_text(json.dumps({
+        "bus_error_during_storm": True, "recreated_to_first_status_s": t_first,
+        "recreated_to_bus_error_clear_s": clear[0] - ev["recreated"], "modes_before": sorted(
+            {m for t, m in cmd if storm_on - 6 < t < storm_on}), "modes_after": modes_after}))

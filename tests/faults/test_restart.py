@@ -1,0 +1,42 @@
+"""SIGKILL of the gateway process and a restart, closed loop over udp_multicast inside a network namespace
+(the gateway is `fsgw run`, its own process): no command while it is dead (the simulated vehicle's own
+watchdog brakes), the first commands after the restart are STANDSTILL until something is verified again,
+then NOMINAL; no collision."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from hil_sim.scenario import load_scenario
+from hil_sim.transports import run_external
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_sigkill_and_restart():
+    assert os.geteuid() == 0, "this test creates a network namespace: it needs root (CI runs as root)"
+    r = run_external(load_scenario("cruise"), "udp_multicast", kill_at=5.0, restart_after=1.0)
+    tr = r.trace
+    killed, restarted = tr["killed_at"], tr["restarted_at"]
+    cmds = list(zip(tr["cmd_t"], tr["cmd_mode"]))
+    before = [m for t, m in cmds if 2.0 < t < killed]
+    assert before and 1 in before, "the gateway was not NOMINAL before the kill"
+    gap = [t for t, _ in cmds if killed + 0.1 < t < restarted]
+    assert not gap, f"commands while the gateway was dead: {gap[:5]}"
+    after = [(t, m) for t, m in cmds if t >= restarted]
+    assert after, "no command after the restart"
+    assert after[0][1] == 0, f"first command after the restart is mode {after[0][1]}, not STANDSTILL"
+    nominal = [t for t, m in after if m == 1]
+    assert nominal, "never NOMINAL again after the restart"
+    first_nominal = nominal[0]
+    assert all(m == 0 for t, m in after if t < first_nominal)   # STANDSTILL until verified, nothing else
+    assert not r.collision
+    doc = {"killed_at_s": killed, "restarted_at_s": restarted, "first_command_after_restart_s": after[0][0] - restarted,
+           "standstill_commands_before_nominal": sum(1 for t, m in after if t < first_nominal),
+           "nominal_after_restart_s": first_nominal - restarted, "collision": r.collision}
+    print(doc)
+    out = Path(os.environ.get("FSGW_ARTIFACTS", ROOT / "artifacts"))
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "restart.json").write_text(json.dumps(doc))

@@ -1,0 +1,1 @@
+"""Coverage-guided fuzzing harnesses (atheris) for the untrusted inputs: CAN frames, config, road maps."""

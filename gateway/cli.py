@@ -81,7 +81,8 @@ def _source(args: argparse.Namespace):
     from .dash.store import FleetStore
 
     store = FleetStore()
-    src = ZenohSource(store, args.connect or ["tcp/127.0.0.1:7447"], args.zenoh_listen or [])
+    src = ZenohSource(store, args.connect or ["tcp/127.0.0.1:7447"], args.zenoh_listen or [],
+                      root_ca=args.tls_root_ca)
     src.start()
     return store, src
 
@@ -156,6 +157,7 @@ def main(argv: list[str] | None = None) -> int:
                        help="Zenoh endpoint of a gateway (repeatable; default tcp/127.0.0.1:7447)")
         p.add_argument("--zenoh-listen", action="append", metavar="ENDPOINT",
                        help="also listen for gateways connecting to this viewer")
+        p.add_argument("--tls-root-ca", metavar="PEM", help="CA certificate for tls/ gateway endpoints")
         if name == "dash":
             p.add_argument("--listen", default="127.0.0.1:8765", help="HTTP address (default 127.0.0.1:8765)")
         else:

@@ -144,7 +144,7 @@ def parse_config(data: Mapping[str, Any], base: Path | None = None) -> Config:
         if not allow_remote and not is_loopback_endpoint(ep):
             raise ConfigError(f"zenoh.listen: {ep!r} is not a loopback address; diagnostics stay on the vehicle "
                               "PC unless zenoh.allow_remote = true (then prefer a tls/ endpoint)")
-    tls = _table(zt, "zenoh.tls", {"certificate", "private_key", "root_ca"})
+    tls = _table(zt, "zenoh.tls", {"certificate", "private_key", "root_ca"}, key="tls")
     tls_files = {k: _get(tls, f"zenoh.tls.{k}", str, "", key=k) for k in ("certificate", "private_key", "root_ca")}
     for k, v in tls_files.items():
         if v and base is not None and not Path(v).is_absolute():
@@ -186,8 +186,8 @@ def is_loopback_endpoint(ep: str) -> bool:
         return False
 
 
-def _table(data, name, keys):
-    t = data.get(name, {})
+def _table(data, name, keys, key=None):
+    t = data.get(key or name, {})
     if not isinstance(t, Mapping):
         raise ConfigError(f"{name}: expected a table")
     unknown = set(t) - keys

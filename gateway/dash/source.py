@@ -14,7 +14,9 @@ from .store import FleetStore
 log = logging.getLogger("fsgw.dash")
 
 
-def viewer_config(connect: list[str], listen: list[str] | None = None):
+def viewer_config(connect: list[str], listen: list[str] | None = None, root_ca: str | None = None):
+    """Peer mode, no scouting, explicit endpoints; ``root_ca``: the CA that tls/ gateways' certificates
+    must chain to."""
     import zenoh
 
     conf = zenoh.Config()
@@ -22,6 +24,8 @@ def viewer_config(connect: list[str], listen: list[str] | None = None):
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     conf.insert_json5("listen/endpoints", json.dumps(list(listen or [])))
+    if root_ca:
+        conf.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(str(root_ca)))
     return conf
 
 
@@ -29,8 +33,9 @@ class ZenohSource:
     """Owns the viewer's Zenoh session; samples go to ``store`` from Zenoh's callback threads."""
 
     def __init__(self, store: FleetStore, connect: list[str], listen: list[str] | None = None,
-                 prefix: str = "fsgw") -> None:
+                 prefix: str = "fsgw", root_ca: str | None = None) -> None:
         self.store = store
+        self.root_ca = root_ca
         self.connect = connect
         self.listen = listen
         self.prefix = prefix
@@ -40,7 +45,7 @@ class ZenohSource:
     def start(self) -> None:
         import zenoh
 
-        self.session = zenoh.open(viewer_config(self.connect, self.listen))
+        self.session = zenoh.open(viewer_config(self.connect, self.listen, self.root_ca))
         store = self.store
 
         def on_sample(sample) -> None:

@@ -1,0 +1,115 @@
+"""Soak: one gateway for N cycles at 20 Hz with traffic, closed loop with the HIL simulator.
+
+    python bench/soak.py --cycles 20000 --json out/soak.json            # lock-step (as fast as it goes)
+    python bench/soak.py --cycles 72000 --realtime --json out/soak.json  # one hour on the wall clock
+
+The same Gateway object (as in the service: one process, one bus) runs scenario after scenario of the
+randomized family back to back (the simulator restarts the world, the gateway keeps running). Prints and
+writes {"cycles", "memory_growth_mb", "deadline_misses", "cycle_ms": {"median", "p99"}, ...}. Memory growth
+is the RSS at the end minus the RSS after the warm-up (the first scenario), so one-off caches and the
+allocator's first growth do not count.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import can
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from gateway.app import Gateway  # noqa: E402
+from gateway.config import Config, ZenohConfig  # noqa: E402
+from hil_sim.runner import run_scenario  # noqa: E402
+from hil_sim.scenario import family  # noqa: E402
+
+
+def rss_mb() -> float:
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def soak(cycles: int, fam: str = "random-malicious", realtime: bool = False, progress: bool = True) -> dict:
+    sc0 = family(fam, 0)
+    cfg = Config(map_path=f"sample:{sc0.map}", zenoh=ZenohConfig(enabled=False))
+    gw_bus = can.Bus(interface="virtual", channel="fsgw-soak", receive_own_messages=False, ignore_config=True)
+    sim_bus = can.Bus(interface="virtual", channel="fsgw-soak", receive_own_messages=False, ignore_config=True)
+    t = 100.0
+    gw = Gateway(gw_bus, cfg, clock=lambda: t)
+    cycle_ms: list[float] = []
+    rss: list[tuple[int, float]] = []
+    runs = collisions = 0
+    rss_warm = None
+    wall0 = time.perf_counter()
+
+    def on_cycle(g, now, cmd) -> None:
+        cycle_ms.append(g.last_record.cycle_ms)
+
+    seed = 0
+    while gw.stats.cycles < cycles:
+        sc = family(fam, seed)
+        if sc.map != sc0.map:
+            seed += 1
+            continue
+        r = run_scenario(sc, config=cfg, bus_pair=(gw_bus, sim_bus), gw=gw, t_base=t, on_cycle=on_cycle,
+                         realtime=realtime)
+        runs += 1
+        collisions += int(r.collision)
+        t += sc.duration + 1.0
+        seed += 1
+        if rss_warm is None:
+            rss_warm = rss_mb()
+        rss.append((gw.stats.cycles, rss_mb()))
+        if progress and runs % 5 == 0:
+            el = time.perf_counter() - wall0
+            print(f"  {gw.stats.cycles}/{cycles} cycles, {el:.0f} s, RSS {rss[-1][1]:.1f} MB, "
+                  f"misses {gw.stats.deadline_misses}", file=sys.stderr, flush=True)
+    gw.close()
+    gw_bus.shutdown()
+    sim_bus.shutdown()
+    arr = np.array(cycle_ms)
+    growth = rss[-1][1] - rss_warm
+    # the trend over the second half, per 10k cycles: a leak shows as a steady slope, not a one-off step
+    half = [(c, m) for c, m in rss if c >= rss[len(rss) // 2][0]]
+    slope = float(np.polyfit([c for c, _ in half], [m for _, m in half], 1)[0] * 1e4) if len(half) >= 3 else None
+    return {"cycles": int(gw.stats.cycles), "memory_growth_mb": round(growth, 2),
+            "deadline_misses": int(gw.stats.deadline_misses),
+            "cycle_ms": {"median": float(np.median(arr)), "p99": float(np.percentile(arr, 99)),
+                         "max": float(arr.max())},
+            "rss_mb": {"after_warmup": round(rss_warm, 1), "end": round(rss[-1][1], 1)},
+            "rss_slope_mb_per_10k_cycles_second_half": None if slope is None else round(slope, 3),
+            "scenario_runs": runs, "collisions": collisions, "realtime": realtime,
+            "verified": int(gw.stats.verified), "verifications": int(gw.stats.verifications),
+            "wall_s": round(time.perf_counter() - wall0, 1)}
+
+
+def main(argv=None) -> int:
+    warnings.filterwarnings("ignore")
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--cycles", type=int, default=20000)
+    ap.add_argument("--family", default="random-malicious")
+    ap.add_argument("--realtime", action="store_true", help="pace by the wall clock (20 Hz for real)")
+    ap.add_argument("--json", type=Path)
+    a = ap.parse_args(argv)
+    res = soak(a.cycles, a.family, a.realtime)
+    print(json.dumps(res, indent=2))
+    ok_mem = res["memory_growth_mb"] < 5.0
+    print(f"memory growth {res['memory_growth_mb']:.2f} MB (target < 5: {'met' if ok_mem else 'NOT met'}); "
+          f"deadline misses {res['deadline_misses']} (target 0: {'met' if not res['deadline_misses'] else 'NOT met'})")
+    if a.json:
+        a.json.parent.mkdir(parents=True, exist_ok=True)
+        a.json.write_text(json.dumps(res, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

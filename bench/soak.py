@@ -6,8 +6,8 @@
 The same Gateway object (as in the service: one process, one bus) runs scenario after scenario of the
 randomized family back to back (the simulator restarts the world, the gateway keeps running). Prints and
 writes {"cycles", "memory_growth_mb", "deadline_misses", "cycle_ms": {"median", "p99"}, ...}. Memory growth
-is the RSS at the end minus the RSS after the warm-up (the first scenario), so one-off caches and the
-allocator's first growth do not count.
+is the RSS (after gc and malloc_trim) at the end minus after the warm-up (medians of the first and last
+three scenario runs), so one-off caches and the allocator's first growth do not count.
 """
 
 from __future__ import annotations
@@ -31,6 +31,15 @@ from hil_sim.scenario import family  # noqa: E402
 
 
 def rss_mb() -> float:
+    """Resident set size after a GC and malloc_trim (so freed heap is not counted as held)."""
+    import ctypes
+    import gc
+
+    gc.collect()
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
     with open("/proc/self/status") as f:
         for line in f:
             if line.startswith("VmRSS:"):
@@ -66,9 +75,10 @@ def soak(cycles: int, fam: str = "random-malicious", realtime: bool = False, pro
         collisions += int(r.collision)
         t += sc.duration + 1.0
         seed += 1
+        m = rss_mb()
         if rss_warm is None:
-            rss_warm = rss_mb()
-        rss.append((gw.stats.cycles, rss_mb()))
+            rss_warm = m
+        rss.append((gw.stats.cycles, m))
         if progress and runs % 5 == 0:
             el = time.perf_counter() - wall0
             print(f"  {gw.stats.cycles}/{cycles} cycles, {el:.0f} s, RSS {rss[-1][1]:.1f} MB, "
@@ -77,7 +87,8 @@ def soak(cycles: int, fam: str = "random-malicious", realtime: bool = False, pro
     gw_bus.shutdown()
     sim_bus.shutdown()
     arr = np.array(cycle_ms)
-    growth = rss[-1][1] - rss_warm
+    growth = rss[-1][1] - rss_warm if len(rss) < 6 else \
+        float(np.median([m for _, m in rss[-3:]]) - np.median([m for _, m in rss[:3]]))
     # the trend over the second half, per 10k cycles: a leak shows as a steady slope, not a one-off step
     half = [(c, m) for c, m in rss if c >= rss[len(rss) // 2][0]]
     slope = float(np.polyfit([c for c, _ in half], [m for _, m in half], 1)[0] * 1e4) if len(half) >= 3 else None

@@ -2,6 +2,7 @@
 
     hil-sim run SCENARIO [--transport virtual|udp_multicast|socketcan] [--plot DIR] [--json PATH]
     hil-sim batch FAMILY --seeds N [--start S] [--json PATH] [--no-gateway] [--jobs J]
+    hil-sim faults [--full] [--md PATH]
     hil-sim list
 """
 
@@ -105,6 +106,24 @@ def cmd_batch(a) -> int:
     return 0
 
 
+def cmd_faults(a) -> int:
+    """The fault-injection matrix closed-loop (hil_sim/fault_matrix.py); prints and writes the table."""
+    from .fault_matrix import cases, markdown, run_case
+
+    rows = []
+    sel = [c for c in cases() if (a.full or c.ci) and (not a.only or any(o in c.name for o in a.only))]
+    for i, c in enumerate(sel, 1):
+        r = run_case(c)
+        rows.append(r)
+        print(f"[{i}/{len(sel)}] {'pass' if r.ok else 'FAIL'}  {c.name}", file=sys.stderr, flush=True)
+    md = markdown(rows)
+    print(md)
+    if a.md:
+        Path(a.md).parent.mkdir(parents=True, exist_ok=True)
+        Path(a.md).write_text(md)
+    return 0 if all(r.ok for r in rows) else 1
+
+
 def cmd_list(a) -> int:
     from .scenario import SCENARIO_DIR, library, load_scenario
 
@@ -141,6 +160,11 @@ def main(argv=None) -> int:
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("-v", "--verbose", action="store_true")
     p.set_defaults(func=cmd_batch)
+    p = sub.add_parser("faults", help="the fault-injection matrix (closed loop, in-process)")
+    p.add_argument("--full", action="store_true", help="every case (default: the CI subset)")
+    p.add_argument("--only", action="append", help="cases whose name contains this (repeatable)")
+    p.add_argument("--md", metavar="PATH", help="write the table as Markdown")
+    p.set_defaults(func=cmd_faults)
     p = sub.add_parser("list", help="the scenario library")
     p.set_defaults(func=cmd_list)
     p = sub.add_parser("_sim", help=argparse.SUPPRESS)      # the simulator side of an external run

@@ -171,6 +171,7 @@ def _zenoh_case(behaviour: str) -> Case:
     ep = f"tcp/127.0.0.1:{port}"
     return Case(f"Zenoh peer {behaviour}", [], None, 0.1,
                 "diagnostics dropped (bounded queue); cycle, verdicts and commands unaffected",
+                ci=behaviour == "going away",
                 patch=lambda gw, clk: _zenoh_peer(gw, clk, ep, behaviour), config=diagnostics_config([ep], "faults"))
 
 
@@ -182,7 +183,7 @@ def cases() -> list[Case]:
             out.append(Case(f"frame loss {p:.0%} on {sname}", [Fault("loss", ids, T_ON, T_OFF, p=p, seed=7)],
                             None if tolerated else None, reaction="single losses tolerated (counted); lists "
                             "or trajectories with a lost frame rejected; stale input -> continue last verified",
-                            ci=(p == 0.30 or (p == 0.10 and ids == OBJECTS))))
+                            ci=(p == 0.30 and ids != PLANNER)))
         out.append(Case(f"{sname} stops", [Fault("silence", ids, T_ON, T_OFF)], STALE_FLAG[ids],
                         {EGO: 0.06, OBJECTS: 0.15, PLANNER: 0.3}[ids] + 0.1,
                         "timeout -> stale -> not verified, continue last verified"))

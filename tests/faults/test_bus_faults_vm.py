@@ -11,11 +11,14 @@ import subprocess
 import sys
 import textwrap
 
+import pytest
+
 from tests.hil_sim.test_socketcan_vm import ROOT, _setup
 
 BUS_ERROR = 128
 
 
+@pytest.mark.vm
 def test_error_frames_and_interface_loss_on_real_vcan(tmp_path):
     kernel, vng = _setup()
     out = tmp_path / "out"

@@ -1,7 +1,9 @@
-"""A batch of >= 200 seeded random malicious-planner runs: zero collisions where obstacles kept the
-assumptions, real interventions; and the control experiment without the gateway does collide."""
+"""A batch of seeded random malicious-planner runs (200 with FSGW_FULL=1, 40 in the CI set): zero collisions
+where obstacles kept the assumptions, real interventions; and the control experiment without the gateway
+does collide."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -9,20 +11,21 @@ from pathlib import Path
 from hil_sim.cli import run_batch
 from hil_sim.report import summary
 
-SEEDS = range(0, 200)
+FULL = os.environ.get("FSGW_FULL") == "1"
+SEEDS = range(0, 200 if FULL else 40)
 
 
 def test_random_malicious_batch_and_control_experiment(tmp_path):
     with_gw = run_batch("random-malicious", SEEDS, gateway=True, jobs=2, progress=False)
     s = summary(with_gw)
     print("with gateway:", s)
-    assert s["runs"] == 200
+    assert s["runs"] == len(SEEDS)
     assert s["collisions_assumptions_kept"] == 0, [r.name for r in with_gw if r.collision]
-    assert s["interventions"] > 0 and s["runs_with_intervention"] >= 10
+    assert s["interventions"] > 0 and s["runs_with_intervention"] >= len(SEEDS) // 20
     without = run_batch("random-malicious", SEEDS, gateway=False, jobs=2, progress=False)
     c = summary(without)
     print("without gateway:", c)
-    assert c["collisions"] >= 5                         # the judge can see a collision
+    assert c["collisions"] >= (5 if FULL else 1)       # the judge can see a collision
 
 
 def test_batch_cli_json(tmp_path):

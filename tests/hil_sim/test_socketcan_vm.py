@@ -14,6 +14,7 @@ import textwrap
 from pathlib import Path
 
 import cantools
+import pytest
 from cantools.autosar import compute_profile2_crc
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -30,6 +31,7 @@ def _setup():
     return kernels[-1], vng
 
 
+@pytest.mark.vm
 def test_socketcan_hil_in_a_vm(tmp_path):
     kernel, vng = _setup()
     out = tmp_path / "out"

@@ -36,8 +36,12 @@ class Command:
     traj_id: int
 
 
+TRACKING_LIMITS = (5.0, 1.5, 0.6)      # along-track [m], lateral [m], heading [rad] error
+
+
 def sample_command(active: ActiveTrajectory | None, now: float, ego=None, hold_accel: float = -3.0,
-                   brake_accel: float = -8.0, lookahead: float = 0.15) -> Command:
+                   brake_accel: float = -8.0, lookahead: float = 0.15,
+                   tracking_limits: tuple[float, float, float] = TRACKING_LIMITS) -> Command:
     """The command at ``now``.
 
     Feed-forward from the trajectory ``lookahead`` seconds ahead (the actuators' lag), plus, given the
@@ -45,6 +49,9 @@ def sample_command(active: ActiveTrajectory | None, now: float, ego=None, hold_a
     heading error (gains scaled with speed: a critically damped lateral error at ~1 rad/s).
     Past the end of the trajectory: hold if it ended at standstill, otherwise brake at ``brake_accel`` along
     its last curvature (the control law of the invariably safe set S1).
+    If the ego is further from the trajectory than ``tracking_limits`` (a localisation jump, a vehicle that
+    does not follow), the trajectory no longer describes the vehicle: no feedback towards it (which could
+    swerve), brake at ``brake_accel`` along its curvature until a new one is verified from the real state.
     """
     if active is None:
         # nothing verified yet: hold; a vehicle that is still moving brakes fully (the base case of the
@@ -68,6 +75,10 @@ def sample_command(active: ActiveTrajectory | None, now: float, ego=None, hold_a
         e_s = -(ex * c + ey * s_)                 # > 0: the ego is behind the reference
         e_d = -ex * s_ + ey * c                   # > 0: the ego is left of the reference
         e_psi = math.remainder(ego[2] - st["yaw"], 2 * math.pi)
+        if abs(e_s) > tracking_limits[0] or abs(e_d) > tracking_limits[1] or abs(e_psi) > tracking_limits[2]:
+            if ego[3] < 0.1:
+                return Command(Mode.STANDSTILL, hold_accel, 0.0, active.traj_id)
+            return Command(Mode.FAILSAFE, brake_accel, float(min(max(ff["kappa"], -0.29), 0.29)), active.traj_id)
         accel += 1.0 * (st["v"] - ego[3]) + 0.5 * e_s
         v = max(ego[3], 2.0)
         omega = 1.0

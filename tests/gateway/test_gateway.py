@@ -321,3 +321,23 @@ def test_bus_gone_is_reopened():
         gw.close()
         for b in opened + [probe]:
             b.shutdown()
+
+
+def test_a_vehicle_far_off_its_verified_trajectory_brakes_without_feedback():
+    """A localisation jump or a vehicle that does not follow: no feedback towards a trajectory that no
+    longer describes it (which could swerve); brake along the verified curvature instead."""
+    import numpy as np
+
+    from gateway.command import ActiveTrajectory, Mode, sample_command
+    from verifier import Trajectory
+
+    n = 51
+    tr = Trajectory(0.0, 0.1, np.linspace(0, 50, n), np.zeros(n), np.zeros(n), np.full(n, 10.0), np.zeros(n),
+                    np.full(n, 0.01))
+    act = ActiveTrajectory(tr, 30, 7, 0.0)
+    near = sample_command(act, 1.0, (10.2, 0.3, 0.02, 10.0))
+    assert near.mode == Mode.NOMINAL and abs(near.accel) < 2.0
+    for ego in ((10.0, 3.0, 0.0, 10.0), (40.0, 0.0, 0.0, 10.0), (10.0, 0.0, 1.0, 10.0)):
+        c = sample_command(act, 1.0, ego, brake_accel=-8.0)
+        assert c.mode == Mode.FAILSAFE and c.accel == -8.0 and abs(c.curvature - 0.01) < 1e-9, (ego, c)
+    assert sample_command(act, 1.0, (10.0, 3.0, 0.0, 0.0)).mode == Mode.STANDSTILL

@@ -147,6 +147,11 @@ class FailSafeParams:
     constraint_tolerance: float = 2e-3   # accepted violation when re-checking a QP solution
     start_tolerance_pos: float = 2.0     # intended point 0 vs ego state
     start_tolerance_speed: float = 2.0
+    # work bounds of the time-to-react search (each planning attempt is up to two QP pairs): they bound
+    # the verification's tail for a real-time cycle; fewer probes only make t_TTR coarser (earlier), never
+    # unsafe
+    max_evasive_probes: int = 3          # bisection steps for a later evasive start than the braking one
+    max_step_back: int = 3               # earlier starts tried when the full plan at the chosen one fails
 
     @property
     def steps(self) -> int:
@@ -158,6 +163,8 @@ class FailSafeParams:
                   "a_brake_obstacle", "a_lat_evasive", "osqp_time_limit")
         if self.min_time_to_react < 0:
             raise ParameterError("failsafe.min_time_to_react must be >= 0")
+        if self.max_evasive_probes < 0 or self.max_step_back < 1:
+            raise ParameterError("failsafe.max_evasive_probes must be >= 0 and failsafe.max_step_back >= 1")
         if self.secant_count < 1:
             raise ParameterError("failsafe.secant_count must be >= 1")
         if not (self.a_lim2 < self.a_lim1 < 0):

@@ -252,7 +252,9 @@ class Verifier:
             # 2. evasion may start later than braking (Sec. VI-B): bisection above the braking start
             e_lo, e_hi = max(k_brake, k_min - 1), k_max
             k_eva = -1
-            while e_hi - e_lo > 1:
+            probes = 0
+            while e_hi - e_lo > 1 and probes < fp.max_evasive_probes:
+                probes += 1
                 mid = (e_lo + e_hi) // 2
                 if attempt(mid, evasive_only=True)[0] is not None:
                     e_lo, k_eva = mid, mid
@@ -262,7 +264,7 @@ class Verifier:
             candidates = [k_eva] if k_eva > k_brake else []
             candidates += list(range(k_brake, k_min - 1, -1))
             best = None
-            for k in candidates[:8]:
+            for k in candidates[:fp.max_step_back + 1]:
                 fs, why_k = cache[(k, True)] if k == k_eva else attempt(k)
                 if fs is not None:
                     best, k_star = fs, k

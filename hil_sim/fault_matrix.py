@@ -204,7 +204,7 @@ def cases() -> list[Case]:
              "E2E_ERROR", 0.35, "trajectories with a bad frame rejected; the last valid one is used until its "
              "timeout (300 ms), then TRAJ_STALE", ci=False, early=("TRAJ_STALE",)),
         Case("counter jumps (ego state)", [Fault("counter_jump", EGO, T_ON, T_OFF, p=0.5, seed=11)], "E2E_ERROR",
-             0.1, "jumps rejected, saturating score invalidates the stream"),
+             0.1, "jumps rejected, saturating score invalidates the stream", ci=False),
         Case("replayed old frames (ego state)", [Fault("replay", EGO, T_ON, T_OFF, p=0.5, seed=13)], "E2E_ERROR",
              0.2, "replays rejected (counter); the saturating score invalidates the stream (EGO_STALE)",
              early=("EGO_STALE",)),

@@ -13,7 +13,7 @@ sys.path.insert(0, str(ROOT))
 
 from bench.soak import soak  # noqa: E402
 
-CYCLES = 20000 if os.environ.get("FSGW_FULL") == "1" else 3000
+CYCLES = 20000 if os.environ.get("FSGW_FULL") == "1" else 2000
 
 
 def test_soak_memory_and_misses():

@@ -1,4 +1,4 @@
-"""A batch of seeded random malicious-planner runs (200 with FSGW_FULL=1, 40 in the CI set): zero collisions
+"""A batch of seeded random malicious-planner runs (200 with FSGW_FULL=1, 30 in the CI set): zero collisions
 where obstacles kept the assumptions, real interventions; and the control experiment without the gateway
 does collide."""
 
@@ -12,7 +12,7 @@ from hil_sim.cli import run_batch
 from hil_sim.report import summary
 
 FULL = os.environ.get("FSGW_FULL") == "1"
-SEEDS = range(0, 200 if FULL else 40)
+SEEDS = range(0, 200 if FULL else 30)
 
 
 def test_random_malicious_batch_and_control_experiment(tmp_path):

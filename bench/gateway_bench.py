@@ -1,20 +1,27 @@
 """Gateway benchmark: end-to-end latency and cycle jitter in real time on the in-process virtual bus.
 
-    python bench/gateway_bench.py [--cycles 2000] [--objects 32] [--json PATH]
+    python bench/gateway_bench.py [--cycles 2000] [--objects 32] [--json PATH] [--transport process|virtual]
 
-The gateway runs its own fixed-period loop (20 Hz, budget 30 ms) in a thread; a simulator thread plays the
-vehicle (it executes GatewayCommand), 32 cars in platoons on the curved 3-lane map and a car-following
-planner, sending EgoState at 50 Hz, object lists at 20 Hz and intended trajectories at 10 Hz.
+The gateway runs its own fixed-period loop (20 Hz, budget 30 ms); a simulator plays the vehicle (it
+executes GatewayCommand), 32 cars in platoons on the curved 3-lane map and a car-following planner,
+sending EgoState at 50 Hz, object lists at 20 Hz and intended trajectories at 10 Hz.
+``--transport process`` (default as root): the simulator is its own process, as on a vehicle, and the two
+talk over python-can's udp_multicast bus inside a network namespace the bench creates (nothing leaves the
+machine). ``--transport virtual``: the simulator is a thread of the same process on the in-process
+virtual bus (no root needed; the simulator's Python then competes with the verifier for the GIL, which
+is pessimistic for the gateway).
 Latency: from the last input frame sent before a GatewayCommand to the reception of that command (the
 drain happens at the cycle start, so this is wait-for-cycle + compute + send). Jitter: deviation of the
 command inter-arrival times from the period. CPU: the process' CPU time minus the simulator thread's,
-per cycle. Both sides share one Python process (and the GIL), which is pessimistic for the gateway.
+per cycle.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import subprocess
 import sys
 import threading
 import time
@@ -26,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import can  # noqa: E402
 
-from gateway.app import Gateway  # noqa: E402
+from gateway.app import Gateway, realtime_tuning  # noqa: E402
 from gateway.codec import Codec  # noqa: E402
 from gateway.config import Config, ZenohConfig  # noqa: E402
 from hil_sim.frames import InputSender  # noqa: E402
@@ -39,38 +46,76 @@ def main(argv=None) -> int:
     ap.add_argument("--cycles", type=int, default=2000)
     ap.add_argument("--objects", type=int, default=32)
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--transport", choices=["process", "virtual"],
+                    default="process" if os.geteuid() == 0 else "virtual")
+    ap.add_argument("--sim-side", type=Path, help=argparse.SUPPRESS)   # internal: the simulator process
     args = ap.parse_args(argv)
+    if args.transport == "process" and args.sim_side is None and not os.environ.get("FSGW_BENCH_NETNS"):
+        from hil_sim.transports import Netns
+
+        with Netns() as ns:                           # re-run this bench inside a private namespace
+            env = dict(os.environ, FSGW_BENCH_NETNS="1")
+            return subprocess.run(ns.prefix() + [sys.executable, *sys.argv], env=env).returncode
+    if args.sim_side is not None:
+        return sim_side(args)
+    if args.transport == "process":
+        return gateway_side(args)
     cfg = Config(map_path="sample:curved_3lane", zenoh=ZenohConfig(enabled=False))
     ch = "fsgw-bench"
     gw_bus = can.Bus(interface="virtual", channel=ch, receive_own_messages=False, ignore_config=True)
     sim_bus = can.Bus(interface="virtual", channel=ch, receive_own_messages=False, ignore_config=True)
     codec = Codec()
     gw = Gateway(gw_bus, cfg, codec=codec)
-    road = gw.verifier.road
-    lanes = [road.lanes[k] for k in ("lane0", "lane1", "lane2")]
-    cars = []
-    per = [args.objects // 3 + (1 if i < args.objects % 3 else 0) for i in range(3)]
-    for ln, n in zip(lanes, per):
-        spacing = (ln.length - 20) / max(n + 1, 1)
-        v = float(min(ln.speed_limit * 0.7, max((spacing - 5) / 1.6, 2.0)))
-        cars += [(ln, 10 + (j + 1) * spacing, v) for j in range(n)]
-    ego_lane = lanes[1]
-    x, y = ego_lane.frame.to_cartesian(10 + 0.5 * (ego_lane.length - 20) / (per[1] + 1), 0.0)
-    veh = VehicleModel(float(x), float(y), float(ego_lane.frame.heading_at(30.0)), 5.0)
-    planner = NominalPlanner(road)
-    sender = InputSender(sim_bus, codec)
+    realtime_tuning()                                  # as the service does after start-up
+    sim = Sim(gw.verifier.road, sim_bus, codec, args.objects, cfg.hold_accel)
     stop = threading.Event()
     th = threading.Thread(target=gw.run, args=(stop,), daemon=True)
-    lat, arrivals = [], []
-    last_input = [0.0]
-    cmd = [cfg.hold_accel, 0.0]
-    t_sim0 = time.monotonic()
-    sim_cpu0 = [0.0]
-    modes = []
+    sim_cpu = [0.0]
 
-    def objects_at(t):
+    def simulate() -> None:
+        c0 = time.thread_time()
+        sim.run(args.cycles, args.cycles * cfg.period_s * 1.5 + 10)
+        sim_cpu[0] = time.thread_time() - c0
+
+    st = threading.Thread(target=simulate, daemon=True)
+    cpu0 = time.process_time()
+    st.start()
+    th.start()
+    st.join()
+    stop.set()
+    th.join(2)
+    cpu = time.process_time() - cpu0 - sim_cpu[0]
+    gw.close()
+    gw_bus.shutdown()
+    sim_bus.shutdown()
+    return report(args, cfg, gw, sim.lat, sim.arrivals, sim.modes, cpu,
+                  "simulator thread in the same process (virtual bus)", sim.age)
+
+
+class Sim:
+    """The vehicle side: the ego model, platoons of cars, the planner, the input frames (as a thread of the
+    bench or as its own process)."""
+
+    def __init__(self, road, bus, codec, n_objects: int, hold_accel: float) -> None:
+        lanes = [road.lanes[k] for k in ("lane0", "lane1", "lane2")]
+        per = [n_objects // 3 + (1 if i < n_objects % 3 else 0) for i in range(3)]
+        self.cars = []
+        for ln, n in zip(lanes, per):
+            spacing = (ln.length - 20) / max(n + 1, 1)
+            v = float(min(ln.speed_limit * 0.7, max((spacing - 5) / 1.6, 2.0)))
+            self.cars += [(ln, 10 + (j + 1) * spacing, v) for j in range(n)]
+        ego_lane = lanes[1]
+        x, y = ego_lane.frame.to_cartesian(10 + 0.5 * (ego_lane.length - 20) / (per[1] + 1), 0.0)
+        self.veh = VehicleModel(float(x), float(y), float(ego_lane.frame.heading_at(30.0)), 5.0)
+        self.planner = NominalPlanner(road)
+        self.sender = InputSender(bus, codec)
+        self.bus, self.codec = bus, codec
+        self.cmd = [hold_accel, 0.0]
+        self.lat, self.arrivals, self.modes, self.age = [], [], [], []
+
+    def objects_at(self, t):
         out = []
-        for i, (ln, s, v) in enumerate(cars):
+        for i, (ln, s, v) in enumerate(self.cars):
             sc = (s + v * t) % (ln.length - 5)
             px, py = ln.frame.to_cartesian(sc, 0.0)
             out.append({"ObjId": i + 1, "ObjClass": 1, "PosX": float(px), "PosY": float(py),
@@ -78,79 +123,139 @@ def main(argv=None) -> int:
                         "Width": 1.9})
         return out
 
-    def simulate():
-        sim_cpu0[0] = time.thread_time()
-        k = 0
-        objs = objects_at(0.0)
-        next_t = time.monotonic()
-        while not stop.is_set():
+    def _command(self, m, sent: list[float]) -> None:
+        r = time.monotonic()
+        try:
+            d = self.codec.decode(m, r)
+        except Exception:  # noqa: BLE001 - the gateway's frames are checked elsewhere
+            return
+        # the cycle drained the bus at its start, stamped in the command (same monotonic clock: one
+        # machine); the last input frame of that cycle was sent just before it
+        stamp_ms = int(d.signals["TimestampMs"])
+        start = (int(r * 1000) - ((int(r * 1000) - stamp_ms) % 2 ** 32)) / 1000.0
+        before = [t for t in sent if t <= start + 0.0005]
+        if before:
+            self.lat.append(r - before[-1])
+            self.age.append(start - before[-1])
+        self.arrivals.append(r)
+        self.modes.append(int(d.signals["Mode"]))
+        self.cmd[0], self.cmd[1] = d.signals["AccelRequest"], d.signals["CurvatureRequest"]
+
+    def run(self, cycles: int, timeout: float) -> None:
+        t0 = time.monotonic()
+        k, objs = 0, self.objects_at(0.0)
+        next_t = t0
+        cmd_id = self.codec.by_name["GatewayCommand"].frame_id
+        veh = self.veh
+        sent: list[float] = []                       # when each burst of input frames was on the bus
+        while len(self.arrivals) < cycles and time.monotonic() - t0 < timeout:
             now = time.monotonic()
-            t = now - t_sim0
             ms = int(now * 1000) & 0xFFFFFFFF
             if k % 2 == 0:
-                sender.ego(ms, veh.x, veh.y, veh.yaw, veh.v, veh.a, veh.v * veh.kappa, veh.kappa)
-                last_input[0] = time.monotonic()
+                self.sender.ego(ms, veh.x, veh.y, veh.yaw, veh.v, veh.a, veh.v * veh.kappa, veh.kappa)
+                sent.append(time.monotonic())
             if k % 5 == 0:
-                objs = objects_at(t)
-                sender.objects(ms, objs)
-                last_input[0] = time.monotonic()
+                objs = self.objects_at(now - t0)
+                self.sender.objects(ms, objs)
+                sent.append(time.monotonic())
             if k % 10 == 0:
-                tr = planner.plan(veh, objs, now)
+                tr = self.planner.plan(veh, objs, now)
                 if tr is not None:
-                    sender.trajectory(ms, tr)
-                    last_input[0] = time.monotonic()
+                    self.sender.trajectory(ms, tr)
+                    sent.append(time.monotonic())
+            del sent[:-64]
+            # receive until the next send time (blocking recv: a command is seen when it arrives)
             while True:
-                m = sim_bus.recv(timeout=0.0)
-                if m is None:
+                wait = next_t + 0.01 - time.monotonic()
+                m = self.bus.recv(timeout=max(wait, 0.0))
+                if m is not None and m.arbitration_id == cmd_id:
+                    self._command(m, sent)
+                if m is None or wait <= 0:
                     break
-                if m.arbitration_id == 0x200:
-                    r = time.monotonic()
-                    d = codec.decode(m, r)
-                    lat.append(r - last_input[0])
-                    arrivals.append(r)
-                    modes.append(int(d.signals["Mode"]))
-                    cmd[0], cmd[1] = d.signals["AccelRequest"], d.signals["CurvatureRequest"]
-            veh.step(cmd[0], cmd[1], 0.01, substeps=2)
+            veh.step(self.cmd[0], self.cmd[1], 0.01, substeps=2)
             k += 1
             next_t += 0.01
-            stop.wait(max(0.0, next_t - time.monotonic()))
-        sim_cpu0[0] = time.thread_time() - sim_cpu0[0]
 
-    sim = threading.Thread(target=simulate, daemon=True)
-    cpu0 = time.process_time()
-    sim.start()
-    th.start()
+
+def sim_side(args) -> int:
+    from hil_sim.transports import bus_for
+    from verifier import load_road_map, sample_map_path
+
+    bus = bus_for("udp_multicast", None)
+    codec = Codec()
+    sim = Sim(load_road_map(sample_map_path("curved_3lane")), bus, codec, args.objects, -3.0)
     t0 = time.monotonic()
-    while len(arrivals) < args.cycles and time.monotonic() - t0 < args.cycles * cfg.period_s * 1.5 + 10:
-        time.sleep(0.2)
-        if len(arrivals) and len(arrivals) % 400 == 0:
-            print(f"  {len(arrivals)} cycles", file=sys.stderr, flush=True)
+    while time.monotonic() - t0 < 60:                    # the gateway is up when it sends GatewayStatus
+        m = bus.recv(timeout=0.5)
+        if m is not None and m.arbitration_id == codec.by_name["GatewayStatus"].frame_id:
+            break
+    sim.run(args.cycles, args.cycles * 0.05 * 1.5 + 10)
+    args.sim_side.write_text(json.dumps({"lat": sim.lat, "arrivals": sim.arrivals, "modes": sim.modes,
+                                         "age": sim.age}))
+    bus.shutdown()
+    return 0
+
+
+def gateway_side(args) -> int:
+    from hil_sim.transports import bus_for
+
+    cfg = Config(map_path="sample:curved_3lane", zenoh=ZenohConfig(enabled=False))
+    bus = bus_for("udp_multicast", None)
+    gw = Gateway(bus, cfg, codec=Codec())
+    realtime_tuning()
+    out = Path(f"/tmp/fsgw-bench-sim-{os.getpid()}.json")
+    sim = subprocess.Popen([sys.executable, __file__, "--sim-side", str(out), "--cycles", str(args.cycles),
+                            "--objects", str(args.objects)], env=dict(os.environ))
+    stop = threading.Event()
+    th = threading.Thread(target=gw.run, args=(stop,), daemon=True)
+    cpu0 = time.process_time()
+    th.start()
+    while sim.poll() is None:
+        time.sleep(0.5)
     stop.set()
     th.join(2)
-    sim.join(2)
-    cpu = time.process_time() - cpu0 - sim_cpu0[0]
+    cpu = time.process_time() - cpu0
     gw.close()
+    bus.shutdown()
+    d = json.loads(out.read_text())
+    out.unlink()
+    return report(args, cfg, gw, d["lat"], d["arrivals"], d["modes"], cpu,
+                  "simulator in its own process (udp_multicast)", d["age"])
+
+
+def report(args, cfg, gw, lat, arrivals, modes, cpu, how: str, age=()) -> int:
     n = len(arrivals)
     lat_ms = np.array(lat) * 1e3
+    age_ms = np.array(age) * 1e3 if len(age) else np.zeros(1)
     gaps = np.diff(np.array(arrivals)) * 1e3 - cfg.period_s * 1e3
-    res = {"cycles": n, "objects": args.objects,
+    res = {"cycles": n, "objects": args.objects, "transport": how,
            "latency_ms": {"median": float(np.median(lat_ms)), "p99": float(np.percentile(lat_ms, 99)),
                           "max": float(np.max(lat_ms))},
            "jitter_ms": {"p99": float(np.percentile(np.abs(gaps), 99)), "max": float(np.max(np.abs(gaps)))},
+           # of the latency: the last input frame's wait for the cycle to start (inputs are asynchronous
+           # to the 20 Hz cycle), and the rest (drain, command, bus)
+           "input_wait_ms": {"median": float(np.median(age_ms)), "p99": float(np.percentile(age_ms, 99))},
+           "cycle_start_to_command_ms": {"median": float(np.median(lat_ms[:len(age_ms)] - age_ms)) if len(age)
+                                         else None,
+                                         "p99": float(np.percentile(lat_ms[:len(age_ms)] - age_ms, 99)) if len(age)
+                                         else None},
            "deadline_misses": gw.stats.deadline_misses, "cpu_ms_per_cycle": cpu * 1e3 / max(gw.stats.cycles, 1),
            "verified_cycles": gw.stats.verified, "verifications": gw.stats.verifications,
            "modes": {"STANDSTILL": modes.count(0), "NOMINAL": modes.count(1), "FAILSAFE": modes.count(2)}}
-    print(f"cycles {n} with {args.objects} objects (20 Hz, budget {cfg.budget_s * 1e3:.0f} ms)")
+    print(f"cycles {n} with {args.objects} objects (20 Hz, budget {cfg.budget_s * 1e3:.0f} ms), {how}")
     print(f"latency last input -> GatewayCommand: median {res['latency_ms']['median']:.2f} ms, "
           f"p99 {res['latency_ms']['p99']:.2f} ms, max {res['latency_ms']['max']:.2f} ms")
+    if len(age):
+        cc = res["cycle_start_to_command_ms"]
+        print(f"  of which the last input waits for the cycle: median {res['input_wait_ms']['median']:.2f} ms, "
+              f"p99 {res['input_wait_ms']['p99']:.2f} ms; cycle start -> command on the bus: median "
+              f"{cc['median']:.2f} ms, p99 {cc['p99']:.2f} ms")
     print(f"cycle jitter: p99 {res['jitter_ms']['p99']:.2f} ms, max {res['jitter_ms']['max']:.2f} ms")
     print(f"deadline misses {res['deadline_misses']}, CPU per cycle {res['cpu_ms_per_cycle']:.2f} ms, "
           f"verified {res['verified_cycles']}/{res['verifications']}, modes {res['modes']}")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(res, indent=2))
-    gw_bus.shutdown()
-    sim_bus.shutdown()
     return 0
 
 

@@ -24,7 +24,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from gateway.app import Gateway  # noqa: E402
+from gateway.app import Gateway, realtime_tuning  # noqa: E402
 from gateway.config import Config, ZenohConfig  # noqa: E402
 from hil_sim.runner import run_scenario  # noqa: E402
 from hil_sim.scenario import family  # noqa: E402
@@ -54,6 +54,7 @@ def soak(cycles: int, fam: str = "random-malicious", realtime: bool = False, pro
     sim_bus = can.Bus(interface="virtual", channel="fsgw-soak", receive_own_messages=False, ignore_config=True)
     t = 100.0
     gw = Gateway(gw_bus, cfg, clock=lambda: t)
+    realtime_tuning()                                  # as the service does after start-up
     cycle_ms: list[float] = []
     rss: list[tuple[int, float]] = []
     runs = collisions = 0

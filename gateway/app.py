@@ -77,6 +77,7 @@ class CycleRecord:
     adopted: bool = False
     ego: dict | None = None           # x, y, yaw, v of the latest valid ego state (map frame)
     budget_ms: float = float("nan")
+    command_ms: float = float("nan")  # cycle start -> GatewayCommand sent (the command goes out first)
 
 
 @dataclass
@@ -88,6 +89,18 @@ class Stats:
     verified: int = 0
     rejected: Counter = field(default_factory=Counter)
     frames: int = 0
+
+
+def realtime_tuning() -> None:
+    """What the service does once after start-up for a steadier cycle: collect, then freeze every object
+    alive so far (the map, lane tables, QP set-ups) out of the cyclic GC, so later collections only scan
+    what the cycles allocate; and a short GIL switch interval so the control loop gets the GIL back."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+    if sys.getswitchinterval() > 0.001:
+        sys.setswitchinterval(0.001)
 
 
 class Gateway:
@@ -313,6 +326,26 @@ class Gateway:
         reason = ""
         adopted = False
         stages: dict = {}
+        # 1. the command first, from the trajectory in execution (verified in an earlier cycle) with the
+        #    fresh ego state for feedback: its latency after the inputs is the drain and a sample, not the
+        #    verification; a trajectory verified in this cycle is executed from the next one on
+        ego_now = None
+        if self.ego is not None and not self.rx["EgoState"].stale(now):
+            e = self.ego.signals
+            ego_now = (e["PosX"], e["PosY"], e["Yaw"], e["Speed"])
+        cmd = sample_command(self.active, now, ego_now, self.cfg.hold_accel, self.brake_accel)
+        if cmd.mode == Mode.FAILSAFE and self.last_mode == Mode.NOMINAL:
+            self.stats.interventions += 1
+        self.last_mode = cmd.mode
+        f = self.faults(now)
+        stamp = int(now * 1000) & 0xFFFFFFFF
+        if not f & Fault.TX_CONFLICT:
+            if not self.tx.send("GatewayCommand", {"TimestampMs": stamp, "Mode": int(cmd.mode),
+                                                   "TrajId": cmd.traj_id, "AccelRequest": cmd.accel,
+                                                   "CurvatureRequest": cmd.curvature}):
+                self.raise_fault(Fault.BUS_ERROR, now)
+        command_ms = (time.perf_counter() - t_start) * 1e3
+        # 2. verification within the budget, for the cycles to come
         if self.pending is not None and not self.pending.done():
             reason = "previous verification still running (late result will be discarded)"
         else:
@@ -346,24 +379,9 @@ class Gateway:
                         adopted = True
                     elif "SolverError" in verdict.reason or "internal error" in verdict.reason:
                         self.raise_fault(Fault.SOLVER_FAILURE, now)
-        ego_now = None
-        if self.ego is not None and not self.rx["EgoState"].stale(now):
-            e = self.ego.signals
-            ego_now = (e["PosX"], e["PosY"], e["Yaw"], e["Speed"])
-        cmd = sample_command(self.active, now, ego_now, self.cfg.hold_accel, self.brake_accel)
-        if cmd.mode == Mode.FAILSAFE and self.last_mode == Mode.NOMINAL:
-            self.stats.interventions += 1
-        self.last_mode = cmd.mode
         f = self.faults(now)
-        stamp = int(now * 1000) & 0xFFFFFFFF
-        if not f & Fault.TX_CONFLICT:
-            if not self.tx.send("GatewayCommand", {"TimestampMs": stamp, "Mode": int(cmd.mode),
-                                                   "TrajId": cmd.traj_id, "AccelRequest": cmd.accel,
-                                                   "CurvatureRequest": cmd.curvature}):
-                self.raise_fault(Fault.BUS_ERROR, now)
-                f |= Fault.BUS_ERROR
-            elif adopted:
-                self._send_verified(verdict, stamp)
+        if adopted and not f & Fault.TX_CONFLICT:
+            self._send_verified(verdict, stamp)
         cycle_ms = (time.perf_counter() - t_start) * 1e3
         if now - self._last_status >= self.cfg.status_period_s - 1e-9:
             self._last_status = now
@@ -381,7 +399,7 @@ class Gateway:
                           {k: (s.age(now) * 1e3 if math.isfinite(s.age(now)) else None) for k, s in self.rx.items()},
                           adopted,
                           {"x": ego_now[0], "y": ego_now[1], "yaw": ego_now[2], "v": ego_now[3]} if ego_now else None,
-                          self.cfg.budget_s * 1e3)
+                          self.cfg.budget_s * 1e3, command_ms)
         self.last_record = rec
         if self.diag is not None:
             self.diag("cycle", rec)

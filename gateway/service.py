@@ -10,7 +10,7 @@ import time
 
 import can
 
-from .app import Gateway
+from .app import Gateway, realtime_tuning
 from .config import Config
 from .diagnostics import Diagnostics
 from .notify import Notifier
@@ -46,6 +46,7 @@ def run_service(cfg: Config, stop: threading.Event | None = None, bus: can.BusAB
 
     gw = Gateway(bus, cfg, diagnostics=diag.publish if diag else None, watchdog=watchdog,
                  bus_factory=(lambda: open_bus(cfg)) if own_bus else None)
+    realtime_tuning()
 
     def on_signal(signum, _frame) -> None:
         log.info("signal %d: stopping", signum)

@@ -30,7 +30,11 @@ def test_valid_stream_gives_nominal_commands_following_the_intended_trajectory()
         assert rec.verdict == "VERIFIED" and rec.faults == []
         # the command follows the intended trajectory: acceleration ~1 m/s^2 (feed-forward + speed feedback)
         assert all(abs(c["AccelRequest"] - 1.0) < 0.5 for c in cmds[5:])
-        assert lp.vehicle.v == pytest.approx(8.0 + 1.0 * 30 * 0.05, abs=0.5)
+        # before the first verified trajectory is executed the moving vehicle is braked (STANDSTILL, the
+        # base case); from then on it follows the planner's 1 m/s^2
+        braked = sum(1 for m in modes[:i0])
+        assert modes[0] == "STANDSTILL"
+        assert lp.vehicle.v == pytest.approx(8.0 - 8.0 * braked * 0.05 + 1.0 * (30 - braked) * 0.05, abs=0.5)
         assert abs(lp.vehicle.y) < 0.2
         # verified trajectories were announced with consistent frames
         heads = [o for o in lp.outputs if o.name == "VerifiedTrajHeader"]

@@ -31,6 +31,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench import write_json  # noqa: E402
+
 import can  # noqa: E402
 
 from gateway.app import Gateway, realtime_tuning  # noqa: E402
@@ -254,8 +256,7 @@ def report(args, cfg, gw, lat, arrivals, modes, cpu, how: str, age=()) -> int:
     print(f"deadline misses {res['deadline_misses']}, CPU per cycle {res['cpu_ms_per_cycle']:.2f} ms, "
           f"verified {res['verified_cycles']}/{res['verifications']}, modes {res['modes']}")
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(res, indent=2))
+        write_json(args.json, res)
     return 0
 
 

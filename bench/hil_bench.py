@@ -7,7 +7,6 @@ statistics during the batch.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 import warnings
@@ -16,6 +15,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench import write_json  # noqa: E402
 
 from hil_sim.runner import run_scenario  # noqa: E402
 from hil_sim.scenario import family  # noqa: E402
@@ -51,8 +52,7 @@ def main(argv=None) -> int:
           f"{res['cycle_ms']['median_p99']:.2f} ms, worst p99 {res['cycle_ms']['max_p99']:.2f} ms; "
           f"deadline misses {misses} of {res['cycles']} cycles")
     if a.json:
-        a.json.parent.mkdir(parents=True, exist_ok=True)
-        a.json.write_text(json.dumps(res, indent=2))
+        write_json(a.json, res)
     return 0
 
 

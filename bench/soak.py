@@ -24,6 +24,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench import write_json  # noqa: E402
+
 from gateway.app import Gateway, realtime_tuning  # noqa: E402
 from gateway.config import Config, ZenohConfig  # noqa: E402
 from hil_sim.runner import run_scenario  # noqa: E402
@@ -118,8 +120,7 @@ def main(argv=None) -> int:
     print(f"memory growth {res['memory_growth_mb']:.2f} MB (target < 5: {'met' if ok_mem else 'NOT met'}); "
           f"deadline misses {res['deadline_misses']} (target 0: {'met' if not res['deadline_misses'] else 'NOT met'})")
     if a.json:
-        a.json.parent.mkdir(parents=True, exist_ok=True)
-        a.json.write_text(json.dumps(res, indent=2))
+        write_json(a.json, res)
     return 0
 
 

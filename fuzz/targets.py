@@ -102,15 +102,22 @@ def check_frame(data: bytes) -> bool:
     return accepted
 
 
+def _document(data: bytes, example, parse, errors):
+    """A leading 0 byte: the rest mutates ``example()``; otherwise the bytes are text for ``parse``.
+    None when the text does not even parse (the loaders are not reached)."""
+    if data[:1] == b"\x00":
+        return _mutated(example(), data[1:])
+    try:
+        return parse(data.decode("utf-8", errors="replace"))
+    except errors:
+        return None
+
+
 def check_config(data: bytes) -> None:
     """TOML text (or a mutation of the example config): a Config or ConfigError, nothing else."""
-    if data[:1] == b"\x00":
-        doc = _mutated(_example_config(), data[1:])
-    else:
-        try:
-            doc = tomllib.loads(data.decode("utf-8", errors="replace"))
-        except tomllib.TOMLDecodeError:
-            return
+    doc = _document(data, _example_config, tomllib.loads, tomllib.TOMLDecodeError)
+    if doc is None:
+        return
     try:
         cfg = parse_config(doc)
     except ConfigError:
@@ -124,13 +131,9 @@ def check_config(data: bytes) -> None:
 
 def check_map(data: bytes) -> None:
     """JSON text (or a mutation of a sample map): a RoadMap or RoadMapError, nothing else."""
-    if data[:1] == b"\x00":
-        doc = _mutated(_example_map(), data[1:])
-    else:
-        try:
-            doc = json.loads(data.decode("utf-8", errors="replace"))
-        except (json.JSONDecodeError, RecursionError):
-            return
+    doc = _document(data, _example_map, json.loads, (json.JSONDecodeError, RecursionError))
+    if doc is None:
+        return
     try:
         road = parse_road_map(doc, "<fuzz>")
     except RoadMapError:

@@ -271,9 +271,10 @@ class Gateway:
                 self.intended = done
 
     # ------------------------------------------------------------------ snapshot
-    def snapshot(self, now: float) -> Scene | str:
-        """A verifier Scene at ``now`` from the latest valid inputs, or the reason why there is none."""
-        f = self.faults(now)
+    def snapshot(self, now: float, faults: Fault | None = None) -> Scene | str:
+        """A verifier Scene at ``now`` from the latest valid inputs, or the reason why there is none
+        (``faults``: this cycle's, if the caller has them already)."""
+        f = self.faults(now) if faults is None else faults
         if f & Fault.EGO_STALE:
             return "ego state stale or invalid"
         if f & Fault.OBJECTS_STALE:
@@ -351,7 +352,7 @@ class Gateway:
         else:
             if self.pending is not None:
                 self.pending = None                          # a late result: discarded
-            scene = self.snapshot(now)
+            scene = self.snapshot(now, f)
             intended_id = int(self.intended.header.signals["TrajId"]) if self.intended else -1
             if isinstance(scene, str):
                 reason = scene

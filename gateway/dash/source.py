@@ -6,7 +6,6 @@ subscribes: it publishes nothing and declares no queryable.
 
 from __future__ import annotations
 
-import json
 import logging
 
 from .store import FleetStore
@@ -15,18 +14,12 @@ log = logging.getLogger("fsgw.dash")
 
 
 def viewer_config(connect: list[str], listen: list[str] | None = None, root_ca: str | None = None):
-    """Peer mode, no scouting, explicit endpoints; ``root_ca``: the CA that tls/ gateways' certificates
-    must chain to."""
-    import zenoh
+    """The gateway's own session settings (peer, no scouting, explicit endpoints), for a viewer;
+    ``root_ca``: the CA that tls/ gateways' certificates must chain to."""
+    from gateway.config import ZenohConfig
+    from gateway.diagnostics import zenoh_config
 
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    conf.insert_json5("listen/endpoints", json.dumps(list(listen or [])))
-    if root_ca:
-        conf.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(str(root_ca)))
-    return conf
+    return zenoh_config(ZenohConfig(True, tuple(listen or ()), tuple(connect), tls_root_ca=root_ca or ""))
 
 
 class ZenohSource:

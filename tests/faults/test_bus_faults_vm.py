@@ -7,20 +7,18 @@ emulation): the budget is widened so that verification can finish there, and onl
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 import textwrap
 
 import pytest
 
-from tests.hil_sim.test_socketcan_vm import ROOT, _setup
+from tests.vm import ROOT, run_in_vm
 
 BUS_ERROR = 128
 
 
 @pytest.mark.vm
 def test_error_frames_and_interface_loss_on_real_vcan(tmp_path):
-    kernel, vng = _setup()
     out = tmp_path / "out"
     out.mkdir()
     cfg = out / "gw.toml"
@@ -45,13 +43,7 @@ def test_error_frames_and_interface_loss_on_real_vcan(tmp_path):
         enabled = false
         """))
     cfg.chmod(0o644)
-    script = out / "run.sh"
-    script.write_text(textwrap.dedent(f"""\
-        #!/bin/bash
-        exec > {out}/log 2>&1
-        set -x
-        modprobe vcan && ip link add dev vcan0 type vcan && ip link set vcan0 mtu 72 && ip link set vcan0 up
-        cd {ROOT}
+    log = run_in_vm(out, f"""\
         {sys.executable} -m gateway.cli run --config {cfg} > {out}/gateway.log 2>&1 &
         GW=$!
         {sys.executable} -m tests.faults.vm_bus_faults {out}/timeline.json
@@ -59,11 +51,7 @@ def test_error_frames_and_interface_loss_on_real_vcan(tmp_path):
         kill -0 $GW && echo alive > {out}/gw_alive
         kill -TERM $GW; wait $GW; echo $? > {out}/gw_rc
         echo done > {out}/rc
-        """))
-    script.chmod(0o755)
-    subprocess.run([vng, "--run", kernel, "--user", "root", "--disable-kvm", "--memory", "2G", "--rwdir", str(out),
-                    "--exec", f"bash {script}"], capture_output=True, text=True, timeout=1200)
-    log = (out / "log").read_text() if (out / "log").exists() else ""
+        """, timeout=1200)
     gwlog = (out / "gateway.log").read_text() if (out / "gateway.log").exists() else ""
     assert (out / "rc").exists(), f"the VM script did not finish:\n{log[-3000:]}\n{gwlog[-3000:]}"
     assert (out / "feeder_rc").read_text().strip() == "0", log[-3000:]

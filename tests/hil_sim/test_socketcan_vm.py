@@ -3,59 +3,31 @@ and the simulator as separate processes on it, capture the bus with candump, and
 cantools against dbc/fsgw.dbc: the outcome, and a valid CRC and counter on every gateway frame.
 Timing inside the VM is meaningless (software emulation): only functional properties are asserted."""
 
-import glob
 import json
 import math
-import os
-import shutil
-import subprocess
 import sys
-import textwrap
-from pathlib import Path
 
 import cantools
 import pytest
 from cantools.autosar import compute_profile2_crc
 
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def _setup():
-    r = subprocess.run(["bash", str(ROOT / "scripts" / "vm_setup.sh")], capture_output=True, text=True,
-                       env=dict(os.environ, VENV_PY=sys.executable))
-    assert r.returncode == 0, r.stdout + r.stderr
-    kernels = sorted(glob.glob(str(ROOT / ".cache" / "fsgw-kernel" / "boot" / "vmlinuz-*")))
-    assert kernels, "no kernel extracted"
-    vng = shutil.which("vng", path=str(Path(sys.executable).parent) + os.pathsep + os.environ.get("PATH", ""))
-    assert vng, "virtme-ng (vng) not installed"
-    return kernels[-1], vng
+from tests.vm import ROOT, run_in_vm
 
 
 @pytest.mark.vm
 def test_socketcan_hil_in_a_vm(tmp_path):
-    kernel, vng = _setup()
     out = tmp_path / "out"
     out.mkdir()
-    script = out / "run.sh"
-    script.write_text(textwrap.dedent(f"""\
-        #!/bin/bash
-        exec > {out}/log 2>&1
-        set -x
-        modprobe vcan && ip link add dev vcan0 type vcan && ip link set vcan0 mtu 72 && ip link set vcan0 up
+    log = run_in_vm(out, f"""\
         candump -L vcan0 > {out}/capture.log &
         DUMP=$!
-        cd {ROOT}
         {sys.executable} -m hil_sim.cli run static-obstacle --transport socketcan --channel vcan0 \\
             --json {out}/result.json
         echo $? > {out}/sim_rc
         sleep 0.5
         kill $DUMP
         echo done > {out}/rc
-        """))
-    script.chmod(0o755)
-    subprocess.run([vng, "--run", kernel, "--user", "root", "--disable-kvm", "--memory", "2G", "--rwdir", str(out),
-                    "--exec", f"bash {script}"], capture_output=True, text=True, timeout=900)
-    log = (out / "log").read_text() if (out / "log").exists() else ""
+        """, timeout=900)
     assert (out / "rc").exists(), f"the VM script did not finish:\n{log[-3000:]}"
     res = json.loads((out / "result.json").read_text())
     assert not res["collision"], res

@@ -6,12 +6,14 @@ trust it, and configuration and map files from untrusted places are refused."""
 from __future__ import annotations
 
 import ast
+import contextlib
 import json
 import os
 import socket
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 import uuid
 from pathlib import Path
@@ -32,13 +34,26 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def publish_for(diag: Diagnostics, seconds: float) -> None:
-    end = time.monotonic() + seconds
-    i = 0
-    while time.monotonic() < end:
-        diag.publish("cycle", {"cycle": i, "t": float(i), "mode": "NOMINAL"})
-        i += 1
-        time.sleep(0.05)
+@contextlib.contextmanager
+def publishing(vid: str, zc: ZenohConfig, seconds: float):
+    """The gateway's diagnostics publisher on ``zc``, publishing a cycle record every 50 ms."""
+    d = Diagnostics(vid, zc)
+    d.start()
+    assert d.ready.wait(10)
+
+    def loop() -> None:
+        end = time.monotonic() + seconds
+        i = 0
+        while time.monotonic() < end:
+            d.publish("cycle", {"cycle": i, "t": float(i), "mode": "NOMINAL"})
+            i += 1
+            time.sleep(0.05)
+
+    threading.Thread(target=loop, daemon=True).start()
+    try:
+        yield d
+    finally:
+        d.stop()
 
 
 class VethNetns:
@@ -101,14 +116,7 @@ def test_zenoh_default_is_loopback_only_and_refused_from_another_host():
     with pytest.raises(ConfigError, match="not a loopback address"):
         parse_config({"zenoh": {"listen": ["tcp/0.0.0.0:7447"]}})
     with VethNetns() as net:
-        d = Diagnostics("sec", ZenohConfig(True, (f"tcp/127.0.0.1:{port}",), (), 64))
-        d.start()
-        assert d.ready.wait(10)
-        import threading
-
-        th = threading.Thread(target=publish_for, args=(d, 12.0), daemon=True)
-        th.start()
-        try:
+        with publishing("sec", ZenohConfig(True, (f"tcp/127.0.0.1:{port}",), (), 64), 12.0):
             # the gateway's port, from the other host: refused at TCP level, no sample through Zenoh
             res = net.run(REMOTE_PROBE.format(ep=f"tcp/{net.host_ip}:{port}"))
             print("remote, default config:", res)
@@ -120,22 +128,13 @@ def test_zenoh_default_is_loopback_only_and_refused_from_another_host():
             time.sleep(2.0)
             s.close()
             assert got, "no sample on loopback: the probe could not tell refusal from silence"
-        finally:
-            d.stop()
         # control: explicitly allowed remote listening IS reachable from the other host
         port2 = free_port()
         zc = parse_config({"zenoh": {"listen": [f"tcp/{net.host_ip}:{port2}"], "allow_remote": True}}).zenoh
-        d2 = Diagnostics("sec2", zc)
-        d2.start()
-        assert d2.ready.wait(10)
-        th2 = threading.Thread(target=publish_for, args=(d2, 10.0), daemon=True)
-        th2.start()
-        try:
+        with publishing("sec2", zc, 10.0):
             res2 = net.run(REMOTE_PROBE.format(ep=f"tcp/{net.host_ip}:{port2}"))
             print("remote, allow_remote:", res2)
             assert res2["tcp_errno"] == 0 and res2["samples"] > 0
-        finally:
-            d2.stop()
 
 
 def test_the_gateway_declares_no_subscriber_or_queryable_and_ignores_zenoh_input():
@@ -220,22 +219,12 @@ def test_tls_endpoint_with_a_self_signed_certificate(tmp_path):
         private_key = "{c['key']}"
         """))
     cfg_file.chmod(0o600)
-    zc = load_config(cfg_file).zenoh
-    d = Diagnostics("tls", zc)
-    d.start()
-    assert d.ready.wait(10)
-    import threading
-
-    th = threading.Thread(target=publish_for, args=(d, 14.0), daemon=True)
-    th.start()
-    try:
+    with publishing("tls", load_config(cfg_file).zenoh, 14.0):
         trusted = _subscribe(ep, c["ca"])
         untrusted = _subscribe(ep, c["other_ca"])
         plain = _subscribe(f"tcp/127.0.0.1:{port}", None)
         print(f"TLS: trusting peer got {trusted} samples, other CA {untrusted}, plain TCP {plain}")
         assert trusted > 0 and untrusted == 0 and plain == 0
-    finally:
-        d.stop()
     with pytest.raises(ConfigError, match="needs zenoh.tls.certificate"):
         parse_config({"zenoh": {"listen": [ep]}})
 

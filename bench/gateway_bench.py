@@ -241,7 +241,8 @@ def report(args, cfg, gw, lat, arrivals, modes, cpu, how: str, age=()) -> int:
                                          else None,
                                          "p99": float(np.percentile(lat_ms[:len(age_ms)] - age_ms, 99)) if len(age)
                                          else None},
-           "deadline_misses": gw.stats.deadline_misses, "cpu_ms_per_cycle": cpu * 1e3 / max(gw.stats.cycles, 1),
+           "deadline_misses": gw.stats.deadline_misses, "budget_exhausted": gw.stats.budget_exhausted,
+           "cpu_ms_per_cycle": cpu * 1e3 / max(gw.stats.cycles, 1),
            "verified_cycles": gw.stats.verified, "verifications": gw.stats.verifications,
            "modes": {"STANDSTILL": modes.count(0), "NOMINAL": modes.count(1), "FAILSAFE": modes.count(2)}}
     print(f"cycles {n} with {args.objects} objects (20 Hz, budget {cfg.budget_s * 1e3:.0f} ms), {how}")
@@ -253,7 +254,8 @@ def report(args, cfg, gw, lat, arrivals, modes, cpu, how: str, age=()) -> int:
               f"p99 {res['input_wait_ms']['p99']:.2f} ms; cycle start -> command on the bus: median "
               f"{cc['median']:.2f} ms, p99 {cc['p99']:.2f} ms")
     print(f"cycle jitter: p99 {res['jitter_ms']['p99']:.2f} ms, max {res['jitter_ms']['max']:.2f} ms")
-    print(f"deadline misses {res['deadline_misses']}, CPU per cycle {res['cpu_ms_per_cycle']:.2f} ms, "
+    print(f"deadline misses {res['deadline_misses']} (searches stopped early on the budget, on time: "
+          f"{res['budget_exhausted']}), CPU per cycle {res['cpu_ms_per_cycle']:.2f} ms, "
           f"verified {res['verified_cycles']}/{res['verifications']}, modes {res['modes']}")
     if args.json:
         write_json(args.json, res)

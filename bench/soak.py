@@ -97,6 +97,8 @@ def soak(cycles: int, fam: str = "random-malicious", realtime: bool = False, pro
     slope = float(np.polyfit([c for c, _ in half], [m for _, m in half], 1)[0] * 1e4) if len(half) >= 3 else None
     return {"cycles": int(gw.stats.cycles), "memory_growth_mb": round(growth, 2),
             "deadline_misses": int(gw.stats.deadline_misses),
+            # on time, but the search stopped early on the budget (conservative: fewer or earlier cuts)
+            "budget_exhausted": int(gw.stats.budget_exhausted),
             "cycle_ms": {"median": float(np.median(arr)), "p99": float(np.percentile(arr, 99)),
                          "max": float(arr.max())},
             "rss_mb": {"after_warmup": round(rss_warm, 1), "end": round(rss[-1][1], 1)},
@@ -118,7 +120,8 @@ def main(argv=None) -> int:
     print(json.dumps(res, indent=2))
     ok_mem = res["memory_growth_mb"] < 5.0
     print(f"memory growth {res['memory_growth_mb']:.2f} MB (target < 5: {'met' if ok_mem else 'NOT met'}); "
-          f"deadline misses {res['deadline_misses']} (target 0: {'met' if not res['deadline_misses'] else 'NOT met'})")
+          f"deadline misses {res['deadline_misses']} (target 0: {'met' if not res['deadline_misses'] else 'NOT met'}); "
+          f"verifications stopped early on the budget {res['budget_exhausted']} of {res['verifications']}")
     if a.json:
         write_json(a.json, res)
     return 0

@@ -57,6 +57,18 @@ class State(enum.IntEnum):
 
 
 FAULT_HOLD_S = 1.0        # an event fault (E2E, range, deadline, bus, conflict) stays raised this long
+VERIFY_RESERVE_S = 0.001  # of the compute budget, kept back for handing the verdict to the cycle
+
+
+@dataclass(frozen=True)
+class DeadlineBudget:
+    """The verifier's compute budget (verifier.ComputeBudget): seconds left until ``deadline``
+    (time.perf_counter). The verifier stops its search there and returns the best result so far."""
+
+    deadline: float
+
+    def remaining(self) -> float:
+        return self.deadline - time.perf_counter()
 
 
 @dataclass
@@ -84,6 +96,7 @@ class CycleRecord:
 class Stats:
     cycles: int = 0
     deadline_misses: int = 0
+    budget_exhausted: int = 0      # verifications whose search stopped early on the budget (on time)
     interventions: int = 0
     verifications: int = 0
     verified: int = 0
@@ -145,6 +158,11 @@ class Gateway:
         self.last_record: CycleRecord | None = None
         self._traj_cache: tuple | None = None
         self.brake_accel = config.params.vehicle.a_lon_min
+        # the receive state (checks, assembly, faults, counters) is shared with the receiver thread, if one
+        # runs (start_receiver); a cycle holds the lock except while it waits for the verifier
+        self.lock = threading.RLock()
+        self._rx_thread: threading.Thread | None = None
+        self._rx_stop = threading.Event()
         if sys.getswitchinterval() > 0.001:
             sys.setswitchinterval(0.001)          # the control loop must get the GIL back quickly
         self.flushed = self._flush_backlog()
@@ -182,6 +200,43 @@ class Gateway:
         return out
 
     # ------------------------------------------------------------------ receive
+    def start_receiver(self) -> None:
+        """Check and assemble frames on a thread of their own as they arrive (real-time use). A cycle then
+        finds its inputs decoded already and only takes the snapshot, so its command follows the last
+        input by the time to the cycle start, not by the decoding of a whole period's backlog. Frames
+        keep their order: with the receiver running, a cycle does not read the bus itself."""
+        if self._rx_thread is not None:
+            return
+        self._rx_stop.clear()
+        self._rx_thread = threading.Thread(target=self._rx_loop, name="fsgw-rx", daemon=True)
+        self._rx_thread.start()
+
+    def _rx_loop(self) -> None:
+        while not self._rx_stop.is_set():
+            bus = self.bus
+            try:
+                msg = bus.recv(timeout=0.05)
+            except (can.CanError, OSError, ValueError) as exc:
+                with self.lock:
+                    if bus is self.bus:                   # not reopened meanwhile
+                        now = self.clock()
+                        self.raise_fault(Fault.BUS_ERROR, now)
+                        log.warning("bus receive failed: %s", exc)
+                        self._reopen(now)
+                self._rx_stop.wait(0.05)                  # a dead interface: retry at 20 Hz, not in a spin
+                continue
+            if msg is None:
+                continue
+            with self.lock:
+                self.stats.frames += 1
+                self.on_frame(msg, self.clock())
+
+    def stop_receiver(self) -> None:
+        th, self._rx_thread = self._rx_thread, None
+        if th is not None:
+            self._rx_stop.set()
+            th.join(1.0)
+
     def drain(self, now: float) -> None:
         """Read every frame waiting (a full socket buffer drops the newest: never fall behind)."""
         for _ in range(10000):
@@ -317,10 +372,15 @@ class Gateway:
     # ------------------------------------------------------------------ the cycle
     def step(self, now: float | None = None) -> Command:
         """One cycle at ``now`` (gateway clock). Sends GatewayCommand before returning."""
+        with self.lock:
+            return self._step(now)
+
+    def _step(self, now: float | None) -> Command:
         t_start = time.perf_counter()
         now = self.clock() if now is None else now
         self.stats.cycles += 1
-        self.drain(now)
+        if self._rx_thread is None:
+            self.drain(now)
         self.objects_asm.expire(now, self.cfg.period_s)
         self.traj_asm.expire(now, self.cfg.period_s)
         verdict: Verdict | None = None
@@ -358,10 +418,16 @@ class Gateway:
                 reason = scene
             else:
                 self.stats.verifications += 1
-                fut = self.pool.submit(self.verifier.verify, scene, self.active.traj if self.active else None)
+                budget = DeadlineBudget(t_start + self.cfg.budget_s - VERIFY_RESERVE_S)
+                fut = self.pool.submit(self.verifier.verify, scene, self.active.traj if self.active else None,
+                                       budget)
                 remaining = self.cfg.budget_s - (time.perf_counter() - t_start)
                 try:
-                    verdict = fut.result(timeout=max(remaining, 0.0))
+                    self.lock.release()                  # the receiver goes on while the verifier runs
+                    try:
+                        verdict = fut.result(timeout=max(remaining, 0.0))
+                    finally:
+                        self.lock.acquire()
                 except cf.TimeoutError:
                     self.pending = fut
                     self.stats.deadline_misses += 1
@@ -373,6 +439,7 @@ class Gateway:
                 if verdict is not None:
                     stages = dict(verdict.timings_ms)
                     reason = verdict.reason
+                    self.stats.budget_exhausted += verdict.budget_exhausted
                     if verdict.verified:
                         self.stats.verified += 1
                         self.active = ActiveTrajectory(verdict.trajectory, verdict.failsafe_start_index,
@@ -418,7 +485,8 @@ class Gateway:
         f = self.faults(now) if f is None else f
         st = self.stats
         return {"t": now, "uptime_s": now - self.started, "cycles": st.cycles, "verifications": st.verifications,
-                "verified": st.verified, "deadline_misses": st.deadline_misses, "interventions": st.interventions,
+                "verified": st.verified, "deadline_misses": st.deadline_misses,
+                "budget_exhausted": st.budget_exhausted, "interventions": st.interventions,
                 "frames": st.frames, "rejected": dict(st.rejected), "faults": [x.name for x in Fault if x in f],
                 "tx": dict(self.tx.sent), "tx_errors": dict(self.tx.errors),
                 "counter_errors": {k: dict(v.errors) for k, v in self.rx.items() if v.errors},
@@ -441,12 +509,13 @@ class Gateway:
                                                "Curvature": float(np.clip(tr.kappa[i], -0.3, 0.3))})
 
     def run(self, stop: threading.Event, max_cycles: int | None = None) -> None:
-        """The fixed-period loop on the monotonic clock until ``stop`` is set."""
+        """The fixed-period loop on the monotonic clock until ``stop`` is set (with the receiver thread)."""
+        self.start_receiver()
         period = self.cfg.period_s
         next_t = self.clock()
         n = 0
         while not stop.is_set():
-            self.step(next_t if self.clock() - next_t < period else self.clock())
+            self.step(self.clock())
             n += 1
             if max_cycles is not None and n >= max_cycles:
                 break
@@ -458,6 +527,7 @@ class Gateway:
                 stop.wait(max(0.0, next_t - self.clock()))
 
     def close(self) -> None:
+        self.stop_receiver()
         self.pool.shutdown(wait=False, cancel_futures=True)
 
 

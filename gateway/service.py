@@ -47,6 +47,7 @@ def run_service(cfg: Config, stop: threading.Event | None = None, bus: can.BusAB
     gw = Gateway(bus, cfg, diagnostics=diag.publish if diag else None, watchdog=watchdog,
                  bus_factory=(lambda: open_bus(cfg)) if own_bus else None)
     realtime_tuning()
+    gw.start_receiver()
 
     def on_signal(signum, _frame) -> None:
         log.info("signal %d: stopping", signum)

@@ -111,7 +111,7 @@ def _qp(gw: Gateway, clock, mode: str):
         if T_ON <= clock() - T_BASE < T_OFF:
             if mode == "fail":
                 raise SolverError(f"{self.name}: injected OSQP failure")
-            time.sleep(0.02)                          # every QP solve 20 ms slower: past the budget
+            time.sleep(0.04)                          # every QP solve 40 ms slower (a hung solver): past the budget
         return orig(self)
 
     qpmod.CheckedQP.solve = solve
@@ -224,7 +224,7 @@ def cases() -> list[Case]:
         Case("QP failure (every OSQP solve)", [], None, 0.1,
              "closed-form fallback profiles or not verified; never an unchecked QP result",
              patch=lambda gw, clk: _qp(gw, clk, "fail")),
-        Case("QP timeout (every solve +20 ms)", [], "DEADLINE_MISS", 0.1,
+        Case("QP timeout (every solve +40 ms)", [], "DEADLINE_MISS", 0.1,
              "late result discarded, command on time from the last verified trajectory",
              patch=lambda gw, clk: _qp(gw, clk, "slow")),
     ]

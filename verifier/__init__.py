@@ -4,6 +4,7 @@ numpy + osqp only (osqp's scipy sparse matrices as its input format); no I/O, no
 argument. Entry point: ``Verifier(road_map, params).verify(scene) -> Verdict``.
 """
 
+from .budget import UNLIMITED, ComputeBudget
 from .errors import FrameError, InputError, ParameterError, RoadMapError, SolverError, VerifierError
 from .frame import CurvilinearFrame
 from .model import EgoState, FailSafeTrajectory, Maneuver, ObjClass, Obstacle, Scene, Trajectory, Verdict
@@ -12,8 +13,8 @@ from .road import Lane, RoadMap, load_road_map, parse_road_map, sample_map_path
 from .verify import Verifier
 
 __all__ = [
-    "CurvilinearFrame", "EgoState", "FailSafeParams", "FailSafeTrajectory", "FrameError", "InputError", "Lane",
+    "ComputeBudget", "CurvilinearFrame", "EgoState", "FailSafeParams", "FailSafeTrajectory", "FrameError", "InputError", "Lane",
     "Maneuver", "ObjClass", "Obstacle", "ParameterError", "Params", "PredictionParams", "RoadMap", "RoadMapError",
-    "Scene", "SolverError", "Trajectory", "VehicleParams", "Verdict", "Verifier", "VerifierError",
+    "Scene", "SolverError", "Trajectory", "UNLIMITED", "VehicleParams", "Verdict", "Verifier", "VerifierError",
     "load_road_map", "parse_road_map", "sample_map_path",
 ]

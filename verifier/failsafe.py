@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .budget import UNLIMITED, ComputeBudget, qp_time_limit
 from .errors import SolverError
 from .frame import CurvilinearFrame
 from .lateral import LateralQP
@@ -48,6 +49,7 @@ class PlanningContext:
     s_end: float                               # end of the mapped road along the reference path
     t0: float
     dt: float
+    budget: ComputeBudget = UNLIMITED          # compute left for this verification (checked before QPs)
 
 
 @dataclass(frozen=True)
@@ -78,13 +80,16 @@ class FailSafePlanner:
     # ------------------------------------------------------------------ constraint extraction
     def _followers(self, ctx: PlanningContext, x0: FailSafeStart, lo: float, hi: float) -> np.ndarray:
         """Obstacles that are legal followers in the band [lo, hi]: lane-following along the reference
-        direction with their least position behind the ego's centre at the start (Sec. V-C, eq. 20)."""
+        direction with their least position behind the ego's centre at the start (Sec. V-C, eq. 20).
+        A boolean mask over the obstacle indices of the occupancy set."""
         occ = ctx.occ
         sl = occ.interval(x0.k0, x0.k0 + 1)
         r = self.p.vehicle.circle_radius
         centre = x0.s + self.p.vehicle.center_offset
         m = (occ.follow[sl] & (occ.d_lo[sl] - r < hi) & (occ.d_hi[sl] + r > lo) & (occ.s_lo[sl] < centre))
-        return np.unique(occ.obs[sl][m])
+        mask = np.zeros(len(occ.obstacle_ids) + 1, dtype=bool)
+        mask[occ.obs[sl][m]] = True
+        return mask
 
     def longitudinal_bounds(self, ctx: PlanningContext, x0: FailSafeStart, lo: float, hi: float,
                             with_followers: bool, pass_speed: float | None = None):
@@ -105,7 +110,7 @@ class FailSafePlanner:
         # (it checks every box along s(t)); only boxes spanning the whole band force "stay behind"
         blocking = (occ.d_lo[sl] - r < lo) & (occ.d_hi[sl] + r > hi)
         fol = self._followers(ctx, x0, lo, hi)
-        is_fol = np.isin(occ.obs[sl], fol) & occ.follow[sl]
+        is_fol = fol[occ.obs[sl]] & occ.follow[sl]
         lead_rows = rows[blocking & ~is_fol]
         if pass_speed is not None:
             t_end = (occ.step[lead_rows] - k0 + 1) * self.p.failsafe.dt
@@ -232,14 +237,15 @@ class FailSafePlanner:
 
     def lateral_bounds(self, ctx: PlanningContext, x0: FailSafeStart, s: np.ndarray, d_target: float,
                        ignore: np.ndarray, ignore_band: tuple[float, float]):
-        """d_i,min / d_i,max for the three circles along the planned s(t) (steps 1..N), and road bounds."""
+        """d_i,min / d_i,max for the three circles along the planned s(t) (steps 1..N), and road bounds;
+        ``ignore``: mask of the obstacles (legal followers) whose rows in ``ignore_band`` are left out."""
         vp = self.p.vehicle
         occ, N, k0 = ctx.occ, self.N, x0.k0
         r = vp.circle_radius
         off = self.lat.offsets
         sl = occ.interval(k0, k0 + N)
         rows = np.arange(sl.start, sl.stop)
-        skip = (np.isin(occ.obs[sl], ignore) & occ.follow[sl] & (occ.d_lo[sl] - r < ignore_band[1])
+        skip = (ignore[occ.obs[sl]] & occ.follow[sl] & (occ.d_lo[sl] - r < ignore_band[1])
                 & (occ.d_hi[sl] + r > ignore_band[0]))
         rows = rows[~skip]
         m = occ.step[rows] - k0
@@ -335,7 +341,8 @@ class FailSafePlanner:
                         self._warm(man, lane, ctx, x0)
                         lon = self.lon.solve(np.array([x0.s, x0.v, x0.a, x0.j]), s_min_b, s_max_b,
                                              a_min_b, s1_rhs=rhs_b,
-                                             time_limit=self.p.failsafe.osqp_time_limit_brake)
+                                             time_limit=qp_time_limit(ctx.budget,
+                                                                      self.p.failsafe.osqp_time_limit_brake))
                         self._remember(man, lane, ctx, x0, lon)
                     except SolverError as exc:
                         # the comfort-optimal QP did not converge within its budget; the full-braking
@@ -372,7 +379,8 @@ class FailSafePlanner:
                     try:
                         self._warm(man, lane, ctx, x0)
                         lon = self.lon.solve(np.array([x0.s, x0.v, x0.a, x0.j]), s_min_t, s_max_t, -a_brake,
-                                             s1_rhs=rhs_t, eva_rhs=eva_rhs)
+                                             s1_rhs=rhs_t, eva_rhs=eva_rhs,
+                                             time_limit=qp_time_limit(ctx.budget, self.p.failsafe.osqp_time_limit))
                         self._remember(man, lane, ctx, x0, lon)
                     except SolverError as exc:
                         # not converged within the budget: a closed-form profile that meets every hard
@@ -446,7 +454,7 @@ class FailSafePlanner:
         r = vp.circle_radius
         sl = occ.interval(k0 + N - 1, k0 + N)
         band = (occ.d_lo[sl] - r < hi) & (occ.d_hi[sl] + r > lo)
-        fol = np.isin(occ.obs[sl], self._followers(ctx, x0, lo, hi)) & occ.follow[sl]
+        fol = self._followers(ctx, x0, lo, hi)[occ.obs[sl]] & occ.follow[sl]
         rear = lon.s[-1] - r
         front = lon.s[-1] + vp.center_offset + vp.front_reach
         keep = band & ~fol & (occ.s_hi[sl] >= rear)
@@ -471,7 +479,8 @@ class FailSafePlanner:
         if terminal is not None and terminal[0] > terminal[1]:
             terminal = (lane.center, lane.center)
         lat = self.lat.solve(np.array([x0.d, x0.psi, x0.kappa, x0.kappa_dot]), lon.v, lon.a, kref,
-                             lane.center, dmin, dmax, terminal)
+                             lane.center, dmin, dmax, terminal,
+                             time_limit=qp_time_limit(ctx.budget, self.p.failsafe.osqp_time_limit))
         x, y = ctx.ref.to_cartesian(lon.s, lat.d)
         yaw = ctx.ref.heading_at(lon.s) + lat.psi
         traj = Trajectory(ctx.t0 + x0.k0 * ctx.dt, ctx.dt, x, y, yaw, lon.v, lon.a, lat.kappa)

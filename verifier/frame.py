@@ -92,62 +92,81 @@ class CurvilinearFrame:
         best[bestd > self.band + 2 * _CELL + 1.0] = -1
         guess.ravel()[:] = best
         self._guess = guess
+        self._build_segment_table()
 
     # ---------------------------------------------------------------- conversions
+    def _build_segment_table(self) -> None:
+        """Per-segment constants of the projection (struct of arrays: one gather per term per point)."""
+        P, D, N0 = self.points[:-1], self.seg, self.normal_vertex[:-1]
+        dN = self.normal_vertex[1:] - N0
+        self._px, self._py = P[:, 0].copy(), P[:, 1].copy()
+        self._dx, self._dy = D[:, 0].copy(), D[:, 1].copy()
+        self._n0x, self._n0y = N0[:, 0].copy(), N0[:, 1].copy()
+        self._dnx, self._dny = dN[:, 0].copy(), dN[:, 1].copy()
+        self._qa = D[:, 0] * dN[:, 1] - D[:, 1] * dN[:, 0]          # D x dN
+        self._dxn0 = D[:, 0] * N0[:, 1] - D[:, 1] * N0[:, 0]        # D x N0
+        self._guess_flat = self._guess.ravel()
+        self._window = np.arange(-_WINDOW, _WINDOW + 1)
+
     def to_curvilinear(self, x, y) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(s, d, valid) for points (x, y); invalid points get NaN."""
-        x = np.atleast_1d(np.asarray(x, dtype=float))
-        y = np.atleast_1d(np.asarray(y, dtype=float))
-        shape = np.broadcast(x, y).shape
+        """(s, d, valid) for points (x, y); invalid points get NaN.
+
+        The point lies on the normal line n(λ) through P + λ D, with n interpolated between the vertex
+        normals: (w - λ D) x (N0 + λ dN) = 0, a quadratic in λ per candidate segment near the hashed guess.
+        """
+        x = np.asarray(x, dtype=float)
+        y = np.asarray(y, dtype=float)
+        shape = np.broadcast_shapes(x.shape, y.shape) or (1,)
         x = np.broadcast_to(x, shape).ravel()
         y = np.broadcast_to(y, shape).ravel()
         n = x.shape[0]
+        with np.errstate(invalid="ignore"):
+            fx = np.floor((x - self._origin[0]) * (1.0 / _CELL))
+            fy = np.floor((y - self._origin[1]) * (1.0 / _CELL))
+            inside = (fx >= 0) & (fy >= 0) & (fx < self._shape[0]) & (fy < self._shape[1])   # NaN: False
+        if inside.all():
+            idx = None
+            g = self._guess_flat[fx.astype(np.int64) * int(self._shape[1]) + fy.astype(np.int64)]
+        else:
+            idx = np.nonzero(inside)[0]
+            g = self._guess_flat[fx[idx].astype(np.int64) * int(self._shape[1]) + fy[idx].astype(np.int64)]
+        ok = g >= 0
         s_out = np.full(n, np.nan)
         d_out = np.full(n, np.nan)
-        finite = np.isfinite(x) & np.isfinite(y)
-        ix = np.full(n, -1, dtype=np.int64)
-        iy = np.full(n, -1, dtype=np.int64)
-        ix[finite] = np.floor((x[finite] - self._origin[0]) / _CELL).astype(np.int64)
-        iy[finite] = np.floor((y[finite] - self._origin[1]) / _CELL).astype(np.int64)
-        inside = finite & (ix >= 0) & (iy >= 0) & (ix < self._shape[0]) & (iy < self._shape[1])
-        g = np.full(n, -1, dtype=np.int64)
-        g[inside] = self._guess[ix[inside], iy[inside]]
-        ok = g >= 0
-        if np.any(ok):
-            idx = np.nonzero(ok)[0]
+        if not ok.all():
+            idx = np.nonzero(ok)[0] if idx is None else idx[ok]
+            g = g[ok]
+        if g.size:
+            px = x[:, None] if idx is None else x[idx, None]
+            py = y[:, None] if idx is None else y[idx, None]
             nseg = len(self.seg_len)
-            cand = np.clip(g[idx, None] + np.arange(-_WINDOW, _WINDOW + 1)[None, :], 0, nseg - 1)
-            px = x[idx, None]
-            py = y[idx, None]
-            P = self.points[cand]                      # (m, c, 2)
-            D = self.seg[cand]
-            N0 = self.normal_vertex[cand]
-            dN = self.normal_vertex[cand + 1] - N0
-            wx = px - P[..., 0]
-            wy = py - P[..., 1]
-            cross = lambda ax, ay, bx, by: ax * by - ay * bx  # noqa: E731
-            qa = cross(D[..., 0], D[..., 1], dN[..., 0], dN[..., 1])
-            qb = cross(D[..., 0], D[..., 1], N0[..., 0], N0[..., 1]) - cross(wx, wy, dN[..., 0], dN[..., 1])
-            qc = -cross(wx, wy, N0[..., 0], N0[..., 1])
-            lam = _quadratic_root(qa, qb, qc)
-            nx = N0[..., 0] + lam * dN[..., 0]
-            ny = N0[..., 1] + lam * dN[..., 1]
-            rx = wx - lam * D[..., 0]
-            ry = wy - lam * D[..., 1]
+            cand = g[:, None] + self._window[None, :]
+            np.clip(cand, 0, nseg - 1, out=cand)
+            wx = px - self._px[cand]
+            wy = py - self._py[cand]
+            dnx, dny = self._dnx[cand], self._dny[cand]
+            n0x, n0y = self._n0x[cand], self._n0y[cand]
+            qb = self._dxn0[cand] - (wx * dny - wy * dnx)
+            qc = wy * n0x - wx * n0y
+            lam = _quadratic_root(self._qa[cand], qb, qc)
+            nx = n0x + lam * dnx
+            ny = n0y + lam * dny
+            rx = wx - lam * self._dx[cand]
+            ry = wy - lam * self._dy[cand]
             dd = (rx * nx + ry * ny) / (nx * nx + ny * ny)
-            first = cand == 0
-            last = cand == nseg - 1
-            valid = np.isfinite(lam) & (lam >= -1e-9) & (lam <= 1 + 1e-9)
-            valid |= first & np.isfinite(lam) & (lam < 0) & (lam > -1e-6)
-            valid |= last & np.isfinite(lam) & (lam > 1) & (lam < 1 + 1e-6)
-            valid &= np.abs(dd) <= self.band
-            score = np.where(valid, np.abs(dd), np.inf)
+            with np.errstate(invalid="ignore"):
+                valid = (lam >= -1e-9) & (lam <= 1 + 1e-9)          # NaN: False
+                valid[:, 0] |= (cand[:, 0] == 0) & (lam[:, 0] < 0) & (lam[:, 0] > -1e-6)
+                valid[:, -1] |= (cand[:, -1] == nseg - 1) & (lam[:, -1] > 1) & (lam[:, -1] < 1 + 1e-6)
+                add = np.abs(dd)
+                valid &= add <= self.band
+            score = np.where(valid, add, np.inf)
             j = np.argmin(score, axis=1)
-            rows = np.arange(len(idx))
+            rows = np.arange(len(g))
             good = np.isfinite(score[rows, j])
-            sel = idx[good]
-            jj = j[good]
             rr = rows[good]
+            jj = j[good]
+            sel = rr if idx is None else idx[rr]
             seg_i = cand[rr, jj]
             s_out[sel] = self.s_vertex[seg_i] + np.clip(lam[rr, jj], 0.0, 1.0) * self.seg_len[seg_i]
             d_out[sel] = dd[rr, jj]

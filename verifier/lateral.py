@@ -128,7 +128,9 @@ class LateralQP:
         l = np.full(self.m, -1e3)
         u = np.full(self.m, 1e3)
         l[:4 * N] = u[:4 * N] = 0.0
-        col = np.r_[np.tile([1.0, 0.1, 0.01, 0.01], N), np.full(N, 0.1)]
+        # variable scaling (d, ψ, κ, κ̇; κ̈) to similar magnitudes: chosen on recorded lateral QPs of the
+        # benchmark and of the HIL scenarios (fewer ADMM iterations in the tail than 1, 0.1, 0.01, 0.01; 0.1)
+        col = np.r_[np.tile([1.0, 0.05, 0.003, 0.003], N), np.full(N, 0.05)]
         self.qp = CheckedQP(sp.diags(pdiag, format="csc"), np.zeros(self.n), A, l, u, col_scale=col, rho=1.0,
                             residual_tolerance=fp.residual_tolerance, name='lateral QP', eps_abs=fp.osqp_eps_abs,
                             eps_rel=fp.osqp_eps_rel, max_iter=fp.osqp_max_iter, time_limit=fp.osqp_time_limit,
@@ -136,9 +138,11 @@ class LateralQP:
                             check_termination=10, polishing=True)
 
     def solve(self, x0: np.ndarray, v: np.ndarray, a: np.ndarray, kappa_ref: np.ndarray, d_target: float,
-              d_min: np.ndarray, d_max: np.ndarray, terminal: tuple[float, float] | None = None) -> LatSolution:
+              d_min: np.ndarray, d_max: np.ndarray, terminal: tuple[float, float] | None = None,
+              time_limit: float | None = None) -> LatSolution:
         """x0 = (d, ψ, κ, κ̇); v, a, kappa_ref of steps 0..N (N+1 values); circle bounds (N, 3) for steps
-        1..N; ``terminal`` = (lo, hi) for every circle at step N (inside the target lane)."""
+        1..N; ``terminal`` = (lo, hi) for every circle at step N (inside the target lane); ``time_limit``
+        [s] for OSQP (None: the configured one)."""
         fp, vp = self.params.failsafe, self.params.vehicle
         N, dt = self.N, self.dt
         x0 = np.asarray(x0, dtype=float)
@@ -187,6 +191,7 @@ class LateralQP:
         q[[self.ix(k, 0) for k in range(1, N + 1)]] = -2 * fp.w_d * d_target
         q[[self.ix(k, 2) for k in range(1, N + 1)]] = -2 * fp.w_kappa * kref[1:]
         self.qp.update(q=q, l=l, u=u, Ax=Ax)
+        self.qp.set_time_limit(fp.osqp_time_limit if time_limit is None else time_limit)
         res = self.qp.solve()
         X = res.x[:4 * N].reshape(N, 4)
         const = fp.w_d * d_target ** 2 * N + fp.w_kappa * float(np.sum(kref[1:] ** 2))

@@ -202,6 +202,7 @@ class Verdict:
     failsafe: FailSafeTrajectory | None = None
     timings_ms: Mapping[str, float] = field(default_factory=dict)
     failsafe_attempts: int = 0
+    budget_exhausted: bool = False      # the search stopped early on the caller's compute budget
 
     @property
     def failsafe_part(self) -> Trajectory | None:

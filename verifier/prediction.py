@@ -117,7 +117,7 @@ class OccupancySet:
 
 # ----------------------------------------------------------------------------- lane tables
 class _RangeTable:
-    """Sparse tables for O(1) range min/max queries (vectorised)."""
+    """Sparse table for O(1) range max queries over the rows of a (n, c) array (vectorised)."""
 
     def __init__(self, values: np.ndarray, op) -> None:
         levels = [values]
@@ -126,17 +126,20 @@ class _RangeTable:
             prev = levels[-1]
             levels.append(op(prev[:-k], prev[k:]))
             k *= 2
-        self.levels = levels
         self.op = op
-        self.pad = [np.concatenate([lv, np.full(len(values) - len(lv), lv[-1])]) for lv in levels]
-        self.stack = np.stack(self.pad)
+        n = len(values)
+        self.stack = np.stack([np.concatenate([lv, np.repeat(lv[-1:], n - len(lv), axis=0)]) for lv in levels])
+        self.flat = self.stack.reshape(len(levels) * n, *values.shape[1:])
+        self.n = n
+        # floor(log2(m)) for every possible range length m (1..n)
+        self.log2 = np.zeros(n + 1, dtype=np.int64)
+        self.log2[1:] = np.floor(np.log2(np.arange(1, n + 1))).astype(np.int64)
 
     def query(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """op over values[lo..hi] inclusive (lo <= hi)."""
-        n = hi - lo + 1
-        lvl = np.floor(np.log2(np.maximum(n, 1))).astype(np.int64)
-        span = np.left_shift(1, lvl)
-        return self.op(self.stack[lvl, lo], self.stack[lvl, hi - span + 1])
+        lvl = self.log2[hi - lo + 1]
+        base = lvl * self.n
+        return self.op(self.flat[base + lo], self.flat[base + hi - np.left_shift(1, lvl) + 1])
 
 
 @dataclass(frozen=True, eq=False)
@@ -195,10 +198,9 @@ class LaneTables:
                 offset += n
             self.chains[lid] = out
         allbox = np.vstack(boxes)
-        self.s_lo = _RangeTable(allbox[:, 0], np.minimum)
-        self.s_hi = _RangeTable(allbox[:, 1], np.maximum)
-        self.d_lo = _RangeTable(allbox[:, 2], np.minimum)
-        self.d_hi = _RangeTable(allbox[:, 3], np.maximum)
+        # one sparse table over the four bounds, lower bounds negated so that one max serves all
+        self.boxes = _RangeTable(allbox * np.array([-1.0, 1.0, -1.0, 1.0]), np.maximum)
+        self.d_extent = allbox[:, 2:4]
         self.slab_s_lo = allbox[:, 0]
 
     def _widths(self, chain, cf):
@@ -215,11 +217,11 @@ class LaneTables:
 
     def query(self, offset: np.ndarray, count: np.ndarray, sig_lo: np.ndarray, sig_hi: np.ndarray):
         """Curvilinear box of the union of slabs covering [sig_lo, sig_hi] of a chain (vectorised)."""
-        lo = offset + np.clip(np.floor(sig_lo / SLAB).astype(np.int64), 0, count - 1)
-        hi = offset + np.clip(np.floor(sig_hi / SLAB).astype(np.int64), 0, count - 1)
-        hi = np.maximum(hi, lo)
-        return (self.s_lo.query(lo, hi), self.s_hi.query(lo, hi),
-                self.d_lo.query(lo, hi), self.d_hi.query(lo, hi))
+        lo = offset + np.clip(np.floor(sig_lo * (1.0 / SLAB)).astype(np.int64), 0, count - 1)
+        hi = offset + np.clip(np.floor(sig_hi * (1.0 / SLAB)).astype(np.int64), 0, count - 1)
+        np.maximum(hi, lo, out=hi)
+        box = self.boxes.query(lo, hi)          # (M, 4) of (-s_lo, s_hi, -d_lo, d_hi)
+        return -box[:, 0], box[:, 1], -box[:, 2], box[:, 3]
 
 
 # ----------------------------------------------------------------------------- predictor
@@ -235,8 +237,8 @@ class Predictor:
         self.lane_ids = list(road.lanes)
         self._neigh = {lid: road.same_direction_neighbours(lid) for lid in road.lanes}
         # lateral extent of all lanes near the reference path (for the "can it reach the road" test)
-        spans = [np.abs(np.r_[t.d_lo.levels[0], t.d_hi.levels[0]]) for t in (self.tables,)]
-        finite = spans[0][np.isfinite(spans[0])]
+        spans = np.abs(self.tables.d_extent).ravel()
+        finite = spans[np.isfinite(spans)]
         self.road_half_width = float(np.max(finite)) if finite.size else 0.0
 
     def limits(self, cls: ObjClass) -> ClassLimits | None:
@@ -275,20 +277,25 @@ class Predictor:
         k = np.arange(steps)
         parts: list[tuple[np.ndarray, ...]] = []
         n = len(obstacles)
+        proj: dict[str, tuple[list, list, list, list]] = {}
         if n:
             ox = np.array([o.x for o in obstacles])
             oy = np.array([o.y for o in obstacles])
-            # (lane, obstacle) projections once per lane, vectorised over obstacles
-            proj = {}
+            # (lane, obstacle) projections once per lane, vectorised over obstacles (as lists: the loop
+            # below is scalar)
             for lid in self.lane_ids:
-                lane = self.road.lanes[lid]
-                s, d, ok = lane.frame.to_curvilinear(ox, oy)
-                proj[lid] = (s, d, ok)
-        pair_rows = []     # (obs index, chain, sigma0, v0, a, vs, vmax, L, backward)
-        m1_rows = []       # obstacles needing M1 clipping: (index, limits or None)
+                frame = self.road.lanes[lid].frame
+                s, d, ok = frame.to_curvilinear(ox, oy)
+                h = frame.heading_at(np.nan_to_num(s))
+                proj[lid] = (s.tolist(), d.tolist(), ok.tolist(), h.tolist())
+        taus: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        pair_rows = []     # (obs index, chain, sigma0, guard)
+        lf_obs = []        # lane-following obstacles: (index, a_max, v_max) (M2 reach and M1 clipping)
         for i, o in enumerate(obstacles):
-            tau_a = np.maximum(t0 + k * dt - o.t, 0.0)
-            tau_b = np.maximum(t0 + (k + 1) * dt - o.t, 0.0)
+            tau = taus.get(o.t)
+            if tau is None:                                  # objects of one list share their time stamp
+                tau = taus[o.t] = (np.maximum(t0 + k * dt - o.t, 0.0), np.maximum(t0 + (k + 1) * dt - o.t, 0.0))
+            tau_a, tau_b = tau
             if o.obj_class == ObjClass.STATIC:
                 parts.append(self._static(i, o, k, margin))
                 continue
@@ -301,11 +308,10 @@ class Predictor:
             located = []
             if lim.lane_following and not backward:
                 for lid in self.lane_ids:
-                    s, d, ok = (q[i] for q in proj[lid])
+                    s_l, d_l, ok_l, h_l = proj[lid]
                     lane = self.road.lanes[lid]
-                    if ok and abs(d) <= 0.5 * lane.width and 0 <= s <= lane.length:
-                        h = float(lane.frame.heading_at(s))
-                        if abs(math.remainder(o.yaw - h, 2 * math.pi)) <= p.heading_tolerance:
+                    if ok_l[i] and abs(d_l[i]) <= 0.5 * lane.width and 0 <= s_l[i] <= lane.length:
+                        if abs(math.remainder(o.yaw - h_l[i], 2 * math.pi)) <= p.heading_tolerance:
                             located.append(lid)
             if not located:
                 parts.append(self._m1_only(i, o, k, tau_a, tau_b, lim, a_max, margin))
@@ -314,74 +320,75 @@ class Predictor:
             vmax = max(self.road.lanes[lid].speed_limit for lid in lanes) * (1 + lim.speeding_factor)
             if o.v > vmax:
                 vmax = math.inf                                # observed violation: drop the speed limit
+            row = len(lf_obs)
             for lid in lanes:
-                s, _, ok = (q[i] for q in proj[lid])
-                if not ok:
+                if not proj[lid][2][i]:
                     continue
-                guard = -np.inf
+                guard = -math.inf
                 if cut_in_guard is not None and lid in cut_in_guard[0] and lid not in located:
                     guard = cut_in_guard[1]
+                s_i = proj[lid][0][i]
                 for ch in self.tables.chains[lid]:
-                    pair_rows.append((i, ch, float(s), o.v, a_max, lim.v_switch, vmax, o.length,
-                                      tau_a, tau_b, guard))
-            m1_rows.append((i, a_max, tau_a, tau_b))
+                    pair_rows.append((row, ch, s_i, guard))
+            lf_obs.append((i, a_max, vmax, lim.v_switch, tau_a, tau_b))
         if pair_rows:
-            parts.append(self._lane_following(pair_rows, obstacles, m1_rows, k, margin))
+            parts.append(self._lane_following(pair_rows, obstacles, lf_obs, k, margin))
         return _assemble(parts, t0, dt, steps, tuple(o.obj_id for o in obstacles))
 
     # ------------------------------------------------------------------ lane following (M2 ∩ M1)
-    def _lane_following(self, rows, obstacles, m1_rows, k, margin):
+    def _lane_following(self, rows, obstacles, lf_obs, k, margin):
+        """M2 along every (obstacle, reachable lane chain) pair, clipped by the obstacle's M1 box.
+
+        The reach along the lane (closest / furthest distance, design note Sec. 4) depends only on the
+        obstacle, so it is computed once per obstacle and gathered for its pairs.
+        """
         P = len(rows)
         K = len(k)
-        obs = np.array([r[0] for r in rows])
+        which = np.array([r[0] for r in lf_obs])
+        a = np.array([r[1] for r in lf_obs])[:, None]
+        vm = np.array([r[2] for r in lf_obs])[:, None]
+        vs = np.array([r[3] for r in lf_obs])[:, None]
+        ta = np.stack([r[4] for r in lf_obs])
+        tb = np.stack([r[5] for r in lf_obs])
+        lf = [obstacles[i] for i in which]
+        v0 = np.array([o.v for o in lf])[:, None]
+        half_o = 0.5 * np.array([o.length for o in lf])[:, None]
+        near = closest_distance(v0, ta, a) - half_o                      # (O, K)
+        far = furthest_distance(v0, tb, a, vs, vm) + half_o
+        stop_o = np.maximum(v0[:, 0], 0) ** 2 / (2 * a[:, 0]) - half_o[:, 0]
+        row = np.array([r[0] for r in rows])
         off = np.array([r[1].offset for r in rows])
         cnt = np.array([r[1].count for r in rows])
-        clen = np.array([r[1].length for r in rows])
+        clen = np.array([r[1].length for r in rows])[:, None]
         same = np.array([r[1].same_dir for r in rows])
         sig0 = np.array([r[2] for r in rows])[:, None]
-        v0 = np.array([r[3] for r in rows])[:, None]
-        a = np.array([r[4] for r in rows])[:, None]
-        vs = np.array([r[5] for r in rows])[:, None]
-        vm = np.array([r[6] for r in rows])[:, None]
-        half = 0.5 * np.array([r[7] for r in rows])[:, None]
-        ta = np.stack([r[8] for r in rows])
-        tb = np.stack([r[9] for r in rows])
-        lo = sig0 + closest_distance(v0, ta, a) - half
-        hi = sig0 + furthest_distance(v0, tb, a, vs, vm) + half
-        lo = np.clip(lo, 0.0, clen[:, None])
-        hi = np.clip(hi, 0.0, clen[:, None])
-        O = np.broadcast_to(off[:, None], (P, K)).ravel()
-        C = np.broadcast_to(cnt[:, None], (P, K)).ravel()
+        lo = np.clip(sig0 + near[row], 0.0, clen)
+        hi = np.clip(sig0 + far[row], 0.0, clen)
+        O = np.repeat(off, K)
+        C = np.repeat(cnt, K)
         s_lo, s_hi, d_lo, d_hi = self.tables.query(O, C, lo.ravel(), hi.ravel())
-        guard = np.broadcast_to(np.array([r[10] for r in rows])[:, None], (P, K)).ravel()
+        guard = np.repeat(np.array([r[3] for r in rows]), K)
         s_lo = np.maximum(s_lo, guard)
         # earliest stop position of the max-braking behaviour, through the slab table
-        stop_sig = np.clip(sig0 + np.maximum(v0, 0) ** 2 / (2 * a) - half, 0.0, clen[:, None] - 1e-9)
-        stop_idx = off + np.clip(np.floor(stop_sig[:, 0] / SLAB).astype(np.int64), 0, cnt - 1)
-        stop_s = self.tables.slab_s_lo[stop_idx]
-        stop = np.broadcast_to(stop_s[:, None], (P, K)).ravel()
-        s_stop = np.where(np.broadcast_to(same[:, None], (P, K)).ravel(), np.maximum(s_lo, stop), s_lo)
+        stop_sig = np.clip(sig0[:, 0] + stop_o[row], 0.0, clen[:, 0] - 1e-9)
+        stop_idx = off + np.clip(np.floor(stop_sig / SLAB).astype(np.int64), 0, cnt - 1)
+        stop = np.repeat(self.tables.slab_s_lo[stop_idx], K)
+        sameK = np.repeat(same, K)
+        s_stop = np.where(sameK, np.maximum(s_lo, stop), s_lo)
         # M1: clip with the acceleration-based box where it is informative (first seconds)
-        if m1_rows:
-            which = np.array([r[0] for r in m1_rows])
-            b = self._disc_boxes([obstacles[i] for i in which], np.stack([r[2] for r in m1_rows]),
-                                 np.stack([r[3] for r in m1_rows]), np.array([r[1] for r in m1_rows]),
-                                 limit_width=12.0)
-            row_of = np.full(len(obstacles), -1)
-            row_of[which] = np.arange(len(which))
-            S0, S1, D0, D1 = (q[row_of[obs]] for q in b)
-            s_lo = np.maximum(s_lo, S0.ravel())
-            s_hi = np.minimum(s_hi, S1.ravel())
-            d_lo = np.maximum(d_lo, D0.ravel())
-            d_hi = np.minimum(d_hi, D1.ravel())
-            s_stop = np.maximum(s_stop, s_lo)
-        step = np.broadcast_to(k[None, :], (P, K)).ravel()
-        ob = np.broadcast_to(obs[:, None], (P, K)).ravel()
-        ab = np.broadcast_to(a[:, :1], (P, K)).ravel()
+        b = self._disc_boxes(lf, ta, tb, a[:, 0], limit_width=12.0)
+        S0, S1, D0, D1 = (q[row].ravel() for q in b)
+        s_lo = np.maximum(s_lo, S0)
+        s_hi = np.minimum(s_hi, S1)
+        d_lo = np.maximum(d_lo, D0)
+        d_hi = np.minimum(d_hi, D1)
+        s_stop = np.maximum(s_stop, s_lo)
+        step = np.tile(k, P)
+        ob = np.repeat(which[row], K)
+        ab = np.repeat(a[row, 0], K)
         keep = (s_lo <= s_hi) & (d_lo <= d_hi) & np.isfinite(s_lo) & np.isfinite(d_lo)
-        fl = np.broadcast_to(same[:, None], (P, K)).ravel()
         return (step[keep], ob[keep], s_lo[keep] - margin, s_hi[keep] + margin, d_lo[keep] - margin,
-                d_hi[keep] + margin, s_stop[keep] - margin, ab[keep], fl[keep])
+                d_hi[keep] + margin, s_stop[keep] - margin, ab[keep], sameK[keep])
 
     def _disc_boxes(self, obs: list[Obstacle], ta: np.ndarray, tb: np.ndarray, a_max: np.ndarray,
                     limit_width: float, body: np.ndarray | None = None) -> list[np.ndarray]:
@@ -398,15 +405,22 @@ class Predictor:
         y = np.array([o.y for o in obs])[:, None]
         yaw = np.array([o.yaw for o in obs])[:, None]
         v = np.array([o.v for o in obs])[:, None]
-        vx = np.broadcast_to(v * np.cos(yaw), (O, K))[use]
-        vy = np.broadcast_to(v * np.sin(yaw), (O, K))[use]
-        X = np.broadcast_to(x, (O, K))[use]
-        Y = np.broadcast_to(y, (O, K))[use]
-        tt_a, tt_b = ta[use], tb[use]
-        m = tt_a.shape[0]
-        s, d, ok = self.ref.to_curvilinear(np.r_[X + vx * tt_a, X + vx * tt_b], np.r_[Y + vy * tt_a, Y + vy * tt_b])
-        ok2 = ok[:m] & ok[m:]
-        sa, sb, da, db = s[:m], s[m:], d[:m], d[m:]
+        # interval k spans the sample times ta[k] and tb[k] = ta[k+1]: project each sample once
+        times = np.concatenate([ta[:, :1], tb], axis=1)                      # (O, K+1)
+        need = np.zeros((O, K + 1), dtype=bool)
+        need[:, :-1] = use
+        need[:, 1:] |= use
+        tt = times[need]
+        X = np.broadcast_to(x, (O, K + 1))[need] + np.broadcast_to(v * np.cos(yaw), (O, K + 1))[need] * tt
+        Y = np.broadcast_to(y, (O, K + 1))[need] + np.broadcast_to(v * np.sin(yaw), (O, K + 1))[need] * tt
+        s_pts, d_pts, _ = self.ref.to_curvilinear(X, Y)
+        S = np.full((O, K + 1), np.nan)
+        D = np.full((O, K + 1), np.nan)
+        S[need] = s_pts
+        D[need] = d_pts
+        sa, sb = S[:, :-1][use], S[:, 1:][use]
+        da, db = D[:, :-1][use], D[:, 1:][use]
+        ok2 = np.isfinite(sa) & np.isfinite(sb)
         if body is None:
             L = np.broadcast_to(np.array([o.length for o in obs])[:, None], (O, K))[use]
             W = np.broadcast_to(np.array([o.width for o in obs])[:, None], (O, K))[use]

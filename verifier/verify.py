@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .budget import QP_MIN_S, UNLIMITED, BudgetExhausted, ComputeBudget
 from .errors import FrameError, InputError, VerifierError
 from .failsafe import FailSafePlanner, FailSafeStart, LaneCorridor, PlanningContext
 from .frame import CurvilinearFrame
@@ -74,17 +75,19 @@ class Verifier:
             self._routes[chain] = r
         return r
 
-    def _choose_route(self, intended: Trajectory) -> _Route:
+    def _choose_route(self, intended: Trajectory) -> tuple[_Route, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """The route to verify on, with the intended trajectory's (s, d, valid) in its frame."""
         last = self.last_route
         if last is not None:
             # online, consecutive cycles stay on one route: keep it while the whole intended trajectory lies
             # on it and the start is on one of its lanes in its direction
-            s, d, ok = last.frame.to_curvilinear(intended.x, intended.y)
+            proj = last.frame.to_curvilinear(intended.x, intended.y)
+            s, d, ok = proj
             if np.all(ok):
                 lane_id = next((lid for lid, a, b in last.lane_spans if a <= s[0] <= b), None)
                 if lane_id is not None and abs(d[0]) <= 0.5 * self.road.lanes[lane_id].width and abs(
                         math.remainder(float(intended.yaw[0] - last.frame.heading_at(s[0])), 2 * math.pi)) < 0.5:
-                    return last
+                    return last, proj
         hits = self.road.locate(float(intended.x[0]), float(intended.y[0]), float(intended.yaw[0]))
         hits = [h for h in hits if self.road.lanes[h[0]].kind == "driving"] or hits
         if not hits:
@@ -95,10 +98,12 @@ class Verifier:
         best, best_score = None, -1
         for chain in self.road.chains_from(lane, need):
             r = self.route(chain)
-            _, _, ok = r.frame.to_curvilinear(intended.x, intended.y)
-            score = int(np.sum(ok))
+            proj = r.frame.to_curvilinear(intended.x, intended.y)
+            score = int(np.sum(proj[2]))
             if score > best_score:
-                best, best_score = r, score
+                best, best_score = (r, proj), score
+        if best is None:
+            raise InputError(f"no lane chain starts at lane {lane}")
         return best
 
     def _corridors(self, r: _Route, s0: float) -> tuple[LaneCorridor, tuple[LaneCorridor, ...], float, float]:
@@ -141,12 +146,17 @@ class Verifier:
         return ego, tuple(neigh), lo, hi
 
     # ------------------------------------------------------------------ main entry
-    def verify(self, scene: Scene, previous: Trajectory | None = None) -> Verdict:
-        """Verify ``scene.intended`` (Sec. III). Never raises."""
+    def verify(self, scene: Scene, previous: Trajectory | None = None,
+               budget: ComputeBudget = UNLIMITED) -> Verdict:
+        """Verify ``scene.intended`` (Sec. III). Never raises.
+
+        ``budget``: the compute left (the caller's clock); the time-to-react search stops when it runs out
+        and returns the latest fail-safe start found so far, or "not verified" (``budget_exhausted``).
+        """
         t_start = time.perf_counter()
         timings: dict[str, float] = {}
         try:
-            return self._verify(scene, timings, t_start)
+            return self._verify(scene, timings, t_start, budget)
         except VerifierError as exc:
             timings["total"] = (time.perf_counter() - t_start) * 1e3
             return Verdict(False, f"{type(exc).__name__}: {exc}", timings_ms=timings)
@@ -154,7 +164,8 @@ class Verifier:
             timings["total"] = (time.perf_counter() - t_start) * 1e3
             return Verdict(False, f"internal error: {type(exc).__name__}: {exc}", timings_ms=timings)
 
-    def _verify(self, scene: Scene, timings: dict[str, float], t_start: float) -> Verdict:
+    def _verify(self, scene: Scene, timings: dict[str, float], t_start: float,
+                budget: ComputeBudget) -> Verdict:
         p = self.params
         fp, vp = p.failsafe, p.vehicle
         if not isinstance(scene, Scene):
@@ -179,9 +190,8 @@ class Verifier:
             raise InputError(f"intended trajectory does not start at the ego state ({gap:.2f} m, "
                              f"{abs(intended.v[0] - ego.v):.2f} m/s off)")
         t = time.perf_counter()
-        route = self._choose_route(intended)
+        route, (s, d, ok) = self._choose_route(intended)
         frame = route.frame
-        s, d, ok = frame.to_curvilinear(intended.x, intended.y)
         if not ok[0]:
             raise FrameError("intended trajectory starts off the reference path")
         n = int(np.argmin(ok)) if not np.all(ok) else len(intended)   # verify the prefix on the frame
@@ -210,11 +220,15 @@ class Verifier:
             timings["total"] = (time.perf_counter() - t_start) * 1e3
             return Verdict(False, f"intended trajectory collides within the hand-over time "
                                   f"(first unsafe interval {k_col}, need {k_min})", timings_ms=timings)
+        if budget.remaining() < QP_MIN_S:
+            timings["total"] = (time.perf_counter() - t_start) * 1e3
+            return Verdict(False, "compute budget exhausted before the fail-safe search", timings_ms=timings,
+                           budget_exhausted=True)
         # ---- time-to-react search (bisection, feasibility monotone in practice; design note Sec. 1)
         t = time.perf_counter()
         ego_lane, neigh, road_lo, road_hi = self._corridors(route, float(s[0]))
         ctx = PlanningContext(frame, occ, ego_lane, neigh, road_lo, road_hi, route.lane_spans[-1][2],
-                              intended.t0, fp.dt)
+                              intended.t0, fp.dt, budget)
         jerk = np.gradient(intended.a, fp.dt) if n > 2 else np.zeros(n)
         kdot = np.gradient(intended.kappa, fp.dt) if n > 2 else np.zeros(n)
 
@@ -235,52 +249,75 @@ class Verifier:
                 cache[key] = self.planner.plan(ctx, start(k), evasive_only)
             return cache[key]
 
-        best, why = attempt(k_max)
-        k_star = k_max
+        exhausted = False
+        try:
+            best, k_star, why = self._search(ctx, start, attempt, cache, k_min, k_max)
+        except BudgetExhausted as exc:
+            # anytime: the latest start with a fail-safe trajectory found before the budget ran out
+            exhausted = True
+            found = [(k, fs) for (k, _), (fs, _) in cache.items() if fs is not None]
+            k_star, best = max(found, key=lambda kf: kf[0]) if found else (-1, None)
+            why = str(exc)
         if best is None:
-            # 1. the latest braking start by bisection on the cheap closed-form test (no QP)
-            lo, hi = k_min - 1, k_max            # invariant: brake feasible at lo (or lo < k_min), not at hi
-            if self.planner.brake_feasible(ctx, start(k_min)):
-                lo = k_min
-                while hi - lo > 1:
-                    mid = (lo + hi) // 2
-                    if self.planner.brake_feasible(ctx, start(mid)):
-                        lo = mid
-                    else:
-                        hi = mid
-            k_brake = lo
-            # 2. evasion may start later than braking (Sec. VI-B): bisection above the braking start
-            e_lo, e_hi = max(k_brake, k_min - 1), k_max
-            k_eva = -1
-            probes = 0
-            while e_hi - e_lo > 1 and probes < fp.max_evasive_probes:
-                probes += 1
-                mid = (e_lo + e_hi) // 2
-                if attempt(mid, evasive_only=True)[0] is not None:
-                    e_lo, k_eva = mid, mid
-                else:
-                    e_hi = mid
-            # 3. the full plan at the chosen start (comfort QPs); step back if it still fails
-            candidates = [k_eva] if k_eva > k_brake else []
-            candidates += list(range(k_brake, k_min - 1, -1))
-            best = None
-            for k in candidates[:fp.max_step_back + 1]:
-                fs, why_k = cache[(k, True)] if k == k_eva else attempt(k)
-                if fs is not None:
-                    best, k_star = fs, k
-                    break
-                why = why_k
-            if best is None:
-                timings["failsafe"] = (time.perf_counter() - t) * 1e3
-                timings["total"] = (time.perf_counter() - t_start) * 1e3
-                return Verdict(False, f"no fail-safe trajectory from any state of the intended trajectory "
-                                      f"(t_TTR >= {k_min * fp.dt:.2f} s): {why}", timings_ms=timings,
-                               failsafe_attempts=attempts)
+            timings["failsafe"] = (time.perf_counter() - t) * 1e3
+            timings["total"] = (time.perf_counter() - t_start) * 1e3
+            return Verdict(False, f"no fail-safe trajectory from any state of the intended trajectory "
+                                  f"(t_TTR >= {k_min * fp.dt:.2f} s): {why}", timings_ms=timings,
+                           failsafe_attempts=attempts, budget_exhausted=exhausted)
         timings["failsafe"] = (time.perf_counter() - t) * 1e3
         verified = Trajectory.concatenate(intended.slice(0, k_star + 1), best.trajectory)
         timings["total"] = (time.perf_counter() - t_start) * 1e3
         reason = "verified" if k_star == n - 1 else f"intended trajectory cut at t_TTR = {k_star * fp.dt:.2f} s"
-        return Verdict(True, reason, verified, k_star, k_star * fp.dt, best, timings, attempts)
+        if exhausted:
+            reason += " (compute budget exhausted: the search stopped early)"
+        return Verdict(True, reason, verified, k_star, k_star * fp.dt, best, timings, attempts, exhausted)
+
+    def _search(self, ctx: PlanningContext, start, attempt, cache, k_min: int, k_max: int):
+        """The time-to-react search (Sec. III, Fig. 7): (fail-safe, k*, reason) with the latest start index
+        k* in [k_min, k_max] from which a fail-safe trajectory was found, or (None, -1, reason).
+
+        Bisection, as feasibility is monotone in practice (design note Sec. 1): the full plan at k_max;
+        else the latest braking start on the cheap closed-form test, a later evasive start above it, and
+        the full plan there, stepping back a bounded number of times.
+        """
+        fp = self.params.failsafe
+        budget = ctx.budget
+        best, why = attempt(k_max)
+        if best is not None:
+            return best, k_max, why
+        # 1. the latest braking start by bisection on the cheap closed-form test (no QP)
+        lo, hi = k_min - 1, k_max                # invariant: brake feasible at lo (or lo < k_min), not at hi
+        if self.planner.brake_feasible(ctx, start(k_min)):
+            lo = k_min
+            while hi - lo > 1:
+                if budget.remaining() <= 0:
+                    raise BudgetExhausted("compute budget exhausted in the braking search")
+                mid = (lo + hi) // 2
+                if self.planner.brake_feasible(ctx, start(mid)):
+                    lo = mid
+                else:
+                    hi = mid
+        k_brake = lo
+        # 2. evasion may start later than braking (Sec. VI-B): bisection above the braking start
+        e_lo, e_hi = max(k_brake, k_min - 1), k_max
+        k_eva = -1
+        probes = 0
+        while e_hi - e_lo > 1 and probes < fp.max_evasive_probes:
+            probes += 1
+            mid = (e_lo + e_hi) // 2
+            if attempt(mid, evasive_only=True)[0] is not None:
+                e_lo, k_eva = mid, mid
+            else:
+                e_hi = mid
+        # 3. the full plan at the chosen start (comfort QPs); step back if it still fails
+        candidates = [k_eva] if k_eva > k_brake else []
+        candidates += list(range(k_brake, k_min - 1, -1))
+        for k in candidates[:fp.max_step_back + 1]:
+            fs, why_k = cache[(k, True)] if k == k_eva else attempt(k)
+            if fs is not None:
+                return fs, k, ""
+            why = why_k
+        return None, -1, why
 
     def _first_collision(self, occ: OccupancySet, s, d, psi, n) -> int:
         """First interval q in which the ego's three circles (swept) may meet an occupancy, or n."""

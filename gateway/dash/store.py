@@ -245,7 +245,8 @@ class FleetStore:
 
     def _status(self, v: VehicleView, d: dict) -> None:
         keep = {}
-        for k in ("uptime_s", "cycles", "verifications", "verified", "deadline_misses", "interventions", "frames"):
+        for k in ("uptime_s", "cycles", "verifications", "verified", "deadline_misses", "budget_exhausted",
+                  "interventions", "frames"):
             keep[k] = _num(d, k)
         rej = d.get("rejected", {})
         if isinstance(rej, dict):

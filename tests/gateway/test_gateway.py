@@ -287,22 +287,25 @@ def test_gateway_runs_on_a_given_bus_in_real_time():
     assert max(gaps) < 0.1
 
 
-def test_bus_gone_is_reopened():
-    """A dead interface (ENODEV on recv) raises BUS_ERROR and the gateway reopens its bus."""
-    import errno
+class DeadBus(can.BusABC):
+    """An interface that is gone: ENODEV on receive, ENXIO on send."""
 
-    ch = "fsgw-reopen"
+    def __init__(self, channel: str) -> None:
+        super().__init__(channel=channel)
 
-    class DeadBus(can.BusABC):
-        def __init__(self):
-            super().__init__(channel=ch)
+    def _recv_internal(self, timeout):
+        import errno
 
-        def _recv_internal(self, timeout):
-            raise can.CanOperationError("interface gone", error_code=errno.ENODEV)
+        raise can.CanOperationError("interface gone", error_code=errno.ENODEV)
 
-        def send(self, msg, timeout=None):
-            raise can.CanOperationError("no such device", error_code=errno.ENXIO)
+    def send(self, msg, timeout=None):
+        import errno
 
+        raise can.CanOperationError("no such device", error_code=errno.ENXIO)
+
+
+def reopening_factory(ch: str):
+    """A bus factory on virtual channel ``ch`` and the list of the buses it opened."""
     opened = []
 
     def factory():
@@ -310,8 +313,15 @@ def test_bus_gone_is_reopened():
         opened.append(b)
         return b
 
+    return factory, opened
+
+
+def test_bus_gone_is_reopened():
+    """A dead interface (ENODEV on recv) raises BUS_ERROR and the gateway reopens its bus."""
+    ch = "fsgw-reopen"
+    factory, opened = reopening_factory(ch)
     probe = can.Bus(interface="virtual", channel=ch, receive_own_messages=False, ignore_config=True)
-    gw = Gateway(DeadBus(), Config(zenoh=ZenohConfig(enabled=False)), bus_factory=factory, clock=lambda: 5.0)
+    gw = Gateway(DeadBus(ch), Config(zenoh=ZenohConfig(enabled=False)), bus_factory=factory, clock=lambda: 5.0)
     try:
         gw.step(5.0)
         assert Fault.BUS_ERROR in gw.faults(5.0) and len(opened) == 1
@@ -345,3 +355,53 @@ def test_a_vehicle_far_off_its_verified_trajectory_brakes_without_feedback():
         c = sample_command(act, 1.0, ego, brake_accel=-8.0)
         assert c.mode == Mode.FAILSAFE and c.accel == -8.0 and abs(c.curvature - 0.01) < 1e-9, (ego, c)
     assert sample_command(act, 1.0, (10.0, 3.0, 0.0, 0.0)).mode == Mode.STANDSTILL
+
+
+def test_receiver_thread_decodes_frames_as_they_arrive_in_order():
+    """start_receiver(): frames are checked and assembled on arrival, without a cycle, and in order (a
+    steady stream with rolling counters gives no counter or E2E rejection); a cycle then does not read
+    the bus itself."""
+    lp = Loop()
+    try:
+        sent = [0]
+        send = lp.sim_bus.send
+
+        def counting_send(msg, timeout=None):
+            sent[0] += 1
+            send(msg, timeout)
+
+        lp.sim_bus.send = counting_send
+        lp.gw.start_receiver()
+        for _ in range(40):                          # 40 bursts of inputs, no cycle in between
+            lp.send_inputs()
+            deadline = time.monotonic() + 5.0        # the test's clock advances once the burst is in
+            while time.monotonic() < deadline and lp.gw.stats.frames < sent[0]:
+                time.sleep(0.002)
+            lp.t += 0.05
+        with lp.gw.lock:
+            assert lp.gw.ego is not None and lp.gw.objects is not None and lp.gw.intended is not None
+            frames = lp.gw.stats.frames
+            assert frames >= 40 * 3
+            assert not lp.gw.stats.rejected, dict(lp.gw.stats.rejected)
+        lp.gw.step(lp.t)
+        assert lp.gw.stats.frames == frames          # the cycle did not drain the bus
+    finally:
+        lp.close()
+
+
+def test_receiver_thread_reopens_a_dead_interface():
+    ch = "fsgw-reopen-rx"
+    factory, opened = reopening_factory(ch)
+    gw = Gateway(DeadBus(ch), Config(zenoh=ZenohConfig(enabled=False)), bus_factory=factory)
+    try:
+        gw.start_receiver()
+        deadline = time.monotonic() + 3.0
+        while time.monotonic() < deadline and not opened:
+            time.sleep(0.01)
+        assert len(opened) == 1
+        assert Fault.BUS_ERROR in gw.faults(time.monotonic())
+        assert gw.bus is opened[0] and gw.tx.bus is opened[0]
+    finally:
+        gw.close()
+        for b in opened:
+            b.shutdown()

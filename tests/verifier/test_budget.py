@@ -1,0 +1,128 @@
+"""The compute budget (verifier/budget.py): the time-to-react search stops when the caller's budget runs
+out and returns the latest fail-safe start found so far, which must still be safe; or "not verified".
+
+The budgets here count calls instead of reading a clock, so the tests are deterministic.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from verifier import Verifier
+from verifier.examples import cut_in_scene, pedestrian_scene, static_obstacle_scene
+
+from .independent import collisions
+
+
+class CallBudget:
+    """Plenty of time for the first ``calls`` questions, none after."""
+
+    def __init__(self, calls: int) -> None:
+        self.calls = calls
+        self.asked = 0
+
+    def remaining(self) -> float:
+        self.asked += 1
+        return 1.0 if self.asked <= self.calls else -1.0
+
+
+SCENES = [static_obstacle_scene, cut_in_scene, pedestrian_scene]
+
+
+def independently_safe(v: Verifier, verdict) -> bool:
+    occ = v.last_occupancy
+    return collisions(verdict.trajectory, occ, v.last_route.frame, v.params.vehicle, occ.t0, occ.dt) == []
+
+
+def test_no_budget_is_not_verified_and_never_raises():
+    road, scene = cut_in_scene()
+    verdict = Verifier(road).verify(scene, budget=CallBudget(0))
+    assert not verdict.verified
+    assert verdict.budget_exhausted
+    assert "budget" in verdict.reason
+
+
+@pytest.mark.parametrize("scene_fn", SCENES)
+def test_unlimited_budget_is_the_full_search(scene_fn):
+    road, scene = scene_fn()
+    a = Verifier(road).verify(scene)
+    b = Verifier(road).verify(scene, budget=CallBudget(10 ** 6))
+    assert a.verified and b.verified
+    assert not a.budget_exhausted and not b.budget_exhausted
+    assert a.failsafe_start_index == b.failsafe_start_index
+
+
+@pytest.mark.parametrize("scene_fn", SCENES)
+def test_every_truncation_is_safe_and_no_later_than_the_full_search(scene_fn):
+    """Cut the search after 1, 2, ... budget checks: each result is either not verified or a verified
+    trajectory that the independent polygon check finds collision-free, with t_TTR no later than the
+    full search's; and some truncation does stop the search early."""
+    road, scene = scene_fn()
+    full = Verifier(road).verify(scene)
+    assert full.verified
+    early = 0
+    for calls in range(0, 40):
+        v = Verifier(road)
+        verdict = v.verify(scene, budget=CallBudget(calls))
+        early += verdict.budget_exhausted
+        if verdict.verified:
+            assert verdict.failsafe_start_index <= full.failsafe_start_index
+            assert independently_safe(v, verdict), (calls, verdict.reason)
+            assert verdict.trajectory.v.min() >= -1e-6
+        else:
+            assert verdict.budget_exhausted, verdict.reason
+        if not verdict.budget_exhausted:
+            assert verdict.failsafe_start_index == full.failsafe_start_index
+            break
+    assert early >= 1
+
+
+def test_qp_time_limit_is_clipped_to_the_budget():
+    from verifier.budget import POST_QP_S, QP_MIN_S, BudgetExhausted, qp_time_limit
+
+    class Fixed:
+        def __init__(self, s):
+            self.s = s
+
+        def remaining(self):
+            return self.s
+
+    assert qp_time_limit(Fixed(math.inf), 0.005) == 0.005
+    assert qp_time_limit(Fixed(0.003), 0.005) == pytest.approx(0.003 - POST_QP_S)
+    with pytest.raises(BudgetExhausted):
+        qp_time_limit(Fixed(QP_MIN_S + POST_QP_S - 1e-6), 0.005)
+
+
+def test_budget_out_after_a_success_keeps_that_fail_safe_start():
+    """Anytime: the budget runs out after the search has found a fail-safe start (the cut-in scene with
+    one more evasive probe than the default, so a probe follows the first success): the verdict is that
+    start, marked budget_exhausted, and independently safe."""
+    from dataclasses import replace
+
+    from verifier import Params
+
+    road, scene = cut_in_scene()
+    params = Params(failsafe=replace(Params().failsafe, max_evasive_probes=5))
+    v = Verifier(road, params)
+    found = []
+    plan = v.planner.plan
+
+    def recording_plan(ctx, x0, evasive_only=False):
+        result = plan(ctx, x0, evasive_only)
+        if result[0] is not None:
+            found.append(x0.k0)
+        return result
+
+    v.planner.plan = recording_plan
+
+    class UntilFirstSuccess:
+        def remaining(self) -> float:
+            return -1.0 if found else 1.0
+
+    verdict = v.verify(scene, budget=UntilFirstSuccess())
+    assert verdict.budget_exhausted and verdict.verified, verdict.reason
+    assert verdict.failsafe_start_index == found[0]
+    assert "budget" in verdict.reason
+    assert independently_safe(v, verdict)

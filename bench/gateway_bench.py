@@ -10,10 +10,12 @@ talk over python-can's udp_multicast bus inside a network namespace the bench cr
 machine). ``--transport virtual``: the simulator is a thread of the same process on the in-process
 virtual bus (no root needed; the simulator's Python then competes with the verifier for the GIL, which
 is pessimistic for the gateway).
-Latency: from the last input frame sent before a GatewayCommand to the reception of that command (the
-drain happens at the cycle start, so this is wait-for-cycle + compute + send). Jitter: deviation of the
-command inter-arrival times from the period. CPU: the process' CPU time minus the simulator thread's,
-per cycle.
+Latency: from the last input frame sent before a GatewayCommand to the reception of that command (in
+process mode its arrival at the simulator's socket, stamped by the kernel): wait for the cycle start +
+command + bus. The gateway's receiver thread decodes frames as they arrive and its cycle is phase-locked
+to the object lists (gateway/schedule.py), so the wait is short once locked. Jitter: deviation of the
+command inter-arrival times from the period, after the first 10 commands (start-up). CPU: the process'
+CPU time (minus the simulator thread's in virtual mode), per cycle.
 """
 
 from __future__ import annotations
@@ -41,6 +43,9 @@ from gateway.config import Config, ZenohConfig  # noqa: E402
 from hil_sim.frames import InputSender  # noqa: E402
 from hil_sim.planners import NominalPlanner  # noqa: E402
 from hil_sim.vehicle import VehicleModel  # noqa: E402
+
+
+STARTUP_CYCLES = 10        # left out of the jitter statistic (the cycles of the start-up transient)
 
 
 def main(argv=None) -> int:
@@ -113,6 +118,7 @@ class Sim:
         self.sender = InputSender(bus, codec)
         self.bus, self.codec = bus, codec
         self.cmd = [hold_accel, 0.0]
+        self.kernel_stamps = False
         self.lat, self.arrivals, self.modes, self.age = [], [], [], []
 
     def objects_at(self, t):
@@ -127,6 +133,10 @@ class Sim:
 
     def _command(self, m, sent: list[float]) -> None:
         r = time.monotonic()
+        if self.kernel_stamps:
+            # the frame's arrival at the socket (SO_TIMESTAMPNS, wall clock), not when this loop got to it:
+            # the simulator's own work (planning, sending bursts) must not count as the gateway's latency
+            r -= min(max(0.0, time.time() - m.timestamp), 0.05)
         try:
             d = self.codec.decode(m, r)
         except Exception:  # noqa: BLE001 - the gateway's frames are checked elsewhere
@@ -186,6 +196,7 @@ def sim_side(args) -> int:
     bus = bus_for("udp_multicast", None)
     codec = Codec()
     sim = Sim(load_road_map(sample_map_path("curved_3lane")), bus, codec, args.objects, -3.0)
+    sim.kernel_stamps = True                             # udp_multicast stamps frames in the kernel
     t0 = time.monotonic()
     while time.monotonic() - t0 < 60:                    # the gateway is up when it sends GatewayStatus
         m = bus.recv(timeout=0.5)
@@ -229,7 +240,8 @@ def report(args, cfg, gw, lat, arrivals, modes, cpu, how: str, age=()) -> int:
     n = len(arrivals)
     lat_ms = np.array(lat) * 1e3
     age_ms = np.array(age) * 1e3 if len(age) else np.zeros(1)
-    gaps = np.diff(np.array(arrivals)) * 1e3 - cfg.period_s * 1e3
+    # jitter after start-up: the first cycles run back to back while the first verifications warm up
+    gaps = np.diff(np.array(arrivals[STARTUP_CYCLES:])) * 1e3 - cfg.period_s * 1e3
     res = {"cycles": n, "objects": args.objects, "transport": how,
            "latency_ms": {"median": float(np.median(lat_ms)), "p99": float(np.percentile(lat_ms, 99)),
                           "max": float(np.max(lat_ms))},

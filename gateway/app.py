@@ -32,6 +32,7 @@ from .codec import Codec, DecodeError, Decoded
 from .command import ActiveTrajectory, Command, Mode, sample_command
 from .config import Config
 from .rx import RxState
+from .schedule import CycleScheduler
 from .tx import Transmitter
 
 log = logging.getLogger("fsgw")
@@ -161,6 +162,8 @@ class Gateway:
         # the receive state (checks, assembly, faults, counters) is shared with the receiver thread, if one
         # runs (start_receiver); a cycle holds the lock except while it waits for the verifier
         self.lock = threading.RLock()
+        self.scheduler = CycleScheduler(config.period_s, clock(), config.align_offset_s,
+                                        align=config.align_to_objects)
         self._rx_thread: threading.Thread | None = None
         self._rx_stop = threading.Event()
         if sys.getswitchinterval() > 0.001:
@@ -311,11 +314,13 @@ class Gateway:
             done = self.objects_asm.empty_list()
             if done is not None:
                 self.objects = done
+                self.scheduler.object_list_complete(now)
         elif d.name == "ObjectData":
             done = self.objects_asm.on_item(d)
             st.last = d
             if done is not None:
                 self.objects = done
+                self.scheduler.object_list_complete(now)
         elif d.name == "IntendedTrajHeader":
             self.traj_asm.on_header(d)
             st.last = d
@@ -410,8 +415,14 @@ class Gateway:
         if self.pending is not None and not self.pending.done():
             reason = "previous verification still running (late result will be discarded)"
         else:
-            if self.pending is not None:
-                self.pending = None                          # a late result: discarded
+            if self.pending is not None:                     # a late result: discarded, but say where
+                late, self.pending = self.pending, None      # its time went
+                try:
+                    v = late.result(timeout=0)
+                    log.warning("late verification discarded: %s; stages %s", v.reason,
+                                {k: round(x, 1) for k, x in v.timings_ms.items()})
+                except Exception as exc:  # noqa: BLE001 - the verifier never raises; be safe anyway
+                    log.warning("late verification failed: %r", exc)
             scene = self.snapshot(now, f)
             intended_id = int(self.intended.header.signals["TrajId"]) if self.intended else -1
             if isinstance(scene, str):
@@ -509,22 +520,19 @@ class Gateway:
                                                "Curvature": float(np.clip(tr.kappa[i], -0.3, 0.3))})
 
     def run(self, stop: threading.Event, max_cycles: int | None = None) -> None:
-        """The fixed-period loop on the monotonic clock until ``stop`` is set (with the receiver thread)."""
+        """The fixed-period loop on the monotonic clock until ``stop`` is set (with the receiver thread;
+        the phase follows the object lists, gateway/schedule.py)."""
         self.start_receiver()
-        period = self.cfg.period_s
-        next_t = self.clock()
+        self.scheduler.next_t = self.clock()
         n = 0
         while not stop.is_set():
             self.step(self.clock())
             n += 1
             if max_cycles is not None and n >= max_cycles:
                 break
-            next_t += period
-            late = self.clock() - next_t
-            if late > period:                              # fell behind by a whole period: resynchronise
-                next_t = self.clock()
-            else:
-                stop.wait(max(0.0, next_t - self.clock()))
+            with self.lock:
+                next_t = self.scheduler.advance(self.clock())
+            stop.wait(max(0.0, next_t - self.clock()))
 
     def close(self) -> None:
         self.stop_receiver()

@@ -60,6 +60,8 @@ class Config:
     params: Params = field(default_factory=Params)
     status_period_s: float = 0.1
     max_delay_s: float = 0.1            # a frame later than this (by its sender timestamp) is rejected
+    align_to_objects: bool = True       # phase-lock the cycle start to the object lists (gateway/schedule.py)
+    align_offset_s: float = 0.001       # ... this long after a list is complete
 
     def road_map(self, trusted_only: bool = True):
         from verifier import load_road_map, sample_map_path
@@ -124,12 +126,16 @@ def parse_config(data: Mapping[str, Any], base: Path | None = None) -> Config:
     map_path = _get(map_t, "map.path", str, "sample:straight_2lane_shoulder", key="path")
     if not map_path.startswith("sample:") and base is not None and not Path(map_path).is_absolute():
         map_path = str((base / map_path).resolve())
-    cyc = _table(data, "cycle", {"period_ms", "budget_ms", "status_period_ms"})
+    cyc = _table(data, "cycle", {"period_ms", "budget_ms", "status_period_ms", "align_to_objects",
+                                 "align_offset_ms"})
     period = _num(cyc, "cycle.period_ms", 50, 5, 1000, key="period_ms") / 1e3
     budget = _num(cyc, "cycle.budget_ms", 30, 1, 1000, key="budget_ms") / 1e3
     if budget >= period:
         raise ConfigError("cycle.budget_ms must be smaller than cycle.period_ms")
     status = _num(cyc, "cycle.status_period_ms", 100, 10, 10000, key="status_period_ms") / 1e3
+    align = _get(cyc, "cycle.align_to_objects", bool, True, key="align_to_objects")
+    align_offset = _num(cyc, "cycle.align_offset_ms", 1.0, 0.0, period * 1e3 - budget * 1e3,
+                        key="align_offset_ms") / 1e3
     to = _table(data, "timeouts", {"ego_state_ms", "object_list_ms", "intended_traj_ms", "sensor_latency_ms",
                                    "max_delay_ms"})
     cmd = _table(data, "command", {"hold_accel"})
@@ -169,7 +175,7 @@ def parse_config(data: Mapping[str, Any], base: Path | None = None) -> Config:
                   _num(to, "timeouts.intended_traj_ms", 300, 1, 10000, key="intended_traj_ms") / 1e3,
                   _num(to, "timeouts.sensor_latency_ms", 50, 0, 5000, key="sensor_latency_ms") / 1e3,
                   _num(cmd, "command.hold_accel", -3.0, -10.0, 0.0, key="hold_accel"), zen, params, status,
-                  _num(to, "timeouts.max_delay_ms", 100, 1, 10000, key="max_delay_ms") / 1e3)
+                  _num(to, "timeouts.max_delay_ms", 100, 1, 10000, key="max_delay_ms") / 1e3, align, align_offset)
 
 
 def is_loopback_endpoint(ep: str) -> bool:

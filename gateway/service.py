@@ -63,8 +63,7 @@ def run_service(cfg: Config, stop: threading.Event | None = None, bus: can.BusAB
     status_t = [0.0]
     errors = 0
     try:
-        period = cfg.period_s
-        next_t = time.monotonic()
+        gw.scheduler.next_t = time.monotonic()
         while not stop.is_set():
             now = time.monotonic()
             try:
@@ -78,9 +77,8 @@ def run_service(cfg: Config, stop: threading.Event | None = None, bus: can.BusAB
                 notifier.status(f"cycles {s.cycles}, verified {s.verified}/{s.verifications}, "
                                 f"deadline misses {s.deadline_misses}, interventions {s.interventions}, "
                                 f"cycle errors {errors}")
-            next_t += period
-            if time.monotonic() - next_t > period:
-                next_t = time.monotonic()
+            with gw.lock:
+                next_t = gw.scheduler.advance(time.monotonic())
             stop.wait(max(0.0, next_t - time.monotonic()))
     finally:
         notifier.stopping()

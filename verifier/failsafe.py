@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .budget import UNLIMITED, ComputeBudget, qp_time_limit
+from .budget import UNLIMITED, BudgetExhausted, ComputeBudget, qp_time_limit
 from .errors import SolverError
 from .frame import CurvilinearFrame
 from .lateral import LateralQP
@@ -250,9 +250,9 @@ class FailSafePlanner:
         rows = rows[~skip]
         m = occ.step[rows] - k0
         sc = s[:, None] + off[None, :]                  # circle arc positions (N+1, 3)
-        lo_s = np.minimum(sc[m], sc[m + 1]) - r         # swept over the interval
-        hi_s = np.maximum(sc[m], sc[m + 1]) + r
-        ov = (occ.s_lo[rows, None] < hi_s - 1e-2) & (occ.s_hi[rows, None] > lo_s + 1e-2)
+        lo_i = np.minimum(sc[:-1], sc[1:]) - r + 1e-2   # swept over each interval (N, 3)
+        hi_i = np.maximum(sc[:-1], sc[1:]) + r - 1e-2
+        ov = (occ.s_lo[rows, None] < hi_i[m]) & (occ.s_hi[rows, None] > lo_i[m])
         half_w = 0.5 * vp.width
         dmin = np.full((N + 1, 3), ctx.road_lo + half_w)
         dmax = np.full((N + 1, 3), ctx.road_hi - half_w)
@@ -262,10 +262,12 @@ class FailSafePlanner:
         dmax = np.maximum(dmax, d0c[None, :])
         centre = 0.5 * (occ.d_lo[rows] + occ.d_hi[rows])
         below = centre < d_target                      # obstacle right of the target: pass on its left
-        rr, cc = np.nonzero(ov & below[:, None])
+        r_all, c_all = np.nonzero(ov)
+        b = below[r_all]
+        rr, cc = r_all[b], c_all[b]
         for st in (m[rr], m[rr] + 1):
             np.maximum.at(dmin, (st, cc), occ.d_hi[rows[rr]] + r)
-        rr, cc = np.nonzero(ov & ~below[:, None])
+        rr, cc = r_all[~b], c_all[~b]
         for st in (m[rr], m[rr] + 1):
             np.minimum.at(dmax, (st, cc), occ.d_lo[rows[rr]] - r)
         return dmin[1:], dmax[1:]
@@ -330,6 +332,8 @@ class FailSafePlanner:
         reasons = []
         fol_ego = self._followers(ctx, x0, lo_b, hi_b)
         for man, lane in order:
+            if ctx.budget.remaining() <= 0:
+                raise BudgetExhausted(f"compute budget exhausted before {man.value}")
             try:
                 if man == Maneuver.BRAKE:
                     a_min_b = self.braking_limit(ctx, x0)

@@ -245,6 +245,8 @@ class Verifier:
             nonlocal attempts
             key = (k, evasive_only)
             if key not in cache:
+                if budget.remaining() <= 0:
+                    raise BudgetExhausted("compute budget exhausted in the time-to-react search")
                 attempts += 1
                 cache[key] = self.planner.plan(ctx, start(k), evasive_only)
             return cache[key]

@@ -14,7 +14,7 @@ from typing import Protocol
 from .errors import VerifierError
 
 QP_MIN_S = 0.0005          # no QP is started with less than this left
-POST_QP_S = 0.0005         # kept back after a QP for its checks and the trajectory assembly
+POST_QP_S = 0.001          # kept back after a QP for its checks and the trajectory assembly
 
 
 class ComputeBudget(Protocol):

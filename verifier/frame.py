@@ -17,6 +17,7 @@ from .errors import FrameError
 
 _CELL = 1.0        # spatial hash cell [m]
 _WINDOW = 2        # segments checked on each side of the hashed guess
+_OFFSETS = np.arange(-_WINDOW, _WINDOW + 1)
 
 
 class CurvilinearFrame:
@@ -96,30 +97,11 @@ class CurvilinearFrame:
 
     # ---------------------------------------------------------------- conversions
     def _build_segment_table(self) -> None:
-        """Per-segment constants of the projection (struct of arrays: one gather per term per point)."""
-        P, D, N0 = self.points[:-1], self.seg, self.normal_vertex[:-1]
-        dN = self.normal_vertex[1:] - N0
-        self._px, self._py = P[:, 0].copy(), P[:, 1].copy()
-        self._dx, self._dy = D[:, 0].copy(), D[:, 1].copy()
-        self._n0x, self._n0y = N0[:, 0].copy(), N0[:, 1].copy()
-        self._dnx, self._dny = dN[:, 0].copy(), dN[:, 1].copy()
-        self._qa = D[:, 0] * dN[:, 1] - D[:, 1] * dN[:, 0]          # D x dN
-        self._dxn0 = D[:, 0] * N0[:, 1] - D[:, 1] * N0[:, 0]        # D x N0
+        self._seg = _Segments.of(self)
         self._guess_flat = self._guess.ravel()
-        self._window = np.arange(-_WINDOW, _WINDOW + 1)
 
-    def to_curvilinear(self, x, y) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(s, d, valid) for points (x, y); invalid points get NaN.
-
-        The point lies on the normal line n(λ) through P + λ D, with n interpolated between the vertex
-        normals: (w - λ D) x (N0 + λ dN) = 0, a quadratic in λ per candidate segment near the hashed guess.
-        """
-        x = np.asarray(x, dtype=float)
-        y = np.asarray(y, dtype=float)
-        shape = np.broadcast_shapes(x.shape, y.shape) or (1,)
-        x = np.broadcast_to(x, shape).ravel()
-        y = np.broadcast_to(y, shape).ravel()
-        n = x.shape[0]
+    def _guesses(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
+        """(indices of the points near the path or None for all of them, their hashed segment guess)."""
         with np.errstate(invalid="ignore"):
             fx = np.floor((x - self._origin[0]) * (1.0 / _CELL))
             fy = np.floor((y - self._origin[1]) * (1.0 / _CELL))
@@ -131,45 +113,23 @@ class CurvilinearFrame:
             idx = np.nonzero(inside)[0]
             g = self._guess_flat[fx[idx].astype(np.int64) * int(self._shape[1]) + fy[idx].astype(np.int64)]
         ok = g >= 0
-        s_out = np.full(n, np.nan)
-        d_out = np.full(n, np.nan)
         if not ok.all():
             idx = np.nonzero(ok)[0] if idx is None else idx[ok]
             g = g[ok]
+        return idx, g
+
+    def to_curvilinear(self, x, y) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(s, d, valid) for points (x, y); invalid points get NaN."""
+        x, y, shape = _flat_points(x, y)
+        idx, g = self._guesses(x, y)
+        s_out = np.full(x.shape[0], np.nan)
+        d_out = np.full(x.shape[0], np.nan)
         if g.size:
-            px = x[:, None] if idx is None else x[idx, None]
-            py = y[:, None] if idx is None else y[idx, None]
-            nseg = len(self.seg_len)
-            cand = g[:, None] + self._window[None, :]
-            np.clip(cand, 0, nseg - 1, out=cand)
-            wx = px - self._px[cand]
-            wy = py - self._py[cand]
-            dnx, dny = self._dnx[cand], self._dny[cand]
-            n0x, n0y = self._n0x[cand], self._n0y[cand]
-            qb = self._dxn0[cand] - (wx * dny - wy * dnx)
-            qc = wy * n0x - wx * n0y
-            lam = _quadratic_root(self._qa[cand], qb, qc)
-            nx = n0x + lam * dnx
-            ny = n0y + lam * dny
-            rx = wx - lam * self._dx[cand]
-            ry = wy - lam * self._dy[cand]
-            dd = (rx * nx + ry * ny) / (nx * nx + ny * ny)
-            with np.errstate(invalid="ignore"):
-                valid = (lam >= -1e-9) & (lam <= 1 + 1e-9)          # NaN: False
-                valid[:, 0] |= (cand[:, 0] == 0) & (lam[:, 0] < 0) & (lam[:, 0] > -1e-6)
-                valid[:, -1] |= (cand[:, -1] == nseg - 1) & (lam[:, -1] > 1) & (lam[:, -1] < 1 + 1e-6)
-                add = np.abs(dd)
-                valid &= add <= self.band
-            score = np.where(valid, add, np.inf)
-            j = np.argmin(score, axis=1)
-            rows = np.arange(len(g))
-            good = np.isfinite(score[rows, j])
-            rr = rows[good]
-            jj = j[good]
-            sel = rr if idx is None else idx[rr]
-            seg_i = cand[rr, jj]
-            s_out[sel] = self.s_vertex[seg_i] + np.clip(lam[rr, jj], 0.0, 1.0) * self.seg_len[seg_i]
-            d_out[sel] = dd[rr, jj]
+            xs, ys = (x, y) if idx is None else (x[idx], y[idx])
+            sel, s_sel, d_sel = _project(self._seg, xs, ys, g, 0, len(self.seg_len) - 1, self.band)
+            sel = sel if idx is None else idx[sel]
+            s_out[sel] = s_sel
+            d_out[sel] = d_sel
         valid_out = np.isfinite(s_out)
         return s_out.reshape(shape), d_out.reshape(shape), valid_out.reshape(shape)
 
@@ -206,6 +166,107 @@ class CurvilinearFrame:
     def curvature_at(self, s) -> np.ndarray:
         """κ_Γ(s), continuous (linear between vertex curvatures)."""
         return np.interp(s, self.s_vertex, self.kappa_vertex)
+
+
+class FrameSet:
+    """Several frames (e.g. every lane of a map) projecting the same points in one vectorised pass."""
+
+    def __init__(self, frames: list[CurvilinearFrame]) -> None:
+        self.frames = list(frames)
+        self.offsets = np.cumsum([0] + [len(f.seg_len) for f in self.frames])
+        self._seg = _Segments.concat([f._seg for f in self.frames])
+
+    def to_curvilinear(self, x, y) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """For each frame, what its ``to_curvilinear(x, y)`` returns."""
+        x, y, shape = _flat_points(x, y)
+        n = x.shape[0]
+        parts = []
+        for f, off in zip(self.frames, self.offsets):
+            idx, g = f._guesses(x, y)
+            idx = np.arange(n) if idx is None else idx
+            parts.append((idx, g + off, np.full(len(g), off), np.full(len(g), off + len(f.seg_len) - 1),
+                          np.full(len(g), f.band)))
+        idx, g, lo, hi, band = (np.concatenate([p[j] for p in parts]) for j in range(5))
+        which = np.repeat(np.arange(len(self.frames)), [len(p[0]) for p in parts])
+        s_all = np.full(len(self.frames) * n, np.nan)
+        d_all = np.full(len(self.frames) * n, np.nan)
+        if g.size:
+            sel, s_sel, d_sel = _project(self._seg, x[idx], y[idx], g, lo, hi, band)
+            flat = which[sel] * n + idx[sel]
+            s_all[flat] = s_sel
+            d_all[flat] = d_sel
+        out = []
+        for i in range(len(self.frames)):
+            s_i, d_i = s_all[i * n:(i + 1) * n], d_all[i * n:(i + 1) * n]
+            out.append((s_i.reshape(shape), d_i.reshape(shape), np.isfinite(s_i).reshape(shape)))
+        return out
+
+
+class _Segments:
+    """Per-segment constants of the projection, as a struct of arrays (one gather per term per point)."""
+
+    def __init__(self, **arrays: np.ndarray) -> None:
+        self.__dict__.update(arrays)
+
+    @classmethod
+    def of(cls, f: CurvilinearFrame) -> "_Segments":
+        P, D, N0 = f.points[:-1], f.seg, f.normal_vertex[:-1]
+        dN = f.normal_vertex[1:] - N0
+        return cls(px=P[:, 0].copy(), py=P[:, 1].copy(), dx=D[:, 0].copy(), dy=D[:, 1].copy(),
+                   n0x=N0[:, 0].copy(), n0y=N0[:, 1].copy(), dnx=dN[:, 0].copy(), dny=dN[:, 1].copy(),
+                   qa=D[:, 0] * dN[:, 1] - D[:, 1] * dN[:, 0],          # D x dN
+                   dxn0=D[:, 0] * N0[:, 1] - D[:, 1] * N0[:, 0],        # D x N0
+                   s0=f.s_vertex[:-1].copy(), length=f.seg_len.copy())
+
+    @classmethod
+    def concat(cls, tables: list["_Segments"]) -> "_Segments":
+        return cls(**{k: np.concatenate([t.__dict__[k] for t in tables]) for k in tables[0].__dict__})
+
+
+def _flat_points(x, y) -> tuple[np.ndarray, np.ndarray, tuple[int, ...]]:
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    shape = np.broadcast_shapes(x.shape, y.shape) or (1,)
+    return np.broadcast_to(x, shape).ravel(), np.broadcast_to(y, shape).ravel(), shape
+
+
+def _project(seg: _Segments, x: np.ndarray, y: np.ndarray, g: np.ndarray, lo, hi, band):
+    """Project points on the segments near their guesses g (clipped to [lo, hi], scalars or per point).
+
+    The point lies on the normal line through P + λ D, with the normal interpolated between the vertex
+    normals: (w - λ D) x (N0 + λ dN) = 0, a quadratic in λ per candidate segment; the valid root with
+    the least |d| within ``band`` wins. Returns (indices of the points that have one, s, d).
+    """
+    lo_c = lo if np.isscalar(lo) else lo[:, None]
+    hi_c = hi if np.isscalar(hi) else hi[:, None]
+    cand = np.clip(g[:, None] + _OFFSETS[None, :], lo_c, hi_c)
+    wx = x[:, None] - seg.px[cand]
+    wy = y[:, None] - seg.py[cand]
+    dnx, dny = seg.dnx[cand], seg.dny[cand]
+    n0x, n0y = seg.n0x[cand], seg.n0y[cand]
+    qb = seg.dxn0[cand] - (wx * dny - wy * dnx)
+    qc = wy * n0x - wx * n0y
+    lam = _quadratic_root(seg.qa[cand], qb, qc)
+    nx = n0x + lam * dnx
+    ny = n0y + lam * dny
+    rx = wx - lam * seg.dx[cand]
+    ry = wy - lam * seg.dy[cand]
+    dd = (rx * nx + ry * ny) / (nx * nx + ny * ny)
+    with np.errstate(invalid="ignore"):
+        valid = (lam >= -1e-9) & (lam <= 1 + 1e-9)          # NaN: False
+        # beyond the path's ends only by rounding
+        valid[:, 0] |= (cand[:, 0] == lo) & (lam[:, 0] < 0) & (lam[:, 0] > -1e-6)
+        valid[:, -1] |= (cand[:, -1] == hi) & (lam[:, -1] > 1) & (lam[:, -1] < 1 + 1e-6)
+        add = np.abs(dd)
+        valid &= add <= (band if np.isscalar(band) else band[:, None])
+    score = np.where(valid, add, np.inf)
+    j = np.argmin(score, axis=1)
+    rows = np.arange(len(g))
+    good = np.isfinite(score[rows, j])
+    rr = rows[good]
+    jj = j[good]
+    seg_i = cand[rr, jj]
+    return rr, seg.s0[seg_i] + np.clip(lam[rr, jj], 0.0, 1.0) * seg.length[seg_i], dd[rr, jj]
 
 
 def _quadratic_root(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:

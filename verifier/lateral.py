@@ -128,9 +128,7 @@ class LateralQP:
         l = np.full(self.m, -1e3)
         u = np.full(self.m, 1e3)
         l[:4 * N] = u[:4 * N] = 0.0
-        # variable scaling (d, ψ, κ, κ̇; κ̈) to similar magnitudes: chosen on recorded lateral QPs of the
-        # benchmark and of the HIL scenarios (fewer ADMM iterations in the tail than 1, 0.1, 0.01, 0.01; 0.1)
-        col = np.r_[np.tile([1.0, 0.05, 0.003, 0.003], N), np.full(N, 0.05)]
+        col = np.r_[np.tile([1.0, 0.1, 0.01, 0.01], N), np.full(N, 0.1)]
         self.qp = CheckedQP(sp.diags(pdiag, format="csc"), np.zeros(self.n), A, l, u, col_scale=col, rho=1.0,
                             residual_tolerance=fp.residual_tolerance, name='lateral QP', eps_abs=fp.osqp_eps_abs,
                             eps_rel=fp.osqp_eps_rel, max_iter=fp.osqp_max_iter, time_limit=fp.osqp_time_limit,

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
-from .frame import CurvilinearFrame
+from .frame import CurvilinearFrame, FrameSet
 from .model import ObjClass, Obstacle
 from .params import ClassLimits, PredictionParams
 from .road import RoadMap
@@ -235,6 +235,7 @@ class Predictor:
         self.p = params
         self.tables = LaneTables(road, ref, chain_length, params.frame_margin)
         self.lane_ids = list(road.lanes)
+        self.lane_frames = FrameSet([road.lanes[lid].frame for lid in self.lane_ids])
         self._neigh = {lid: road.same_direction_neighbours(lid) for lid in road.lanes}
         # lateral extent of all lanes near the reference path (for the "can it reach the road" test)
         spans = np.abs(self.tables.d_extent).ravel()
@@ -283,10 +284,8 @@ class Predictor:
             oy = np.array([o.y for o in obstacles])
             # (lane, obstacle) projections once per lane, vectorised over obstacles (as lists: the loop
             # below is scalar)
-            for lid in self.lane_ids:
-                frame = self.road.lanes[lid].frame
-                s, d, ok = frame.to_curvilinear(ox, oy)
-                h = frame.heading_at(np.nan_to_num(s))
+            for lid, (s, d, ok) in zip(self.lane_ids, self.lane_frames.to_curvilinear(ox, oy)):
+                h = self.road.lanes[lid].frame.heading_at(np.nan_to_num(s))
                 proj[lid] = (s.tolist(), d.tolist(), ok.tolist(), h.tolist())
         taus: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         pair_rows = []     # (obs index, chain, sigma0, guard)
@@ -516,7 +515,9 @@ def _assemble(parts, t0, dt, steps, ids) -> OccupancySet:
     else:
         cols = ([np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)] + [np.zeros(0)] * 6
                 + [np.zeros(0, dtype=bool)])
-    order = np.argsort(cols[0], kind="stable")
+    # a stable sort by interval; on 16-bit keys numpy uses a radix sort (steps < 32768 always here)
+    key = cols[0].astype(np.int16) if steps < 2 ** 15 else cols[0]
+    order = np.argsort(key, kind="stable")
     cols = [c[order] for c in cols]
     offsets = np.searchsorted(cols[0], np.arange(steps + 1), side="left")
     return OccupancySet(t0, dt, steps, cols[0].astype(np.int64), cols[1].astype(np.int64), *cols[2:8],

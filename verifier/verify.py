@@ -24,6 +24,8 @@ from .prediction import OccupancySet, Predictor
 from .road import RoadMap
 
 REF_BAND = 25.0
+CORRIDOR_CELL = 5.0        # lane corridors are looked up per cell of this length along a route [m]
+CORRIDOR_CACHE = 4096      # cells kept (filled by prepare(); cleared when full)
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,6 +59,12 @@ class Verifier:
                 continue
             for chain in self.road.chains_from(lid, max_length):
                 self.route(chain)
+        # the lane corridors along every route (5 m cells), as far as the cache holds them
+        for r in self._routes.values():
+            for cell in range(int(r.lane_spans[-1][2] // CORRIDOR_CELL) + 1):
+                if len(self._corridor_cache) >= CORRIDOR_CACHE:
+                    break
+                self._corridors(r, cell * CORRIDOR_CELL)
         return len(self._routes)
 
     # ------------------------------------------------------------------ routes
@@ -107,12 +115,12 @@ class Verifier:
         return best
 
     def _corridors(self, r: _Route, s0: float) -> tuple[LaneCorridor, tuple[LaneCorridor, ...], float, float]:
-        """The ego lane and its same-direction neighbours as lateral bands at s0 (cached per 5 m)."""
-        key = (r.chain, int(s0 // 5.0))
+        """The ego lane and its same-direction neighbours as lateral bands at s0 (cached per 5 m cell)."""
+        key = (r.chain, int(s0 // CORRIDOR_CELL))
         hit = self._corridor_cache.get(key)
         if hit is None:
-            hit = self._corridors_at(r, 5.0 * (s0 // 5.0) + 2.5)
-            if len(self._corridor_cache) > 4096:
+            hit = self._corridors_at(r, CORRIDOR_CELL * (s0 // CORRIDOR_CELL) + 0.5 * CORRIDOR_CELL)
+            if len(self._corridor_cache) >= CORRIDOR_CACHE:
                 self._corridor_cache.clear()
             self._corridor_cache[key] = hit
         return hit

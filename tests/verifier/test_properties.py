@@ -7,6 +7,7 @@ the independent check finds collision-free and that ends at standstill is verifi
 """
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -136,12 +137,18 @@ def test_safe_stopping_intended_trajectory_is_verified_in_full(case):
     verdict = v.verify(scene)
     occ = v.last_occupancy
     assume(occ is not None)
-    hits = collisions(intended, occ, v.last_route.frame, v.params.vehicle, occ.t0, occ.dt)
-    assume(hits == [])                                 # collision-free by the independent check
+    # collision-free by the independent check, for the footprint that the verifier's three circles cover
+    # (the circles stick out 0.55 m ahead and behind and 0.3 m aside: a stop closer than that to an
+    # obstacle is rightly cut, the method being conservative)
+    vp = v.params.vehicle
+    cover = replace(vp, length=vp.wheelbase + 2 * vp.circle_radius, width=2 * vp.circle_radius)
+    assert cover.center_offset == pytest.approx(vp.center_offset)
+    hits = collisions(intended, occ, v.last_route.frame, cover, occ.t0, occ.dt)
+    assume(hits == [])
     # the standstill must also stay clear until the end of the prediction (nothing may reach it)
     last = intended.slice(len(intended) - 2, len(intended))
     still = type(last)(last.t0, occ.dt * (occ.steps - len(intended) + 1), last.x, last.y, last.yaw,
                        np.zeros(2), np.zeros(2), np.zeros(2))
-    assume(collisions(still, occ, v.last_route.frame, v.params.vehicle, occ.t0, occ.dt, substeps=20) == [])
+    assume(collisions(still, occ, v.last_route.frame, cover, occ.t0, occ.dt, substeps=20) == [])
     assert verdict.verified, verdict.reason
     assert verdict.failsafe_start_index == len(intended) - 1

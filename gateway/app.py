@@ -58,7 +58,7 @@ class State(enum.IntEnum):
 
 
 FAULT_HOLD_S = 1.0        # an event fault (E2E, range, deadline, bus, conflict) stays raised this long
-VERIFY_RESERVE_S = 0.003  # of the compute budget, kept back: the verdict hand-over and the overrun of the
+VERIFY_RESERVE_S = 0.005  # of the compute budget, kept back: the verdict hand-over and the overrun of the
                           # step in progress when the budget runs out (a QP polish, the checks after it)
 
 

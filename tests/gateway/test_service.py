@@ -104,11 +104,15 @@ def test_sd_notify_ready_watchdog_and_stall(tmp_path, monkeypatch):
         "virtual", "fsgw-notify"))
     th = threading.Thread(target=service.run_service, args=(cfg, stop), daemon=True)
     th.start()
-    msgs = _collect(sock, 1.5)
+    msgs = []
+    end = time.monotonic() + 20.0                             # start-up (map, routes) until READY=1
+    while time.monotonic() < end and not any("READY=1" in m for _, m in msgs):
+        msgs += _collect(sock, 0.05)
     ready = [t for t, m in msgs if "READY=1" in m]
-    pings = [t for t, m in msgs if m == "WATCHDOG=1"]
     assert ready, msgs
-    assert 5 <= len(pings) <= 9                               # ~ every 0.2 s over ~1.4 s
+    msgs = _collect(sock, 1.4)                                # the rate after start-up
+    pings = [t for t, m in msgs if m == "WATCHDOG=1"]
+    assert 5 <= len(pings) <= 9                               # ~ every 0.2 s over 1.4 s
     assert max(np.diff(pings)) < 0.35
     stall.set()                                               # the control loop hangs
     time.sleep(0.1)

@@ -126,6 +126,12 @@ def test_malformed_and_oversized_payloads_are_counted_and_dropped(procs, browser
     s = zenoh.open(conf)
     try:
         token = s.liveliness().declare_token("fsgw/good/alive")
+        # the puts below must not race the peer connection: wait until the viewer has seen the token
+        end = time.monotonic() + 20.0
+        while time.monotonic() < end:
+            if any(v["vid"] == "good" for v in fetch_json(url + "api/fleet")["vehicles"]):
+                break
+            time.sleep(0.05)
         page, errors = new_page(browser, url)
         good = {"schema": 1, "vehicle_id": "good", "cycle": 1, "t": 1.0, "mode": "NOMINAL", "verdict": "VERIFIED",
                 "reason": "ok", "time_to_react": 1.2, "faults": [], "stages_ms": {"total": 3.0}, "cycle_ms": 4.0,
@@ -144,10 +150,13 @@ def test_malformed_and_oversized_payloads_are_counted_and_dropped(procs, browser
                    ("fsgw/good/diag/cycle", b" " * (2 * 1024 * 1024)),        # oversized
                    ("fsgw/" + "v" * 100 + "/diag/cycle", json.dumps(good).encode()),   # vehicle id too long
                    ("fsgw/good/diag/unknown", b"{}")]
+        # BLOCK: the default congestion control drops samples behind the 2 MB one, and the counts below are
+        # exact
+        block = zenoh.CongestionControl.BLOCK
         for k, body in garbage:
-            s.put(k, body)
+            s.put(k, body, congestion_control=block)
         for i in range(2, 40):
-            s.put("fsgw/good/diag/cycle", json.dumps(dict(good, cycle=i, t=float(i))).encode())
+            s.put("fsgw/good/diag/cycle", json.dumps(dict(good, cycle=i, t=float(i))).encode(), congestion_control=block)
             time.sleep(0.02)
         card = page.locator('section.vehicle[data-vehicle="good"]')
         card.locator('.alive[data-state="alive"]').wait_for(timeout=20_000)

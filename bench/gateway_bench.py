@@ -1,4 +1,4 @@
-"""Gateway benchmark: end-to-end latency and cycle jitter in real time on the in-process virtual bus.
+"""Gateway benchmark: end-to-end latency and cycle jitter in real time, the simulator as its own process.
 
     python bench/gateway_bench.py [--cycles 2000] [--objects 32] [--json PATH] [--transport process|virtual]
 

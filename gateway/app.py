@@ -109,13 +109,11 @@ class Stats:
 def realtime_tuning() -> None:
     """What the service does once after start-up for a steadier cycle: collect, then freeze every object
     alive so far (the map, lane tables, QP set-ups) out of the cyclic GC, so later collections only scan
-    what the cycles allocate; and a short GIL switch interval so the control loop gets the GIL back."""
+    what the cycles allocate (the short GIL switch interval is set by Gateway itself)."""
     import gc
 
     gc.collect()
     gc.freeze()
-    if sys.getswitchinterval() > 0.001:
-        sys.setswitchinterval(0.001)
 
 
 class Gateway:
@@ -223,10 +221,7 @@ class Gateway:
             except (can.CanError, OSError, ValueError) as exc:
                 with self.lock:
                     if bus is self.bus:                   # not reopened meanwhile
-                        now = self.clock()
-                        self.raise_fault(Fault.BUS_ERROR, now)
-                        log.warning("bus receive failed: %s", exc)
-                        self._reopen(now)
+                        self._receive_failed(exc, self.clock())
                 self._rx_stop.wait(0.05)                  # a dead interface: retry at 20 Hz, not in a spin
                 continue
             if msg is None:
@@ -247,14 +242,18 @@ class Gateway:
             try:
                 msg = self.bus.recv(timeout=0.0)
             except (can.CanError, OSError, ValueError) as exc:
-                self.raise_fault(Fault.BUS_ERROR, now)
-                log.warning("bus receive failed: %s", exc)
-                self._reopen(now)
+                self._receive_failed(exc, now)
                 return
             if msg is None:
                 return
             self.stats.frames += 1
             self.on_frame(msg, now)
+
+    def _receive_failed(self, exc: Exception, now: float) -> None:
+        """A receive error: BUS_ERROR, and reopen the interface (it may be gone)."""
+        self.raise_fault(Fault.BUS_ERROR, now)
+        log.warning("bus receive failed: %s", exc)
+        self._reopen(now)
 
     def _reopen(self, now: float) -> None:
         if self.bus_factory is None:

@@ -13,7 +13,8 @@ from .road import Lane, RoadMap, load_road_map, parse_road_map, sample_map_path
 from .verify import Verifier
 
 __all__ = [
-    "ComputeBudget", "CurvilinearFrame", "EgoState", "FailSafeParams", "FailSafeTrajectory", "FrameError", "InputError", "Lane",
+    "ComputeBudget", "CurvilinearFrame", "EgoState", "FailSafeParams", "FailSafeTrajectory", "FrameError",
+    "InputError", "Lane",
     "Maneuver", "ObjClass", "Obstacle", "ParameterError", "Params", "PredictionParams", "RoadMap", "RoadMapError",
     "Scene", "SolverError", "Trajectory", "UNLIMITED", "VehicleParams", "Verdict", "Verifier", "VerifierError",
     "load_road_map", "parse_road_map", "sample_map_path",

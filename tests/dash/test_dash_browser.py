@@ -156,7 +156,8 @@ def test_malformed_and_oversized_payloads_are_counted_and_dropped(procs, browser
         for k, body in garbage:
             s.put(k, body, congestion_control=block)
         for i in range(2, 40):
-            s.put("fsgw/good/diag/cycle", json.dumps(dict(good, cycle=i, t=float(i))).encode(), congestion_control=block)
+            s.put("fsgw/good/diag/cycle", json.dumps(dict(good, cycle=i, t=float(i))).encode(),
+                  congestion_control=block)
             time.sleep(0.02)
         card = page.locator('section.vehicle[data-vehicle="good"]')
         card.locator('.alive[data-state="alive"]').wait_for(timeout=20_000)

@@ -15,6 +15,7 @@ import scipy.sparse as sp
 
 from .errors import SolverError
 from .params import Params
+from .polish import ReducedPolisher
 from .qp import CheckedQP, csc_positions
 
 PSI_MAX = 0.35   # keeps the small-angle model of eq. 14 valid
@@ -133,7 +134,9 @@ class LateralQP:
                             residual_tolerance=fp.residual_tolerance, name='lateral QP', eps_abs=fp.osqp_eps_abs,
                             eps_rel=fp.osqp_eps_rel, max_iter=fp.osqp_max_iter, time_limit=fp.osqp_time_limit,
                             adaptive_rho=True, adaptive_rho_interval=25, scaling=10,
-                            check_termination=10, polishing=True)
+                            check_termination=10, polishing=True,
+                            polisher=ReducedPolisher(A, np.arange(4 * N), np.arange(4 * N)),
+                            polish_after=fp.polish_after)
 
     def solve(self, x0: np.ndarray, v: np.ndarray, a: np.ndarray, kappa_ref: np.ndarray, d_target: float,
               d_min: np.ndarray, d_max: np.ndarray, terminal: tuple[float, float] | None = None,

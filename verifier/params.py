@@ -140,6 +140,8 @@ class FailSafeParams:
     osqp_eps_abs: float = 1e-4
     osqp_eps_rel: float = 1e-4
     osqp_max_iter: int = 2000
+    polish_after: int = 100         # lateral QP: ADMM iterations before the active-set polish (polish.py);
+                                    # ADMM goes on to osqp_max_iter only if that polish is not certified
     osqp_time_limit: float = 0.005  # seconds per solve: bounds the tail; a failed solve is "no trajectory"
     osqp_time_limit_brake: float = 0.002  # braking has a closed-form fallback: spend less on its QP
     residual_tolerance: float = 0.02  # metres / m/s; below prediction.frame_margin, so still sound
@@ -167,6 +169,9 @@ class FailSafeParams:
             raise ParameterError("failsafe.max_evasive_probes must be >= 0 and failsafe.max_step_back >= 1")
         if self.secant_count < 1:
             raise ParameterError("failsafe.secant_count must be >= 1")
+        if self.osqp_max_iter < 1 or self.polish_after < 0:
+            raise ParameterError("failsafe.osqp_max_iter must be >= 1 and failsafe.polish_after >= 0 "
+                                 "(0: no active-set polish)")
         if not (self.a_lim2 < self.a_lim1 < 0):
             raise ParameterError("failsafe: need a_lim2 < a_lim1 < 0 (eq. 11)")
         if abs(self.horizon / self.dt - self.steps) > 1e-6 or self.steps < 5:

@@ -15,8 +15,13 @@ import osqp
 import scipy.sparse as sp
 
 from .errors import SolverError
+from .polish import ReducedPolisher
 
 INF = 1e20
+# statuses whose iterate is worth polishing: solved (when OSQP's own polish failed), solved inaccurate,
+# out of iterations or time (library-facts.md: the iterate itself is not a solution)
+POLISHABLE = frozenset(int(s.value) for s in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
+                        osqp.SolverStatus.OSQP_MAX_ITER_REACHED, osqp.SolverStatus.OSQP_TIME_LIMIT_REACHED))
 
 
 @dataclass(frozen=True, eq=False)
@@ -27,6 +32,7 @@ class QPResult:
     iterations: int
     solve_ms: float
     primal_residual: float
+    polished: str = "osqp"      # whose answer: "osqp" (OSQP's polish), "active-set" (ours) or "admm"
 
 
 class CheckedQP:
@@ -38,8 +44,11 @@ class CheckedQP:
 
     def __init__(self, P: sp.spmatrix, q: np.ndarray, A: sp.spmatrix, l: np.ndarray, u: np.ndarray,
                  residual_tolerance: float = 1e-3, name: str = "QP", col_scale: np.ndarray | None = None,
-                 **settings) -> None:
+                 polisher: ReducedPolisher | None = None, polish_after: int = 0, **settings) -> None:
         self.name = name
+        self.polisher = polisher
+        self.polish_after = polish_after if polisher is not None else 0
+        self._P_full = sp.csr_matrix(P)
         P = sp.triu(sp.csc_matrix(P), format="csc")
         A = sp.csc_matrix(A)
         P.sort_indices()
@@ -70,6 +79,9 @@ class CheckedQP:
                           np.maximum(self.l, -INF), np.minimum(self.u, INF), **self.settings)
         self.last: QPResult | None = None
         self._time_limit = self.settings.get("time_limit", 0.0)
+        self._max_iter = int(self.settings.get("max_iter", 4000))
+        if self.polish_after:
+            self.solver.update_settings(max_iter=min(self.polish_after, self._max_iter))
 
     # ------------------------------------------------------------------ checks
     def _check_vec(self, q=None, l=None, u=None) -> None:
@@ -113,6 +125,7 @@ class CheckedQP:
         if Px is not None:
             kw["Px"] = Px * self._p_scale
             self.P.data[:] = Px
+            self._P_full = sp.csr_matrix(self.P + sp.triu(self.P, 1).T)
         if Ax is not None:
             kw["Ax"] = Ax * self._a_scale
             self.A.data[:] = Ax
@@ -138,23 +151,55 @@ class CheckedQP:
             self.solver.update_settings(time_limit=seconds)
             self._time_limit = seconds
 
-    def solve(self) -> QPResult:
-        """Solve; SolverError unless OSQP says solved and the primal residual is within tolerance."""
-        t = time.perf_counter()
+    def _run(self):
+        """One OSQP solve, then our polish of its iterate unless OSQP solved and polished it itself."""
         res = self.solver.solve(raise_error=False)
-        ms = (time.perf_counter() - t) * 1e3
+        x = np.asarray(res.x, dtype=float) * self.c
+        y = np.asarray(res.y, dtype=float)
+        solved = res.info.status_val == osqp.SolverStatus.OSQP_SOLVED
+        source = "osqp" if res.info.status_polish == 1 else "admm"
+        if (self.polisher is not None and res.info.status_val in POLISHABLE and not (solved and source == "osqp")
+                and np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+            done = self.polisher.polish(self._P_full, self.q, self.A, self.l, self.u, x, y)
+            if done is not None:
+                x, y, source = done.x, done.y, "active-set"
+        return res, solved, x, y, source
+
+    def solve(self) -> QPResult:
+        """Solve; SolverError unless the answer is OSQP's "solved" or our KKT-certified polish of its
+        iterate (polish.py), and the primal residual is within tolerance.
+
+        With ``polish_after`` = k, ADMM runs k iterations and the iterate is polished; only when that
+        gives no certificate does ADMM go on (warm, from where it stopped) up to ``max_iter`` and the
+        time limit. ADMM's tail is slow on these problems; the polish is not.
+        """
+        t = time.perf_counter()
+        res, solved, x, y, source = self._run()
+        if (self.polish_after and not solved and source == "admm"
+                and res.info.status_val == osqp.SolverStatus.OSQP_MAX_ITER_REACHED
+                and self._max_iter > self.polish_after):
+            left = self._time_limit - (time.perf_counter() - t) if self._time_limit > 0 else 0.0
+            if self._time_limit <= 0 or left > 1e-4:
+                self.solver.update_settings(max_iter=self._max_iter - self.polish_after,
+                                            **({"time_limit": left} if self._time_limit > 0 else {}))
+                try:
+                    res, solved, x, y, source = self._run()
+                finally:
+                    self.solver.update_settings(max_iter=self.polish_after,
+                                                **({"time_limit": self._time_limit} if self._time_limit > 0 else {}))
         status = res.info.status
+        ms = (time.perf_counter() - t) * 1e3
         try:
-            if res.info.status_val != 1:
+            if not solved and source != "active-set":
                 raise SolverError(f"{self.name}: OSQP status {status!r} after {res.info.iter} iterations")
-            x = np.asarray(res.x, dtype=float) * self.c
             if not np.all(np.isfinite(x)):
                 raise SolverError(f"{self.name}: OSQP returned non-finite x")
             Ax = self.A @ x
             viol = float(np.max(np.maximum(0.0, np.maximum(self.l - Ax, Ax - self.u)), initial=0.0))
-            if viol > self.residual_tolerance or res.info.prim_res > self.residual_tolerance:
+            osqp_res = res.info.prim_res if source != "active-set" else 0.0   # ADMM's residual, not ours
+            if viol > self.residual_tolerance or osqp_res > self.residual_tolerance:
                 raise SolverError(f"{self.name}: OSQP residual too large (own check {viol:.2e}, "
-                                  f"osqp {res.info.prim_res:.2e})")
+                                  f"osqp {osqp_res:.2e})")
         except SolverError:
             # a failed solve leaves a garbage iterate; never warm-start the next problem from it
             if self.last is not None:
@@ -162,8 +207,12 @@ class CheckedQP:
             else:
                 self.solver.warm_start(x=np.zeros(self.n), y=np.zeros(self.m))
             raise
-        out = QPResult(x, np.asarray(res.y, dtype=float), float(res.info.obj_val), int(res.info.iter), ms, viol)
+        obj = float(res.info.obj_val) if source != "active-set" else float(
+            0.5 * x @ (self._P_full @ x) + self.q @ x)
+        out = QPResult(x, y, obj, int(res.info.iter), ms, viol, source)
         self.last = out
+        if source == "active-set":                     # the next solve starts from the exact optimum
+            self.solver.warm_start(x=x / self.c, y=y)
         return out
 
 

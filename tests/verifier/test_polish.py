@@ -1,0 +1,130 @@
+"""The active-set polish (verifier/polish.py): certified answers only, equal to a high-accuracy solve."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import osqp
+import pytest
+import scipy.sparse as sp
+
+from verifier import Params
+from verifier.errors import SolverError
+from verifier.lateral import LateralQP
+from verifier.polish import ReducedPolisher
+
+N = 12
+
+
+def mpc(rng: np.random.Generator, infeasible: bool = False):
+    """A double-integrator MPC in the fail-safe QPs' layout: states x_1..x_N (2 each), then inputs."""
+    dt = 0.2
+    Ad = np.array([[1.0, dt], [0.0, 1.0]])
+    Bd = np.array([dt * dt / 2, dt])
+    nx, n = 2 * N, 3 * N
+    rows, cols, vals = [], [], []
+    for k in range(N):
+        for i in range(2):
+            rows.append(2 * k + i), cols.append(2 * k + i), vals.append(1.0)
+            if k > 0:
+                for c in range(2):
+                    if Ad[i, c] != 0:
+                        rows.append(2 * k + i), cols.append(2 * (k - 1) + c), vals.append(-Ad[i, c])
+            rows.append(2 * k + i), cols.append(nx + k), vals.append(-Bd[i])
+    r = nx
+    for j in range(n):                                   # box on every variable
+        rows.append(r), cols.append(j), vals.append(1.0)
+        r += 1
+    A = sp.csc_matrix((vals, (rows, cols)), shape=(r, n))
+    A.sort_indices()
+    x0 = np.array([0.0, rng.uniform(5, 15)])
+    rhs = np.zeros(nx)
+    rhs[:2] = Ad @ x0
+    pos_max = x0[1] ** 2 / 16 + rng.uniform(1, 20) if not infeasible else 0.5    # a wall ahead (8 m/s^2 stop)
+    lo = np.r_[np.tile([-1e3, 0.0], N), np.full(N, -8.0)]
+    hi = np.r_[np.tile([pos_max, 30.0], N), np.full(N, 3.0)]
+    if infeasible:
+        lo[nx:] = -1.0                                   # cannot brake in time
+    l = np.r_[rhs, lo]
+    u = np.r_[rhs, hi]
+    pdiag = np.r_[np.tile([1e-3, rng.uniform(0.1, 2.0)], N), np.full(N, rng.uniform(0.5, 2.0))]
+    P = sp.diags(pdiag, format="csc")
+    q = np.r_[np.tile([0.0, -2 * rng.uniform(0.1, 2.0) * 10.0], N), np.zeros(N)]
+    return P, q, A, l, u
+
+
+def osqp_solve(P, q, A, l, u, **settings):
+    s = osqp.OSQP()
+    s.setup(sp.triu(P, format="csc"), q, A, l, u, verbose=False, **settings)
+    return s.solve(raise_error=False)
+
+
+def kkt_violation(P, q, A, l, u, x, y) -> float:
+    """Independent check of the optimality conditions (OSQP's sign convention)."""
+    z = A @ x
+    stat = np.max(np.abs(P @ x + q + A.T @ y))
+    prim = np.max(np.maximum(0, np.maximum(l - z, z - u)))
+    # complementarity: a negative multiplier only at the lower bound, a positive one only at the upper
+    comp = np.max(np.r_[np.abs(np.minimum(y, 0) * (z - l)), np.abs(np.maximum(y, 0) * (u - z))])
+    return float(max(stat, prim, comp))
+
+
+def test_polish_of_rough_iterates_is_the_optimum():
+    rng = np.random.default_rng(3)
+    done = 0
+    for _ in range(40):
+        P, q, A, l, u = mpc(rng)
+        rough = osqp_solve(P, q, A, l, u, eps_abs=1e-2, eps_rel=1e-2, max_iter=25, polishing=False)
+        exact = osqp_solve(P, q, A, l, u, eps_abs=1e-10, eps_rel=1e-10, max_iter=200000, polishing=True)
+        assert exact.info.status_val == 1
+        pol = ReducedPolisher(A, np.arange(2 * N), np.arange(2 * N)).polish(P, q, A, l, u, rough.x, rough.y)
+        if pol is None:
+            continue
+        done += 1
+        assert kkt_violation(P, q, A, l, u, pol.x, pol.y) < 1e-6
+        obj = 0.5 * pol.x @ (P @ pol.x) + q @ pol.x
+        assert obj == pytest.approx(exact.info.obj_val, rel=1e-7, abs=1e-7)
+    assert done >= 30                                    # it does its job from 25 ADMM iterations
+
+
+def test_no_certificate_for_an_infeasible_problem():
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        P, q, A, l, u = mpc(rng, infeasible=True)
+        it = osqp_solve(P, q, A, l, u, max_iter=50, polishing=False)
+        assert ReducedPolisher(A, np.arange(2 * N), np.arange(2 * N)).polish(P, q, A, l, u, it.x, it.y) is None
+
+
+def test_needs_states_determined_by_the_dynamics():
+    P, q, A, l, u = mpc(np.random.default_rng(5))
+    with pytest.raises(ValueError):
+        ReducedPolisher(A, np.arange(2 * N), np.arange(2 * N) + 1)      # not a triangular block
+
+
+def lateral_problem(p: Params):
+    """A lane change to the left at 18 m/s while braking (the kind of QP whose ADMM tail is long)."""
+    N = p.failsafe.steps
+    v = np.maximum(18.0 - 4.0 * p.failsafe.dt * np.arange(N + 1), 0.0)
+    a = np.full(N + 1, -4.0)
+    kref = np.full(N + 1, 0.005)
+    return (np.zeros(4), v, a, kref, 3.5, np.full((N, 3), -1.75 + 1.0), np.full((N, 3), 5.25 - 1.0)), dict(
+        terminal=(3.5 - 0.75, 3.5 + 0.75), time_limit=1.0)
+
+
+def test_lateral_qp_polished_equals_a_tight_admm_solve():
+    base = Params()
+    fast = dataclasses.replace(base, failsafe=dataclasses.replace(base.failsafe, polish_after=20))
+    tight = dataclasses.replace(base, failsafe=dataclasses.replace(
+        base.failsafe, polish_after=0, osqp_eps_abs=1e-8, osqp_eps_rel=1e-8, osqp_max_iter=200000))
+    args, kw = lateral_problem(base)
+    qp = LateralQP(fast)
+    sol = qp.solve(*args, **kw)
+    assert qp.qp.last.polished == "active-set"
+    try:
+        ref = LateralQP(tight).solve(*args, **kw)
+    except SolverError:                                   # OSQP cannot get there at all
+        pytest.fail("the tight reference solve failed")
+    assert sol.objective == pytest.approx(ref.objective, rel=1e-5)
+    assert np.max(np.abs(sol.d - ref.d)) < 1e-3
+    assert sol.d[-1] == pytest.approx(3.5, abs=0.75)

@@ -1,0 +1,162 @@
+"""Active-set polishing of an approximate QP solution: the exact optimum from ADMM's active-set guess.
+
+OSQP stops at a tolerance, and its own polishing fails on part of the fail-safe QPs (when the active set it
+guesses from the iterate is slightly wrong); that leaves objectives ~1e-3 off and, near a time limit, no
+answer at all. Here the guess is refined as in a primal-dual active-set method: solve the KKT system of the
+working set, add the violated constraints, drop the ones with a wrong-signed multiplier, repeat.
+
+The fail-safe QPs are optimal-control problems: equality rows x_k - A_k x_{k-1} - B_k u_k = e_k fix the
+states given the inputs. The KKT systems are solved in the inputs only (states eliminated through the
+unit lower-triangular dynamics), so each is a small dense system. A result comes only with a KKT
+certificate (primal feasible, multipliers of the right sign, stationary by construction): it is the QP's
+optimum up to rounding, whatever iterate it started from.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+PRIMAL_TOL = 1e-7      # accepted constraint violation of the certificate (each row in its own units)
+DUAL_TOL = 1e-7        # accepted wrong-signed multiplier, relative to the largest one
+REG = 1e-11            # regularisation of the working-set block (redundant active rows)
+
+
+@dataclass(frozen=True, eq=False)
+class Polished:
+    x: np.ndarray
+    y: np.ndarray
+    iterations: int
+
+
+class ReducedPolisher:
+    """Polishing for a QP whose equality rows ``eq_rows`` determine the variables ``dep_cols`` (states).
+
+    The block A[eq_rows, dep_cols] must be unit lower-triangular in the given orders (each state row
+    depends on earlier states only), as the discretised dynamics of lateral.py and longitudinal.py are.
+    """
+
+    def __init__(self, A: sp.csc_matrix, eq_rows: np.ndarray, dep_cols: np.ndarray, max_iter: int = 8) -> None:
+        n, m = A.shape[1], A.shape[0]
+        self.eq_rows = np.asarray(eq_rows)
+        self.dep = np.asarray(dep_cols)
+        if self.eq_rows.size != self.dep.size:
+            raise ValueError("one equality row per dependent variable")
+        self.ind = np.setdiff1d(np.arange(n), self.dep)
+        self.ineq = np.setdiff1d(np.arange(m), self.eq_rows)
+        self.max_iter = max_iter
+        # where each entry of A's (fixed) pattern goes: Ex, Eu (dense) or the inequality rows (CSR)
+        A = sp.csc_matrix(A)
+        A.sort_indices()
+        self.shape = A.shape
+        self.nnz = A.nnz
+        rows = A.indices
+        cols = np.repeat(np.arange(n), np.diff(A.indptr))
+        row_e = np.full(m, -1)
+        row_e[self.eq_rows] = np.arange(self.eq_rows.size)
+        col_d = np.full(n, -1)
+        col_d[self.dep] = np.arange(self.dep.size)
+        col_i = np.full(n, -1)
+        col_i[self.ind] = np.arange(self.ind.size)
+        in_e = row_e[rows] >= 0
+        ex = in_e & (col_d[cols] >= 0)
+        eu = in_e & (col_i[cols] >= 0)
+        self._ex = (np.flatnonzero(ex), row_e[rows[ex]], col_d[cols[ex]])
+        self._eu = (np.flatnonzero(eu), row_e[rows[eu]], col_i[cols[eu]])
+        row_i = np.full(m, -1)
+        row_i[self.ineq] = np.arange(self.ineq.size)
+        ii = np.flatnonzero(~in_e)
+        AI = sp.csr_matrix((ii.astype(float) + 1.0, (row_i[rows[ii]], cols[ii])), shape=(self.ineq.size, n))
+        AI.sort_indices()
+        self._ai_pos = AI.data.astype(np.int64) - 1        # A.data index of each AI entry, in CSR order
+        self._AI = AI
+        strict_upper = ex.copy()
+        strict_upper[ex] = col_d[cols[ex]] > row_e[rows[ex]]
+        self._diag = ex & (col_d[cols] == row_e[rows])
+        if np.any(strict_upper) or np.count_nonzero(self._diag) != self.dep.size:
+            raise ValueError("A[eq_rows, dep_cols] must be lower-triangular with a full diagonal")
+
+    def polish(self, P: sp.spmatrix, q: np.ndarray, A: sp.spmatrix, l: np.ndarray, u: np.ndarray,
+               x: np.ndarray, y: np.ndarray) -> Polished | None:
+        """The exact solution near (x, y) of min 0.5 z'Pz + q'z s.t. l <= Az <= u, or None.
+
+        ``P``: the full symmetric matrix; ``y`` in OSQP's sign convention (y < 0 at an active lower
+        bound, y > 0 at an active upper bound).
+        """
+        E, I, dep, ind = self.eq_rows, self.ineq, self.dep, self.ind
+        if A.shape != self.shape or A.nnz != self.nnz or not np.all(l[E] == u[E]):
+            return None
+        data = A.data
+        if not np.all(data[self._diag] == 1.0):
+            return None
+        Ex = np.zeros((E.size, dep.size))
+        pos, r_, c_ = self._ex
+        Ex[r_, c_] = data[pos]
+        Eu = np.zeros((E.size, ind.size))
+        pos, r_, c_ = self._eu
+        Eu[r_, c_] = data[pos]
+        # x[dep] = T w + t with w = x[ind]
+        Tt = sla.solve_triangular(Ex, np.c_[l[E], -Eu], lower=True, unit_diagonal=True, check_finite=False)
+        t, T = Tt[:, 0], Tt[:, 1:]
+        n, k = A.shape[1], ind.size
+        M = np.zeros((n, k))
+        M[dep] = T
+        M[ind] = np.eye(k)
+        c = np.zeros(n)
+        c[dep] = t
+        PM = P @ M
+        H = M.T @ PM
+        g = M.T @ (P @ c + q)
+        AI = self._AI
+        AI.data[:] = data[self._ai_pos]
+        G = AI @ M
+        h = AI @ c
+        lo, hi = l[I] - h, u[I] - h
+        # OSQP's guess of the active set
+        zI = G @ x[ind]
+        yI = y[I]
+        lower = zI - lo < -yI
+        upper = ~lower & (hi - zI < yI)
+        for it in range(1, self.max_iter + 1):
+            W = np.flatnonzero(lower | upper)
+            GW = G[W]
+            K = np.zeros((k + W.size, k + W.size))
+            K[:k, :k] = H
+            K[:k, k:] = GW.T
+            K[k:, :k] = GW
+            K[k:, k:] = -REG * np.eye(W.size)
+            rhs = np.r_[-g, np.where(lower[W], lo[W], hi[W])]
+            try:
+                sol = np.linalg.solve(K, rhs)
+            except np.linalg.LinAlgError:
+                return None
+            if not np.all(np.isfinite(sol)):
+                return None
+            w, yW = sol[:k], sol[k:]
+            z = G @ w
+            yI = np.zeros(I.size)
+            yI[W] = yW
+            free = ~(lower | upper)
+            viol_lo = free & (z < lo - PRIMAL_TOL)
+            viol_hi = free & (z > hi + PRIMAL_TOL)
+            scale = max(1.0, float(np.max(np.abs(yW), initial=0.0)))
+            bad_lo = lower & (yI > DUAL_TOL * scale)
+            bad_hi = upper & (yI < -DUAL_TOL * scale)
+            if not (viol_lo.any() or viol_hi.any() or bad_lo.any() or bad_hi.any()):
+                xs = M @ w + c
+                zf = sp.csc_matrix((data, A.indices, A.indptr), shape=self.shape) @ xs
+                if np.any(zf < l - PRIMAL_TOL) or np.any(zf > u + PRIMAL_TOL):
+                    return None
+                # multipliers of the dynamics from stationarity on the states: Ex' yE = -(Px + q + AI'yI)[dep]
+                r = (P @ xs + q + AI.T @ yI)[dep]
+                yE = sla.solve_triangular(Ex, -r, lower=True, trans="T", unit_diagonal=True, check_finite=False)
+                ys = np.zeros(A.shape[0])
+                ys[I] = yI
+                ys[E] = yE
+                return Polished(xs, ys, it)
+            lower = (lower & ~bad_lo) | viol_lo
+            upper = (upper & ~bad_hi) | viol_hi
+        return None

@@ -4,7 +4,9 @@
 
 Scenes: the curved 3-lane sample map, platoons of cars on all three lanes (random speeds and offsets), the
 ego in the middle lane behind one of them with a car-following (IDM) planner; horizon 5 s, dt 0.1 s
-(prediction over the 5 s intended trajectory plus a 5 s fail-safe).
+(prediction over the 5 s intended trajectory plus a 5 s fail-safe). Two families (see ``episode``):
+"mixed" (traffic beside and behind the ego: mostly not verifiable, as such traffic may legally overtake and
+cut in) and "behind" (the ego at the tail of the traffic: verifiable, the whole search with both QPs runs).
 Each episode is run online-style: the scene advances 0.1 s per cycle (every actor at constant speed) and
 is verified again, as the gateway does, so warm starts carry from cycle to cycle.
 QP references (on the QP problems recorded during the same run): (i) CVXPY + ECOS rebuilt per call (the
@@ -67,27 +69,47 @@ def idm_traj(lane, s0, v0, leaders, t0, duration=5.0, dt=0.1):
     return Trajectory(t0, dt, x, y, lane.frame.heading_at(s), v, np.array(acc), lane.frame.curvature_at(s))
 
 
-def episode(road, n_obs, rng, cycles):
+def episode(road, n_obs, rng, cycles, family="mixed"):
     """Scenes of one episode: n_obs cars in platoons on the three lanes (each lane at one speed, gaps of a
     1.5 s headway or more), the ego in the middle lane between two of them; its intended trajectory comes
-    from a car-following planner (a nominal planner, not an adversary)."""
+    from a car-following planner (a nominal planner, not an adversary).
+
+    ``family`` "mixed": the ego somewhere in the first third of its lane's platoon, with traffic beside and
+    behind it on the other lanes. "behind": the ego at the tail of all traffic, no faster than the other
+    lanes, so that no car may legally overtake it and cut in (such a cut-in makes most "mixed" scenes
+    unverifiable: see README, "Limits"); these scenes exercise the whole search with both QPs.
+    """
     lanes = [road.lanes[k] for k in ("lane0", "lane1", "lane2")]
     ego_lane = lanes[1]
     per_lane = [n_obs // 3 + (1 if i < n_obs % 3 else 0) for i in range(3)]
     cars = []
     s_ego, v_ego = None, None
+    behind = family == "behind"
+    speeds = {}
     for ln, n in zip(lanes, per_lane):
         n_slots = n + (1 if ln is ego_lane else 0)
         spacing = (ln.length - 20.0) / max(n_slots, 1)
-        v = float(min(ln.speed_limit * rng.uniform(0.5, 0.9), max((spacing - 5.0) / 1.6, 2.0)))
-        offset = float(rng.uniform(0, spacing))
-        slots = [(offset + j * spacing) % (ln.length - 20.0) for j in range(n_slots)]
+        speeds[ln.id] = float(
+            min(ln.speed_limit * rng.uniform(0.5, 0.9), max((spacing - 5.0) / 1.6, 2.0)))
+    v_ego_lane = speeds[ego_lane.id]
+    for ln, n in zip(lanes, per_lane):
+        n_slots = n + (1 if ln is ego_lane else 0)
+        v = speeds[ln.id]
+        if behind:
+            v = max(v, v_ego_lane) if ln is not ego_lane else v
+            start = 0.0 if ln is ego_lane else 25.0 + float(rng.uniform(0.0, 15.0))
+            spacing = (ln.length - 20.0 - start) / max(n_slots, 1)
+            slots = [start + j * spacing for j in range(n_slots)]
+        else:
+            spacing = (ln.length - 20.0) / max(n_slots, 1)
+            offset = float(rng.uniform(0, spacing))
+            slots = [(offset + j * spacing) % (ln.length - 20.0) for j in range(n_slots)]
         if ln is ego_lane:
-            pick = int(rng.integers(max(1, n_slots // 3)))        # the ego in the first third
             slots_sorted = sorted(slots)
-            s_ego = slots_sorted[pick]
+            pick = 0 if behind else int(rng.integers(max(1, n_slots // 3)))   # mixed: the first third
+            s_ego = slots_sorted[pick] + (5.0 if behind else 0.0)
             v_ego = v
-            slots = [q for q in slots if q != s_ego]
+            slots = [q for q in slots if q != slots_sorted[pick]]
         for q in slots:
             cars.append((ln, q, v))
     out = []
@@ -140,37 +162,41 @@ def main(argv=None) -> int:
 
     verifier.planner.lon.solve = rec_lon
     verifier.planner.lat.solve = rec_lat
-    # warm-up: frames, lane tables, QP set-up (once per map, not per cycle)
+    # warm-up: frames, lane tables, corridors, QP set-up (once per map, not per cycle; as the gateway does)
     t = time.perf_counter()
+    verifier.prepare()
     for sc in episode(road, 4, rng, 3):
         verifier.verify(sc)
     setup_ms = (time.perf_counter() - t) * 1e3
     scenes_out = []
-    print(f"set-up (frames, lane tables, QPs) {setup_ms:.0f} ms\n")
-    print(f"{'obstacles':>9} {'median ms':>10} {'p99 ms':>8} {'max ms':>8} {'verified':>9} {'full':>6} "
-          f"{'fallback':>9}  stage medians (ms)")
-    for n_obs in (1, 8, 32, 64):
-        times, stages = [], {}
-        verified = full = fallback = 0
-        per_episode = 20
-        for _ in range(max(1, args.cycles // per_episode)):
-            for sc in episode(road, n_obs, rng, per_episode):
-                v = verifier.verify(sc)
-                times.append(v.timings_ms["total"])
-                for key, val in v.timings_ms.items():
-                    stages.setdefault(key, []).append(val)
-                verified += v.verified
-                full += v.verified and v.failsafe_start_index == len(sc.intended) - 1
-                fallback += v.verified and not v.failsafe.qp_optimal
-        s = stats(times)
-        stage_txt = " ".join(f"{k}={np.median(x):.2f}" for k, x in stages.items() if k != "total")
-        print(f"{n_obs:>9} {s['median']:>10.2f} {s['p99']:>8.2f} {s['max']:>8.2f} {verified:>9} {full:>6} "
-              f"{fallback:>9}  {stage_txt}")
-        scenes_out.append({"obstacles": n_obs, "median_ms": s["median"], "p99_ms": s["p99"], "max_ms": s["max"],
-                           "runs": len(times), "verified": verified, "verified_in_full": full,
-                           "fallback_profiles": fallback})
-    growth = scenes_out[-1]["median_ms"] / scenes_out[0]["median_ms"]
-    print(f"\nmedian time 64 vs 1 obstacle: x{growth:.2f}")
+    print(f"set-up (frames, lane tables, QPs) {setup_ms:.0f} ms")
+    for family in ("mixed", "behind"):
+        print(f"\nscene family {family!r}")
+        print(f"{'obstacles':>9} {'median ms':>10} {'p99 ms':>8} {'max ms':>8} {'verified':>9} {'full':>6} "
+              f"{'fallback':>9}  stage medians (ms)")
+        for n_obs in (1, 8, 32, 64):
+            times, stages = [], {}
+            verified = full = fallback = 0
+            per_episode = 20
+            for _ in range(max(1, args.cycles // per_episode)):
+                for sc in episode(road, n_obs, rng, per_episode, family):
+                    v = verifier.verify(sc)
+                    times.append(v.timings_ms["total"])
+                    for key, val in v.timings_ms.items():
+                        stages.setdefault(key, []).append(val)
+                    verified += v.verified
+                    full += v.verified and v.failsafe_start_index == len(sc.intended) - 1
+                    fallback += v.verified and not v.failsafe.qp_optimal
+            s = stats(times)
+            stage_txt = " ".join(f"{k}={np.median(x):.2f}" for k, x in stages.items() if k != "total")
+            print(f"{n_obs:>9} {s['median']:>10.2f} {s['p99']:>8.2f} {s['max']:>8.2f} {verified:>9} {full:>6} "
+                  f"{fallback:>9}  {stage_txt}")
+            scenes_out.append({"family": family, "obstacles": n_obs, "median_ms": s["median"], "p99_ms": s["p99"],
+                               "max_ms": s["max"], "runs": len(times), "verified": verified,
+                               "verified_in_full": full, "fallback_profiles": fallback,
+                               "stage_median_ms": {k: float(np.median(x)) for k, x in stages.items()}})
+        fam = [x for x in scenes_out if x["family"] == family]
+        print(f"median time 64 vs 1 obstacle: x{fam[-1]['median_ms'] / fam[0]['median_ms']:.2f}")
 
     # ------------------------------------------------------------------ QP references
     from bench.reference_qps import LatDPP, LonDPP, lat_rebuilt, lon_rebuilt

@@ -160,3 +160,4 @@ class ReducedPolisher:
             lower = (lower & ~bad_lo) | viol_lo
             upper = (upper & ~bad_hi) | viol_hi
         return None
+

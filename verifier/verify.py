@@ -50,6 +50,7 @@ class Verifier:
         self._corridor_cache: dict = {}
         self.last_occupancy: OccupancySet | None = None
         self.last_route: _Route | None = None
+        self._brake_hint: tuple[float, int] | None = None   # (time, index) of the last braking boundary
 
     def prepare(self, max_length: float = 600.0) -> int:
         """Build every route of the map up front (frames, lane tables): a process calls this at start-up so
@@ -295,10 +296,25 @@ class Verifier:
         best, why = attempt(k_max)
         if best is not None:
             return best, k_max, why
-        # 1. the latest braking start by bisection on the cheap closed-form test (no QP)
+        # 1. the latest braking start by bisection on the cheap closed-form test (no QP); online, the
+        #    boundary moves little from cycle to cycle, so the last one (shifted to this cycle's time)
+        #    brackets it first: the same boundary in two tests instead of log2(k_max) when it still holds
         lo, hi = k_min - 1, k_max                # invariant: brake feasible at lo (or lo < k_min), not at hi
-        if self.planner.brake_feasible(ctx, start(k_min)):
-            lo = k_min
+        hint = self._brake_hint
+        self._brake_hint = None
+        if hint is not None:
+            g = hint[1] - int(round((ctx.t0 - hint[0]) / ctx.dt))
+            if k_min <= g < k_max - 1:
+                if self.planner.brake_feasible(ctx, start(g)):
+                    lo = g
+                    if self.planner.brake_feasible(ctx, start(g + 1)):
+                        lo = g + 1
+                    else:
+                        hi = g + 1
+                else:
+                    hi = g
+        if lo >= k_min or (hi > k_min and self.planner.brake_feasible(ctx, start(k_min))):
+            lo = max(lo, k_min)
             while hi - lo > 1:
                 if budget.remaining() <= 0:
                     raise BudgetExhausted("compute budget exhausted in the braking search")
@@ -308,6 +324,8 @@ class Verifier:
                 else:
                     hi = mid
         k_brake = lo
+        if k_brake >= k_min:
+            self._brake_hint = (ctx.t0, k_brake)
         # 2. evasion may start later than braking (Sec. VI-B): bisection above the braking start
         e_lo, e_hi = max(k_brake, k_min - 1), k_max
         k_eva = -1

@@ -220,6 +220,13 @@ class FailSafePlanner:
             return "cannot reach the invariably safe set (safe distance, eq. 4) by the horizon"
         return ""
 
+    def brake_clearance(self, x0: FailSafeStart, a_min: float, s_max: np.ndarray, s1_rhs: float) -> float:
+        """How far the full-braking profile stays inside its upper bounds and the terminal safe distance
+        (eq. 4) [m]: the width of the braking QP's feasible set along s."""
+        s, v = self.min_position_profile(x0, a_min)
+        D = v[-1] ** 2 / (2 * abs(a_min)) + v[-1] * self.p.failsafe.delta_brake
+        return float(min(np.min(s_max - s), s1_rhs - (s[-1] + D)))
+
     def evasive_acceleration(self, x0: FailSafeStart, s_max_lane: np.ndarray, target: LaneCorridor,
                              ) -> float:
         """ITSC 2018 Prop. 2 (Prop. 5 here): lateral acceleration to reach the target lane before the GTTC."""
@@ -341,7 +348,10 @@ class FailSafePlanner:
                     if why:
                         reasons.append(f"brake: {why}")
                         continue
+                    clearance = self.brake_clearance(x0, a_min_b, s_max_b, rhs_b)
                     try:
+                        if clearance < self.p.failsafe.brake_qp_min_clearance:
+                            raise SolverError(f"clearance {clearance:.1f} m: comfort QP skipped")
                         self._warm(man, lane, ctx, x0)
                         lon = self.lon.solve(np.array([x0.s, x0.v, x0.a, x0.j]), s_min_b, s_max_b,
                                              a_min_b, s1_rhs=rhs_b,

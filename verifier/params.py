@@ -144,6 +144,10 @@ class FailSafeParams:
                                     # ADMM goes on to osqp_max_iter only if that polish is not certified
     osqp_time_limit: float = 0.005  # seconds per solve: bounds the tail; a failed solve is "no trajectory"
     osqp_time_limit_brake: float = 0.002  # braking has a closed-form fallback: spend less on its QP
+    brake_qp_min_clearance: float = 2.0   # [m] below this clearance of the full-braking profile (the width of
+                                    # the braking QP's feasible set), the comfort QP is skipped and the
+                                    # full-braking profile is the fail-safe: ADMM needed > 5000 iterations on
+                                    # 140 of the 147 bench problems below 2 m, a few hundred above
     residual_tolerance: float = 0.02  # metres / m/s; below prediction.frame_margin, so still sound
     precheck_margin: float = 0.3    # a fail-safe must clear its bounds by this much under full braking
     constraint_tolerance: float = 2e-3   # accepted violation when re-checking a QP solution
@@ -169,6 +173,8 @@ class FailSafeParams:
             raise ParameterError("failsafe.max_evasive_probes must be >= 0 and failsafe.max_step_back >= 1")
         if self.secant_count < 1:
             raise ParameterError("failsafe.secant_count must be >= 1")
+        if self.brake_qp_min_clearance < 0:
+            raise ParameterError("failsafe.brake_qp_min_clearance must be >= 0")
         if self.osqp_max_iter < 1 or self.polish_after < 0:
             raise ParameterError("failsafe.osqp_max_iter must be >= 1 and failsafe.polish_after >= 0 "
                                  "(0: no active-set polish)")

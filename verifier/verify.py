@@ -50,7 +50,7 @@ class Verifier:
         self._corridor_cache: dict = {}
         self.last_occupancy: OccupancySet | None = None
         self.last_route: _Route | None = None
-        self._brake_hint: tuple[float, int] | None = None   # (time, index) of the last braking boundary
+        self._brake_hint: int | None = None      # last braking boundary (start index): the next search's guess
 
     def prepare(self, max_length: float = 600.0) -> int:
         """Build every route of the map up front (frames, lane tables): a process calls this at start-up so
@@ -296,36 +296,48 @@ class Verifier:
         best, why = attempt(k_max)
         if best is not None:
             return best, k_max, why
-        # 1. the latest braking start by bisection on the cheap closed-form test (no QP); online, the
-        #    boundary moves little from cycle to cycle, so the last one (shifted to this cycle's time)
-        #    brackets it first: the same boundary in two tests instead of log2(k_max) when it still holds
+        # 1. the latest braking start by bisection on the cheap closed-form test (no QP). Online, the time-
+        #    to-react changes little from cycle to cycle: a galloping search from last cycle's boundary
+        #    brackets it first (two tests when it has not moved), then the bisection narrows the bracket.
+        #    The same boundary as a plain bisection whenever feasibility is monotone in the start.
         lo, hi = k_min - 1, k_max                # invariant: brake feasible at lo (or lo < k_min), not at hi
-        hint = self._brake_hint
+        feasible = lambda k: self.planner.brake_feasible(ctx, start(k))     # noqa: E731
+        g = self._brake_hint
         self._brake_hint = None
-        if hint is not None:
-            g = hint[1] - int(round((ctx.t0 - hint[0]) / ctx.dt))
-            if k_min <= g < k_max - 1:
-                if self.planner.brake_feasible(ctx, start(g)):
-                    lo = g
-                    if self.planner.brake_feasible(ctx, start(g + 1)):
-                        lo = g + 1
+        if g is not None and k_min <= g < k_max:
+            step = 1
+            if feasible(g):
+                lo = g
+                while lo + step < hi:
+                    if budget.remaining() <= 0:
+                        raise BudgetExhausted("compute budget exhausted in the braking search")
+                    if feasible(lo + step):
+                        lo, step = lo + step, 2 * step
                     else:
-                        hi = g + 1
-                else:
-                    hi = g
-        if lo >= k_min or (hi > k_min and self.planner.brake_feasible(ctx, start(k_min))):
+                        hi = lo + step
+                        break
+            else:
+                hi = g
+                while hi - step >= k_min:
+                    if budget.remaining() <= 0:
+                        raise BudgetExhausted("compute budget exhausted in the braking search")
+                    if feasible(hi - step):
+                        lo = hi - step
+                        break
+                    hi, step = hi - step, 2 * step
+        if lo >= k_min or (hi > k_min and feasible(k_min)):
             lo = max(lo, k_min)
             while hi - lo > 1:
                 if budget.remaining() <= 0:
                     raise BudgetExhausted("compute budget exhausted in the braking search")
                 mid = (lo + hi) // 2
-                if self.planner.brake_feasible(ctx, start(mid)):
+                if feasible(mid):
                     lo = mid
                 else:
                     hi = mid
         k_brake = lo
         if k_brake >= k_min:
-            self._brake_hint = (ctx.t0, k_brake)
+            self._brake_hint = k_brake
         # 2. evasion may start later than braking (Sec. VI-B): bisection above the braking start
         e_lo, e_hi = max(k_brake, k_min - 1), k_max
         k_eva = -1

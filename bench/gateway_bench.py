@@ -20,6 +20,10 @@ CPU time (minus the simulator thread's in virtual mode), per cycle.
 
 from __future__ import annotations
 
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # as the gateway runs (gateway/__init__.py)
+
 import argparse
 import json
 import os

@@ -6,6 +6,10 @@ statistics during the batch.
 
 from __future__ import annotations
 
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # as the gateway runs (gateway/__init__.py)
+
 import argparse
 import sys
 import time

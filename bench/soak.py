@@ -12,6 +12,10 @@ three scenario runs), so one-off caches and the allocator's first growth do not 
 
 from __future__ import annotations
 
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # as the gateway runs (gateway/__init__.py)
+
 import argparse
 import json
 import sys

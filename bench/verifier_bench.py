@@ -16,6 +16,10 @@ Times are medians / p99 / max of one run on this machine (noisy: compare ratios 
 
 from __future__ import annotations
 
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # as the gateway runs (gateway/__init__.py)
+
 import argparse
 import json
 import sys

@@ -7,14 +7,7 @@ diagnostics viewers ``dash`` (web) and ``top`` (terminal).
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-
-# One BLAS thread, set before numpy loads: the verifier's linear algebra is small (the QP polish, frames),
-# and BLAS worker threads only contend with the cycle's own threads on a small box (measured on 2 cores
-# under load: a 100x100 solve took 0.25 ms with one thread and 1.9 ms with two). An explicit setting wins.
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
 
 
 

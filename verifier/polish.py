@@ -122,6 +122,10 @@ class ReducedPolisher:
         upper = ~lower & (hi - zI < yI)
         for it in range(1, self.max_iter + 1):
             W = np.flatnonzero(lower | upper)
+            if W.size > k:
+                # more active rows than inputs: a degenerate vertex or a guess from a poor iterate; no
+                # certificate is tried (it also bounds each KKT solve to a 2k x 2k system)
+                return None
             GW = G[W]
             K = np.zeros((k + W.size, k + W.size))
             K[:k, :k] = H

@@ -128,3 +128,22 @@ def test_lateral_qp_polished_equals_a_tight_admm_solve():
     assert sol.objective == pytest.approx(ref.objective, rel=1e-5)
     assert np.max(np.abs(sol.d - ref.d)) < 1e-3
     assert sol.d[-1] == pytest.approx(3.5, abs=0.75)
+
+
+def test_no_polish_from_a_guess_with_more_active_rows_than_inputs(monkeypatch):
+    """A garbage iterate (every bound marked active) is not refined: such a working set is degenerate, and
+    its KKT systems would be large (the polish must stay a small, bounded step: the soak once met 120 ms
+    polishes from such guesses)."""
+    P, q, A, l, u = mpc(np.random.default_rng(6))
+    y = np.where(np.arange(A.shape[0]) % 2 == 0, 1e6, -1e6)
+    x = np.zeros(A.shape[1])
+    sizes = []
+    solve = np.linalg.solve
+
+    def counting_solve(K, b):
+        sizes.append(K.shape[0])
+        return solve(K, b)
+
+    monkeypatch.setattr(np.linalg, "solve", counting_solve)
+    assert ReducedPolisher(A, np.arange(2 * N), np.arange(2 * N)).polish(P, q, A, l, u, x, y) is None
+    assert all(s <= 2 * N for s in sizes)              # N inputs: no system beyond 2N unknowns

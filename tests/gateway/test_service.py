@@ -241,15 +241,25 @@ def test_zenoh_diagnostics_schema_and_liveliness():
 
 
 def test_diagnostics_never_slow_the_cycle():
-    """Cycle time with no subscriber and with a subscriber that stalls is the same as without Zenoh."""
+    """The cycle's diagnostics tap returns at once, with no subscriber and with a subscriber that stalls
+    (its callback blocks for seconds): the publishing happens on the diagnostics thread, behind a bounded
+    drop-oldest queue. Asserted on the tap's own duration: the cycle's time is dominated by the verifier
+    and the frames and varies too much between runs to show a blocked tap on a shared CI host."""
     from gateway.diagnostics import Diagnostics
 
     from .harness import Loop
 
-    def timed(diag):
+    def tapped(diag):
+        """Per-call durations of the diagnostics tap [s] over 40 cycles, and the median cycle [s]."""
         lp = Loop(accel=0.5)
-        if diag is not None:
-            lp.gw.diag = diag.publish
+        taps = []
+
+        def tap(*a, **k):
+            t = time.perf_counter()
+            diag.publish(*a, **k)
+            taps.append(time.perf_counter() - t)
+
+        lp.gw.diag = tap
         try:
             lp.run(5)
             ts = []
@@ -261,16 +271,15 @@ def test_diagnostics_never_slow_the_cycle():
                 lp.send_inputs()
                 lp.t += lp.cfg.period_s
                 lp.k += 1
-            return float(np.median(ts))
+            return taps, float(np.median(ts))
         finally:
             lp.close()
 
-    base = timed(None)
     ep = f"tcp/127.0.0.1:{_free_port()}"
     d1 = Diagnostics("nosub", ZenohConfig(True, (ep,), (), 8))
     d1.start()
     d1.ready.wait(5)
-    alone = timed(d1)
+    alone, cycle_alone = tapped(d1)
     stall = threading.Event()
     got = []
 
@@ -284,12 +293,16 @@ def test_diagnostics_never_slow_the_cycle():
     sess = zenoh.open(zenoh_config(ZenohConfig(True, (), (ep,))))
     sub = sess.declare_subscriber("fsgw/**", slow)
     time.sleep(0.3)
-    stalled = timed(d1)
+    stalled, cycle_stalled = tapped(d1)
     stall.set()
     d1.stop()
     sess.close()
     del sub
-    print(f"median cycle: no zenoh {base * 1e3:.2f} ms, no subscriber {alone * 1e3:.2f} ms, "
-          f"stalled subscriber {stalled * 1e3:.2f} ms, dropped {d1.dropped}")
-    assert alone < base * 1.5 + 0.002
-    assert stalled < base * 1.5 + 0.002
+    print(f"diagnostics tap: median {np.median(alone) * 1e6:.0f} us / max {max(alone) * 1e3:.2f} ms alone, "
+          f"median {np.median(stalled) * 1e6:.0f} us / max {max(stalled) * 1e3:.2f} ms with a stalled subscriber "
+          f"(median cycle {cycle_alone * 1e3:.1f} / {cycle_stalled * 1e3:.1f} ms), dropped {d1.dropped}")
+    assert got, "the stalling subscriber received nothing: the test did not test a stall"
+    assert len(alone) >= 40 and len(stalled) >= 40
+    # a tap that waited for the subscriber would take up to its 5 s stall; 0.1 s leaves room for CI noise
+    assert max(alone) < 0.1 and max(stalled) < 0.1
+    assert np.median(stalled) < 0.002

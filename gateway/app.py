@@ -14,6 +14,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import enum
 import logging
+import gc
 import math
 import sys
 import threading
@@ -106,14 +107,18 @@ class Stats:
     frames: int = 0
 
 
-def realtime_tuning() -> None:
-    """What the service does once after start-up for a steadier cycle: collect, then freeze every object
-    alive so far (the map, lane tables, QP set-ups) out of the cyclic GC, so later collections only scan
-    what the cycles allocate (the short GIL switch interval is set by Gateway itself)."""
-    import gc
+GC_FULL_EVERY = 600       # cycles between the full collections a cycle runs after its work (30 s at 20 Hz)
 
+
+def realtime_tuning() -> None:
+    """What the service does once after start-up for a steadier cycle: collect, freeze every object alive
+    so far (the map, lane tables, QP set-ups) out of the cyclic GC, and turn the automatic collector off:
+    each cycle collects after its command and frames are out (``Gateway.collect_garbage``). An automatic
+    full collection could land inside a verification: one took 35 ms in a 3,120-cycle soak probe (the
+    short GIL switch interval is set by Gateway itself)."""
     gc.collect()
     gc.freeze()
+    gc.disable()
 
 
 class Gateway:
@@ -489,7 +494,16 @@ class Gateway:
                 self.diag("status", self.status_record(now, f))
         if self.watchdog is not None:
             self.watchdog()
+        self.collect_garbage()
         return cmd
+
+    def collect_garbage(self) -> None:
+        """With the automatic collector off (realtime_tuning), collect after the cycle's work: the young
+        generation every cycle, the middle one every 10th, everything every GC_FULL_EVERY-th cycle."""
+        if gc.isenabled():
+            return
+        n = self.stats.cycles
+        gc.collect(2 if n % GC_FULL_EVERY == 0 else 1 if n % 10 == 0 else 0)
 
     def status_record(self, now: float, f: Fault | None = None) -> dict:
         """Counters, faults and uptime (the 1 Hz diagnostics status)."""

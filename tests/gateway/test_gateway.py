@@ -409,3 +409,31 @@ def test_receiver_thread_reopens_a_dead_interface():
         gw.close()
         for b in opened:
             b.shutdown()
+
+
+def test_cycles_collect_garbage_after_their_work_when_the_automatic_gc_is_off(monkeypatch):
+    """realtime_tuning turns the automatic collector off; each cycle then collects after its command and
+    frames: young generation every cycle, middle every 10th, full every GC_FULL_EVERY-th."""
+    import gc
+
+    import gateway.app as app
+
+    calls = []
+    monkeypatch.setattr(app, "GC_FULL_EVERY", 20)
+    monkeypatch.setattr(app.gc, "collect", lambda generation=2: calls.append(generation) or 0)
+    lp = Loop()
+    try:
+        lp.run(3)
+        assert calls == []                                  # automatic GC on: cycles leave it alone
+        gc.disable()
+        try:
+            start = lp.gw.stats.cycles
+            lp.run(40)
+        finally:
+            gc.enable()
+        gens = dict(zip(range(start + 1, start + 41), calls))
+        assert len(calls) == 40
+        assert all(g == (2 if n % 20 == 0 else 1 if n % 10 == 0 else 0) for n, g in gens.items())
+        assert calls.count(2) == 2
+    finally:
+        lp.close()

@@ -17,6 +17,7 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # as the gateway runs (gateway/__init__.py)
 
 import argparse
+import gc
 import json
 import sys
 import time
@@ -60,6 +61,7 @@ def soak(cycles: int, fam: str = "random-malicious", realtime: bool = False, pro
     sim_bus = can.Bus(interface="virtual", channel="fsgw-soak", receive_own_messages=False, ignore_config=True)
     t = 100.0
     gw = Gateway(gw_bus, cfg, clock=lambda: t)
+    gc_was_on = gc.isenabled()
     realtime_tuning()                                  # as the service does after start-up
     cycle_ms: list[float] = []
     rss: list[tuple[int, float]] = []
@@ -93,6 +95,9 @@ def soak(cycles: int, fam: str = "random-malicious", realtime: bool = False, pro
     gw.close()
     gw_bus.shutdown()
     sim_bus.shutdown()
+    if gc_was_on:                                      # a library call (tests): leave the process as found
+        gc.enable()
+        gc.unfreeze()
     arr = np.array(cycle_ms)
     growth = rss[-1][1] - rss_warm if len(rss) < 6 else \
         float(np.median([m for _, m in rss[-3:]]) - np.median([m for _, m in rss[:3]]))

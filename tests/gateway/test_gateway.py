@@ -419,6 +419,8 @@ def test_cycles_collect_garbage_after_their_work_when_the_automatic_gc_is_off(mo
     import gateway.app as app
 
     calls = []
+    was_on = gc.isenabled()
+    gc.enable()                                             # a known state, whatever ran before
     monkeypatch.setattr(app, "GC_FULL_EVERY", 20)
     monkeypatch.setattr(app.gc, "collect", lambda generation=2: calls.append(generation) or 0)
     lp = Loop()
@@ -437,3 +439,5 @@ def test_cycles_collect_garbage_after_their_work_when_the_automatic_gc_is_off(mo
         assert calls.count(2) == 2
     finally:
         lp.close()
+        if not was_on:
+            gc.disable()

@@ -1,10 +1,14 @@
 """Real SocketCAN: boot a Debian kernel with virtme-ng under qemu, create vcan0 (CAN FD), run the gateway
 and the simulator as separate processes on it, capture the bus with candump, and check the capture with
 cantools against dbc/fsgw.dbc: the outcome, and a valid CRC and counter on every gateway frame.
-Timing inside the VM is meaningless (software emulation): only functional properties are asserted."""
+Timing inside the VM is meaningless (software emulation): only functional properties are asserted.
+candump itself can lose frames when the emulated CPU falls behind (a CI run saw one counter gap): it runs
+with a large receive buffer and reports its socket's drops (-d), and a counter gap passes only when the
+capture's own drop count accounts for it."""
 
 import json
 import math
+import re
 import sys
 
 import cantools
@@ -19,7 +23,7 @@ def test_socketcan_hil_in_a_vm(tmp_path):
     out = tmp_path / "out"
     out.mkdir()
     log = run_in_vm(out, f"""\
-        candump -L vcan0 > {out}/capture.log &
+        candump -L -d -r 8388608 vcan0 > {out}/capture.log &
         DUMP=$!
         {sys.executable} -m hil_sim.cli run static-obstacle --transport socketcan --channel vcan0 \\
             --json {out}/result.json
@@ -38,7 +42,10 @@ def test_socketcan_hil_in_a_vm(tmp_path):
     data_id = {m.frame_id: int(m.dbc.attributes["DataID"].value) for m in db.messages}
     last = {}
     n = {k: 0 for k in own}
-    for line in (out / "capture.log").read_text().splitlines():
+    missing = 0                                     # gateway frames absent from the capture (counter gaps)
+    capture = (out / "capture.log").read_text()
+    drops = max((int(d) for d in re.findall(r"total drops (\d+)", capture)), default=0)
+    for line in capture.splitlines():
         # (timestamp) vcan0 ID##FDATA   (CAN FD in candump -L: "##" then a flags nibble)
         parts = line.split()
         if len(parts) < 3 or "##" not in parts[2]:
@@ -54,10 +61,13 @@ def test_socketcan_hil_in_a_vm(tmp_path):
         db.decode_message(fid, payload)
         c = payload[1] & 0xF
         if fid in last:
-            assert c == (last[fid] + 1) % 16, f"counter gap in {m.name}: {last[fid]} -> {c}"
+            gap = (c - last[fid] - 1) % 16
+            assert c != last[fid], f"repeated counter in {m.name}: {line}"
+            missing += gap
+            assert missing <= drops, f"counter gap in {m.name}: {last[fid]} -> {c}, capture drops {drops}"
         last[fid] = c
         n[fid] += 1
     cmd = db.get_message_by_name("GatewayCommand").frame_id
     status = db.get_message_by_name("GatewayStatus").frame_id
-    print({own[k].name: v for k, v in n.items()})
+    print({own[k].name: v for k, v in n.items()}, "capture drops:", drops, "frames missing:", missing)
     assert n[cmd] > 100 and n[status] > 20

@@ -8,6 +8,10 @@ randomized family back to back (the simulator restarts the world, the gateway ke
 writes {"cycles", "memory_growth_mb", "deadline_misses", "cycle_ms": {"median", "p99"}, ...}. Memory growth
 is the RSS (after gc and malloc_trim) at the end minus after the warm-up (medians of the first and last
 three scenario runs), so one-off caches and the allocator's first growth do not count.
+
+A stall probe runs beside the gateway in a process of its own (sleeping 1 ms at a time and recording
+every wake-up more than 5 ms late on the system-wide monotonic clock): a deadline miss that overlaps a
+probe stall happened while the machine, not only our process, stood still ("host_stalls" in the JSON).
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # as the gateway runs (gate
 import argparse
 import gc
 import json
+import multiprocessing as mp
 import sys
 import time
 import warnings
@@ -54,6 +59,46 @@ def rss_mb() -> float:
     return float("nan")
 
 
+PROBE_LATE_S = 0.005     # a probe wake-up this much late is a stall
+
+
+def _probe(stop, ready, out) -> None:
+    """Sleep 1 ms at a time; send back (start, duration) of every wake-up later than PROBE_LATE_S."""
+    stalls = []
+    ready.set()
+    t = time.monotonic()
+    while not stop.is_set():
+        time.sleep(0.001)
+        now = time.monotonic()
+        if now - t - 0.001 > PROBE_LATE_S:
+            stalls.append((t + 0.001, now - t - 0.001))
+        t = now
+    out.send(stalls)
+    out.close()
+
+
+class StallProbe:
+    """The probe process: start(), then stop() returns its stalls as (start [monotonic s], length [s])."""
+
+    def __init__(self) -> None:
+        ctx = mp.get_context("spawn")
+        self._stop = ctx.Event()
+        self._ready = ctx.Event()
+        self._rx, tx = ctx.Pipe(duplex=False)
+        self._proc = ctx.Process(target=_probe, args=(self._stop, self._ready, tx), daemon=True)
+
+    def start(self) -> "StallProbe":
+        self._proc.start()
+        self._ready.wait(60.0)
+        return self
+
+    def stop(self) -> list[tuple[float, float]]:
+        self._stop.set()
+        stalls = self._rx.recv() if self._rx.poll(10.0) else []
+        self._proc.join(5.0)
+        return stalls
+
+
 def soak(cycles: int, fam: str = "random-malicious", realtime: bool = False, progress: bool = True) -> dict:
     sc0 = family(fam, 0)
     cfg = Config(map_path=f"sample:{sc0.map}", zenoh=ZenohConfig(enabled=False))
@@ -69,9 +114,17 @@ def soak(cycles: int, fam: str = "random-malicious", realtime: bool = False, pro
     rss_warm = None
     wall0 = time.perf_counter()
 
+    miss_windows: list[tuple[float, float]] = []     # monotonic [start, end] of each cycle with a miss
+    misses_seen = [0]
+
     def on_cycle(g, now, cmd) -> None:
         cycle_ms.append(g.last_record.cycle_ms)
+        if g.stats.deadline_misses != misses_seen[0]:
+            misses_seen[0] = g.stats.deadline_misses
+            end = time.monotonic()
+            miss_windows.append((end - g.last_record.cycle_ms / 1e3 - 0.005, end))
 
+    probe = StallProbe().start()
     seed = 0
     while gw.stats.cycles < cycles:
         sc = family(fam, seed)
@@ -92,6 +145,7 @@ def soak(cycles: int, fam: str = "random-malicious", realtime: bool = False, pro
             el = time.perf_counter() - wall0
             print(f"  {gw.stats.cycles}/{cycles} cycles, {el:.0f} s, RSS {rss[-1][1]:.1f} MB, "
                   f"misses {gw.stats.deadline_misses}", file=sys.stderr, flush=True)
+    stalls = probe.stop()
     gw.close()
     gw_bus.shutdown()
     sim_bus.shutdown()
@@ -112,9 +166,19 @@ def soak(cycles: int, fam: str = "random-malicious", realtime: bool = False, pro
                          "max": float(arr.max())},
             "rss_mb": {"after_warmup": round(rss_warm, 1), "end": round(rss[-1][1], 1)},
             "rss_slope_mb_per_10k_cycles_second_half": None if slope is None else round(slope, 3),
+            "host_stalls": _stall_summary(stalls, miss_windows),
             "scenario_runs": runs, "collisions": collisions, "realtime": realtime,
             "verified": int(gw.stats.verified), "verifications": int(gw.stats.verifications),
             "wall_s": round(time.perf_counter() - wall0, 1)}
+
+
+def _stall_summary(stalls: list[tuple[float, float]], misses: list[tuple[float, float]]) -> dict:
+    """The probe's stalls, and how many deadline misses overlap one."""
+    ms = np.array([d for _, d in stalls]) * 1e3
+    overlapping = sum(any(s0 < m1 and s0 + d > m0 for s0, d in stalls) for m0, m1 in misses)
+    return {"count": len(stalls), "over_10ms": int(np.sum(ms > 10)), "over_20ms": int(np.sum(ms > 20)),
+            "max_ms": round(float(ms.max()), 1) if len(ms) else 0.0,
+            "misses_overlapping_a_stall": int(overlapping), "miss_count": len(misses)}
 
 
 def main(argv=None) -> int:
@@ -131,6 +195,9 @@ def main(argv=None) -> int:
     print(f"memory growth {res['memory_growth_mb']:.2f} MB (target < 5: {'met' if ok_mem else 'NOT met'}); "
           f"deadline misses {res['deadline_misses']} (target 0: {'met' if not res['deadline_misses'] else 'NOT met'}); "
           f"verifications stopped early on the budget {res['budget_exhausted']} of {res['verifications']}")
+    hs = res["host_stalls"]
+    print(f"stall probe (another process): {hs['count']} wake-ups > 5 ms late, {hs['over_20ms']} > 20 ms, max "
+          f"{hs['max_ms']} ms; misses during a probe stall {hs['misses_overlapping_a_stall']} of {hs['miss_count']}")
     if a.json:
         write_json(a.json, res)
     return 0

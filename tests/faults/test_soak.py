@@ -27,3 +27,26 @@ def test_soak_memory_and_misses():
     assert res["collisions"] == 0
     # deadline misses are reported, not asserted: the zero-miss target is not met yet (issue 2's tail)
     assert res["deadline_misses"] <= 0.05 * res["cycles"], res
+
+
+def test_stall_probe_sees_a_stall_and_matches_misses():
+    """The soak's stall probe: a process frozen for 150 ms records a stall of about that length, and the
+    summary counts a miss as overlapping only when their intervals meet."""
+    import signal
+    import time
+
+    from bench.soak import StallProbe, _stall_summary
+
+    probe = StallProbe().start()
+    time.sleep(0.05)
+    os.kill(probe._proc.pid, signal.SIGSTOP)
+    t0 = time.monotonic()
+    time.sleep(0.15)
+    os.kill(probe._proc.pid, signal.SIGCONT)
+    time.sleep(0.1)
+    stalls = probe.stop()
+    long = [(s, d) for s, d in stalls if d > 0.1]
+    assert long, stalls
+    assert abs(long[0][0] - t0) < 0.05 and long[0][1] < 0.5
+    hs = _stall_summary([(10.0, 0.02)], [(10.015, 10.05), (10.03, 10.06)])
+    assert hs["misses_overlapping_a_stall"] == 1 and hs["miss_count"] == 2 and hs["over_10ms"] == 1

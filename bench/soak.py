@@ -166,19 +166,27 @@ def soak(cycles: int, fam: str = "random-malicious", realtime: bool = False, pro
                          "max": float(arr.max())},
             "rss_mb": {"after_warmup": round(rss_warm, 1), "end": round(rss[-1][1], 1)},
             "rss_slope_mb_per_10k_cycles_second_half": None if slope is None else round(slope, 3),
-            "host_stalls": _stall_summary(stalls, miss_windows),
+            "host_stalls": _stall_summary(stalls, miss_windows, time.perf_counter() - wall0),
             "scenario_runs": runs, "collisions": collisions, "realtime": realtime,
             "verified": int(gw.stats.verified), "verifications": int(gw.stats.verifications),
             "wall_s": round(time.perf_counter() - wall0, 1)}
 
 
-def _stall_summary(stalls: list[tuple[float, float]], misses: list[tuple[float, float]]) -> dict:
-    """The probe's stalls, and how many deadline misses overlap one."""
+def _stall_summary(stalls: list[tuple[float, float]], misses: list[tuple[float, float]],
+                   wall_s: float | None = None) -> dict:
+    """The probe's stalls, how many deadline misses overlap one (and the longest stall each overlaps), and
+    the chance that a window as long as a miss's cycle overlaps a stall at random (their union's share
+    of the run: the baseline to compare "misses overlapping a stall" with)."""
     ms = np.array([d for _, d in stalls]) * 1e3
-    overlapping = sum(any(s0 < m1 and s0 + d > m0 for s0, d in stalls) for m0, m1 in misses)
-    return {"count": len(stalls), "over_10ms": int(np.sum(ms > 10)), "over_20ms": int(np.sum(ms > 20)),
-            "max_ms": round(float(ms.max()), 1) if len(ms) else 0.0,
-            "misses_overlapping_a_stall": int(overlapping), "miss_count": len(misses)}
+    longest = [max((d for s0, d in stalls if s0 < m1 and s0 + d > m0), default=0.0) for m0, m1 in misses]
+    out = {"count": len(stalls), "over_10ms": int(np.sum(ms > 10)), "over_20ms": int(np.sum(ms > 20)),
+           "max_ms": round(float(ms.max()), 1) if len(ms) else 0.0,
+           "misses_overlapping_a_stall": int(sum(d > 0 for d in longest)), "miss_count": len(misses),
+           "longest_stall_per_miss_ms": [round(d * 1e3, 1) for d in longest]}
+    if wall_s and misses:
+        w = float(np.mean([m1 - m0 for m0, m1 in misses]))
+        out["chance_overlap"] = round(min(1.0, sum(d + w for _, d in stalls) / wall_s), 4)
+    return out
 
 
 def main(argv=None) -> int:
@@ -197,7 +205,9 @@ def main(argv=None) -> int:
           f"verifications stopped early on the budget {res['budget_exhausted']} of {res['verifications']}")
     hs = res["host_stalls"]
     print(f"stall probe (another process): {hs['count']} wake-ups > 5 ms late, {hs['over_20ms']} > 20 ms, max "
-          f"{hs['max_ms']} ms; misses during a probe stall {hs['misses_overlapping_a_stall']} of {hs['miss_count']}")
+          f"{hs['max_ms']} ms; misses during a probe stall {hs['misses_overlapping_a_stall']} of {hs['miss_count']} "
+          f"(longest stall each {hs['longest_stall_per_miss_ms']} ms; chance of an overlap at random "
+          f"{hs.get('chance_overlap', 0):.1%})")
     if a.json:
         write_json(a.json, res)
     return 0

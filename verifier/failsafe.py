@@ -76,6 +76,7 @@ class FailSafePlanner:
         self.lat = LateralQP(params)
         self.N = params.failsafe.steps
         self._last: dict = {}
+        self._profiles: dict = {}       # min_position_profile results: the search asks for each several times
 
     # ------------------------------------------------------------------ constraint extraction
     def _followers(self, ctx: PlanningContext, x0: FailSafeStart, lo: float, hi: float) -> np.ndarray:
@@ -148,11 +149,22 @@ class FailSafePlanner:
 
     def min_position_profile(self, x0: FailSafeStart, a_min: float) -> tuple[np.ndarray, np.ndarray]:
         """Pointwise least s(t) and v(t) over all admissible inputs (closed form): jerk at its limit down
-        to a_min, then a_min until standstill. Any feasible trajectory is at or ahead of it at every step."""
+        to a_min, then a_min until standstill. Any feasible trajectory is at or ahead of it at every step.
+        Memoised per (start, a_min) (read-only arrays): the precheck, the QP-clearance test and the braking
+        fallback of one start all need it."""
+        key = (x0, a_min)
+        hit = self._profiles.get(key)
+        if hit is None:
+            if len(self._profiles) >= 256:
+                self._profiles.clear()
+            hit = self._profiles[key] = self._min_position_profile(x0, a_min)
+        return hit
+
+    def _min_position_profile(self, x0: FailSafeStart, a_min: float) -> tuple[np.ndarray, np.ndarray]:
         vp, fp = self.p.vehicle, self.p.failsafe
         t = fp.dt * np.arange(1, self.N + 1)
         j = vp.jerk_min
-        a0 = float(np.clip(x0.a, a_min, vp.a_lon_max))
+        a0 = min(max(x0.a, a_min), vp.a_lon_max)
         v0 = max(x0.v, 0.0)
         t1 = (a_min - a0) / j                                   # end of the jerk phase
         t_stop = (-a0 - math.sqrt(a0 * a0 - 2 * j * v0)) / j    # standstill if it happened in phase 1
@@ -169,15 +181,17 @@ class FailSafePlanner:
 
         s, v = state(np.minimum(t, t_stop))
         s_stop, _ = state(np.array([t_stop]))
-        s = np.where(t >= t_stop, s_stop[0], s)
+        s = x0.s + np.where(t >= t_stop, s_stop[0], s)
         v = np.where(t >= t_stop, 0.0, np.maximum(v, 0.0))
-        return x0.s + s, v
+        s.setflags(write=False)
+        v.setflags(write=False)
+        return s, v
 
     def coasting_profile(self, x0: FailSafeStart) -> tuple[np.ndarray, np.ndarray]:
         """s(t), v(t) when the acceleration is brought to zero at the jerk limit and the speed then held."""
         vp, fp = self.p.vehicle, self.p.failsafe
         t = fp.dt * np.arange(1, self.N + 1)
-        a0 = float(np.clip(x0.a, vp.a_lon_min, vp.a_lon_max))
+        a0 = min(max(x0.a, vp.a_lon_min), vp.a_lon_max)
         j = vp.jerk_min if a0 > 0 else vp.jerk_max
         t1 = -a0 / j if a0 != 0 else 0.0
         tp = np.minimum(t, t1)
@@ -188,10 +202,10 @@ class FailSafePlanner:
     def profile_solution(self, x0: FailSafeStart, s: np.ndarray, v: np.ndarray) -> LonSolution:
         """A closed-form profile (states 1..N) as a longitudinal solution (objective NaN: not a QP optimum)."""
         vp, fp = self.p.vehicle, self.p.failsafe
-        s = np.r_[x0.s, s]
-        v = np.r_[max(x0.v, 0.0), v]
-        a = np.r_[float(np.clip(x0.a, vp.a_lon_min, vp.a_lon_max)), np.diff(v) / fp.dt]
-        j = np.r_[x0.j, np.diff(a) / fp.dt]
+        s = np.concatenate(((x0.s,), s))
+        v = np.concatenate(((max(x0.v, 0.0),), v))
+        a = np.concatenate(((min(max(x0.a, vp.a_lon_min), vp.a_lon_max),), np.diff(v) / fp.dt))
+        j = np.concatenate(((x0.j,), np.diff(a) / fp.dt))
         return LonSolution(s, v, a, np.clip(j, vp.jerk_min, vp.jerk_max), np.zeros(self.N), float("nan"), 0.0, 0)
 
     def emergency_braking(self, x0: FailSafeStart, a_min: float | None = None) -> LonSolution:

@@ -119,6 +119,8 @@ class LateralQP:
                                       np.array([e[1] for e in dyn_entries]))
         self.A0 = A
         pdiag = np.zeros(self.n)
+        self._ix_d = np.array([ix(k, 0) for k in range(1, N + 1)])          # d_k and kappa_k in z
+        self._ix_kappa = np.array([ix(k, 2) for k in range(1, N + 1)])
         pdiag[[ix(k, 0) for k in range(1, N + 1)]] = 2 * fp.w_d
         pdiag[[ix(k, 1) for k in range(1, N + 1)]] = 2 * fp.w_theta
         pdiag[[ix(k, 2) for k in range(1, N + 1)]] = 2 * fp.w_kappa
@@ -189,13 +191,13 @@ class LateralQP:
         l[self.r_u:] = -vp.kappa_ddot_max
         u[self.r_u:] = vp.kappa_ddot_max
         q = np.zeros(self.n)
-        q[[self.ix(k, 0) for k in range(1, N + 1)]] = -2 * fp.w_d * d_target
-        q[[self.ix(k, 2) for k in range(1, N + 1)]] = -2 * fp.w_kappa * kref[1:]
+        q[self._ix_d] = -2 * fp.w_d * d_target
+        q[self._ix_kappa] = -2 * fp.w_kappa * kref[1:]
         self.qp.update(q=q, l=l, u=u, Ax=Ax)
         self.qp.set_time_limit(fp.osqp_time_limit if time_limit is None else time_limit)
         res = self.qp.solve()
         X = res.x[:4 * N].reshape(N, 4)
         const = fp.w_d * d_target ** 2 * N + fp.w_kappa * float(np.sum(kref[1:] ** 2))
-        return LatSolution(np.r_[x0[0], X[:, 0]], np.r_[x0[1], X[:, 1]], np.r_[x0[2], X[:, 2]],
-                           np.r_[x0[3], X[:, 3]], res.x[4 * N:], res.objective + const, res.solve_ms,
+        Xf = np.concatenate((x0[None, :], X))
+        return LatSolution(Xf[:, 0], Xf[:, 1], Xf[:, 2], Xf[:, 3], res.x[4 * N:], res.objective + const, res.solve_ms,
                            res.iterations)

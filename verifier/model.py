@@ -115,8 +115,8 @@ class Trajectory:
     def sample(self, t: float) -> dict[str, float]:
         """State at time t by linear interpolation (clamped to the ends)."""
         u = (t - self.t0) / self.dt
-        i = int(np.clip(math.floor(u), 0, len(self) - 2))
-        w = float(np.clip(u - i, 0.0, 1.0))
+        i = min(max(math.floor(u), 0), len(self) - 2)
+        w = min(max(u - i, 0.0), 1.0)
         out = {}
         for key in ("x", "y", "v", "a", "kappa"):
             arr = getattr(self, key)
@@ -145,8 +145,8 @@ class Trajectory:
     @staticmethod
     def concatenate(a: "Trajectory", b: "Trajectory") -> "Trajectory":
         """``a`` followed by ``b`` (b's first point must be a's last point: it is dropped)."""
-        return Trajectory(a.t0, a.dt, np.r_[a.x, b.x[1:]], np.r_[a.y, b.y[1:]], np.r_[a.yaw, b.yaw[1:]],
-                          np.r_[a.v, b.v[1:]], np.r_[a.a, b.a[1:]], np.r_[a.kappa, b.kappa[1:]])
+        return Trajectory(a.t0, a.dt, *(np.concatenate((getattr(a, k), getattr(b, k)[1:]))
+                                        for k in ("x", "y", "yaw", "v", "a", "kappa")))
 
 
 @dataclass(frozen=True, eq=False)

@@ -237,6 +237,7 @@ class Predictor:
         self.lane_ids = list(road.lanes)
         self.lane_frames = FrameSet([road.lanes[lid].frame for lid in self.lane_ids])
         self._neigh = {lid: road.same_direction_neighbours(lid) for lid in road.lanes}
+        self._reach_memo: dict[tuple[str, ...], tuple[list[str], float]] = {}
         # lateral extent of all lanes near the reference path (for the "can it reach the road" test)
         spans = np.abs(self.tables.d_extent).ravel()
         finite = spans[np.isfinite(spans)]
@@ -250,6 +251,14 @@ class Predictor:
         if cls == ObjClass.UNKNOWN:
             return self.p.unknown
         return None
+
+    def _reachable(self, located: tuple[str, ...]) -> tuple[list[str], float]:
+        """reachable_lanes(located) and their highest speed limit (memoised: the map does not change)."""
+        hit = self._reach_memo.get(located)
+        if hit is None:
+            lanes = self.reachable_lanes(list(located))
+            hit = self._reach_memo[located] = (lanes, max(self.road.lanes[lid].speed_limit for lid in lanes))
+        return hit
 
     def reachable_lanes(self, start: list[str]) -> list[str]:
         """Lanes reachable by legal lane changes (same-direction neighbours, transitively)."""
@@ -278,15 +287,21 @@ class Predictor:
         k = np.arange(steps)
         parts: list[tuple[np.ndarray, ...]] = []
         n = len(obstacles)
-        proj: dict[str, tuple[list, list, list, list]] = {}
+        proj: dict[str, tuple[list, list]] = {}
+        on_lane = np.zeros((len(self.lane_ids), n), dtype=bool)    # obstacle i located on lane j
         if n:
             ox = np.array([o.x for o in obstacles])
             oy = np.array([o.y for o in obstacles])
+            oyaw = np.array([o.yaw for o in obstacles])
             # (lane, obstacle) projections once per lane, vectorised over obstacles (as lists: the loop
-            # below is scalar)
-            for lid, (s, d, ok) in zip(self.lane_ids, self.lane_frames.to_curvilinear(ox, oy)):
-                h = self.road.lanes[lid].frame.heading_at(np.nan_to_num(s))
-                proj[lid] = (s.tolist(), d.tolist(), ok.tolist(), h.tolist())
+            # below is scalar): on the lane, within its width and length, heading along it
+            for j, (lid, (s, d, ok)) in enumerate(zip(self.lane_ids, self.lane_frames.to_curvilinear(ox, oy))):
+                lane = self.road.lanes[lid]
+                h = lane.frame.heading_at(np.nan_to_num(s))
+                dh = np.abs(np.remainder(oyaw - h + math.pi, 2 * math.pi) - math.pi)
+                on_lane[j] = ok & (np.abs(d) <= 0.5 * lane.width) & (s >= 0) & (s <= lane.length) & (
+                    dh <= p.heading_tolerance)
+                proj[lid] = (s.tolist(), ok.tolist())
         taus: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         pair_rows = []     # (obs index, chain, sigma0, guard)
         lf_obs = []        # lane-following obstacles: (index, a_max, v_max) (M2 reach and M1 clipping)
@@ -304,24 +319,19 @@ class Predictor:
             lim = self.limits(o.obj_class)
             a_max = max(lim.a_max, abs(o.a))                 # observed violation: enlarge a_max
             backward = o.v < -0.1                            # observed violation: allow backward
-            located = []
+            located = ()
             if lim.lane_following and not backward:
-                for lid in self.lane_ids:
-                    s_l, d_l, ok_l, h_l = proj[lid]
-                    lane = self.road.lanes[lid]
-                    if ok_l[i] and abs(d_l[i]) <= 0.5 * lane.width and 0 <= s_l[i] <= lane.length:
-                        if abs(math.remainder(o.yaw - h_l[i], 2 * math.pi)) <= p.heading_tolerance:
-                            located.append(lid)
+                located = tuple(self.lane_ids[j] for j in np.flatnonzero(on_lane[:, i]))
             if not located:
                 parts.append(self._m1_only(i, o, k, tau_a, tau_b, lim, a_max, margin))
                 continue
-            lanes = self.reachable_lanes(located)
-            vmax = max(self.road.lanes[lid].speed_limit for lid in lanes) * (1 + lim.speeding_factor)
+            lanes, v_limit = self._reachable(located)
+            vmax = v_limit * (1 + lim.speeding_factor)
             if o.v > vmax:
                 vmax = math.inf                                # observed violation: drop the speed limit
             row = len(lf_obs)
             for lid in lanes:
-                if not proj[lid][2][i]:
+                if not proj[lid][1][i]:
                     continue
                 guard = -math.inf
                 if cut_in_guard is not None and lid in cut_in_guard[0] and lid not in located:

@@ -243,9 +243,9 @@ class Verifier:
 
         def start(k: int) -> FailSafeStart:
             return FailSafeStart(k, float(s[k]), float(d[k]), float(psi[k]), float(max(intended.v[k], 0.0)),
-                                 float(intended.a[k]), float(np.clip(jerk[k], vp.jerk_min, vp.jerk_max)),
+                                 float(intended.a[k]), min(max(float(jerk[k]), vp.jerk_min), vp.jerk_max),
                                  float(intended.kappa[k]),
-                                 float(np.clip(kdot[k], -vp.kappa_dot_max, vp.kappa_dot_max)))
+                                 min(max(float(kdot[k]), -vp.kappa_dot_max), vp.kappa_dot_max))
 
         attempts = 0
         cache: dict[tuple[int, bool], tuple[FailSafeTrajectory | None, str]] = {}

@@ -48,5 +48,6 @@ def test_stall_probe_sees_a_stall_and_matches_misses():
     long = [(s, d) for s, d in stalls if d > 0.1]
     assert long, stalls
     assert abs(long[0][0] - t0) < 0.05 and long[0][1] < 0.5
-    hs = _stall_summary([(10.0, 0.02)], [(10.015, 10.05), (10.03, 10.06)])
+    hs = _stall_summary([(10.0, 0.02)], [(10.015, 10.05), (10.03, 10.06)], 100.0)
     assert hs["misses_overlapping_a_stall"] == 1 and hs["miss_count"] == 2 and hs["over_10ms"] == 1
+    assert hs["longest_stall_per_miss_ms"] == [20.0, 0.0] and 0 < hs["chance_overlap"] <= 0.001

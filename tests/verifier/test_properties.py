@@ -145,10 +145,13 @@ def test_safe_stopping_intended_trajectory_is_verified_in_full(case):
     assert cover.center_offset == pytest.approx(vp.center_offset)
     hits = collisions(intended, occ, v.last_route.frame, cover, occ.t0, occ.dt)
     assume(hits == [])
-    # the standstill must also stay clear until the end of the prediction (nothing may reach it)
+    # the standstill must also stay clear until the end of the prediction (nothing may reach it), by the
+    # margin the verifier keeps from every box under full braking (failsafe.precheck_margin: a stop that
+    # close is rightly cut; hypothesis found one 0.3 m short of the pedestrian's reach at the last step)
     last = intended.slice(len(intended) - 2, len(intended))
     still = type(last)(last.t0, occ.dt * (occ.steps - len(intended) + 1), last.x, last.y, last.yaw,
                        np.zeros(2), np.zeros(2), np.zeros(2))
-    assume(collisions(still, occ, v.last_route.frame, cover, occ.t0, occ.dt, substeps=20) == [])
+    clear = replace(cover, length=cover.length + 2 * v.params.failsafe.precheck_margin)
+    assume(collisions(still, occ, v.last_route.frame, clear, occ.t0, occ.dt, substeps=20) == [])
     assert verdict.verified, verdict.reason
     assert verdict.failsafe_start_index == len(intended) - 1

@@ -167,6 +167,10 @@ def soak(cycles: int, fam: str = "random-malicious", realtime: bool = False, pro
             "rss_mb": {"after_warmup": round(rss_warm, 1), "end": round(rss[-1][1], 1)},
             "rss_slope_mb_per_10k_cycles_second_half": None if slope is None else round(slope, 3),
             "host_stalls": _stall_summary(stalls, miss_windows, time.perf_counter() - wall0),
+            # each discarded late verification: its wall time against the CPU time its thread got
+            "late_verifications": [{"cycle": lv.cycle, "wall_ms": round(lv.wall_ms, 1),
+                                    "thread_cpu_ms": round(lv.thread_cpu_ms, 1), "stages_ms": lv.stages_ms}
+                                   for lv in gw.late],
             "scenario_runs": runs, "collisions": collisions, "realtime": realtime,
             "verified": int(gw.stats.verified), "verifications": int(gw.stats.verifications),
             "wall_s": round(time.perf_counter() - wall0, 1)}
@@ -203,6 +207,9 @@ def main(argv=None) -> int:
     print(f"memory growth {res['memory_growth_mb']:.2f} MB (target < 5: {'met' if ok_mem else 'NOT met'}); "
           f"deadline misses {res['deadline_misses']} (target 0: {'met' if not res['deadline_misses'] else 'NOT met'}); "
           f"verifications stopped early on the budget {res['budget_exhausted']} of {res['verifications']}")
+    for lv in res["late_verifications"]:
+        print(f"late verification in cycle {lv['cycle']}: {lv['wall_ms']} ms wall, its thread got "
+              f"{lv['thread_cpu_ms']} ms of CPU; stages {lv['stages_ms']}")
     hs = res["host_stalls"]
     print(f"stall probe (another process): {hs['count']} wake-ups > 5 ms late, {hs['over_20ms']} > 20 ms, max "
           f"{hs['max_ms']} ms; misses during a probe stall {hs['misses_overlapping_a_stall']} of {hs['miss_count']} "

@@ -19,7 +19,7 @@ import math
 import sys
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -95,6 +95,18 @@ class CycleRecord:
     command_ms: float = float("nan")  # cycle start -> GatewayCommand sent (the command goes out first)
 
 
+@dataclass(frozen=True)
+class LateVerification:
+    """A verification that missed its budget: its wall time against the CPU time its thread got. A thread
+    that did not get the CPU (preempted, or its vCPU stolen by the host) shows wall >> CPU; a thread that
+    ran slowly shows both high."""
+
+    cycle: int
+    wall_ms: float
+    thread_cpu_ms: float
+    stages_ms: dict
+
+
 @dataclass
 class Stats:
     cycles: int = 0
@@ -156,6 +168,8 @@ class Gateway:
         self.fault_until: dict[Fault, float] = {}
         self.pool = cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="fsgw-verify")
         self.pending: cf.Future | None = None
+        self.late: deque[LateVerification] = deque(maxlen=64)     # the latest discarded late results
+        self._pending_cycle = 0
         self._last_status = -math.inf
         self._last_diag_status = -math.inf
         self._last_verified_intended = -1
@@ -423,9 +437,11 @@ class Gateway:
             if self.pending is not None:                     # a late result: discarded, but say where
                 late, self.pending = self.pending, None      # its time went
                 try:
-                    v = late.result(timeout=0)
-                    log.warning("late verification discarded: %s; stages %s", v.reason,
-                                {k: round(x, 1) for k, x in v.timings_ms.items()})
+                    v, cpu_s, wall_s = late.result(timeout=0)
+                    stages = {k: round(x, 1) for k, x in v.timings_ms.items()}
+                    self.late.append(LateVerification(self._pending_cycle, wall_s * 1e3, cpu_s * 1e3, stages))
+                    log.warning("late verification discarded: %s; stages %s; its thread got %.1f ms of CPU "
+                                "in %.1f ms", v.reason, stages, cpu_s * 1e3, wall_s * 1e3)
                 except Exception as exc:  # noqa: BLE001 - the verifier never raises; be safe anyway
                     log.warning("late verification failed: %r", exc)
             scene = self.snapshot(now, f)
@@ -435,17 +451,18 @@ class Gateway:
             else:
                 self.stats.verifications += 1
                 budget = DeadlineBudget(t_start + self.cfg.budget_s - VERIFY_RESERVE_S)
-                fut = self.pool.submit(self.verifier.verify, scene, self.active.traj if self.active else None,
+                fut = self.pool.submit(self._verify_timed, scene, self.active.traj if self.active else None,
                                        budget)
                 remaining = self.cfg.budget_s - (time.perf_counter() - t_start)
                 try:
                     self.lock.release()                  # the receiver goes on while the verifier runs
                     try:
-                        verdict = fut.result(timeout=max(remaining, 0.0))
+                        verdict, _, _ = fut.result(timeout=max(remaining, 0.0))
                     finally:
                         self.lock.acquire()
                 except cf.TimeoutError:
                     self.pending = fut
+                    self._pending_cycle = self.stats.cycles
                     self.stats.deadline_misses += 1
                     self.raise_fault(Fault.DEADLINE_MISS, now)
                     reason = "verification missed the compute budget"
@@ -496,6 +513,12 @@ class Gateway:
             self.watchdog()
         self.collect_garbage()
         return cmd
+
+    def _verify_timed(self, scene, previous, budget) -> tuple[Verdict, float, float]:
+        """The verifier on the worker thread, with the CPU time that thread got and the wall time [s]."""
+        c0, w0 = time.thread_time(), time.perf_counter()
+        verdict = self.verifier.verify(scene, previous, budget)
+        return verdict, time.thread_time() - c0, time.perf_counter() - w0
 
     def collect_garbage(self) -> None:
         """With the automatic collector off (realtime_tuning), collect after the cycle's work: the young

@@ -237,6 +237,11 @@ def test_deadline_miss_still_sends_on_time():
         # a timing figure, measured by bench/gateway_bench.py, not asserted on a shared CI host)
         assert max(durations) < hang
         assert len(lp.commands) == sent_before + 10         # and every cycle sent its command
+        # each discarded late result is kept with its wall time and the CPU time its thread got: a
+        # verifier that sleeps gets (almost) none
+        assert lp.gw.late
+        for lv in lp.gw.late:
+            assert lv.wall_ms >= 1e3 * hang and lv.thread_cpu_ms < lv.wall_ms - 50, lv
     finally:
         lp.close()
 

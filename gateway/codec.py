@@ -6,6 +6,7 @@ equal to cantools' helper, and 14x faster on the 100 frames of a verified trajec
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping
@@ -62,11 +63,13 @@ class Codec:
         for key, value in data.items():
             if key not in limits:
                 raise ValueError(f"{name}: no signal {key}")
-            if not math.isfinite(value):
-                raise ValueError(f"{name}.{key}: not finite")
+            if not isinstance(value, numbers.Real) or not math.isfinite(value):
+                raise ValueError(f"{name}.{key}: not a finite number ({value!r})")
             lo, hi = limits[key]
             if (lo is not None and value < lo) or (hi is not None and value > hi):
                 raise ValueError(f"{name}.{key} = {value} outside [{lo}, {hi}]")
+            # plain Python numbers: cantools takes any other type (numpy's too) for a choice name
+            data[key] = int(value) if isinstance(value, numbers.Integral) else float(value)
         try:
             # the range check above is cantools' strict check (and 2.5x cheaper than strict=True)
             payload = bytearray(m.encode(data, strict=False, scaling=True, padding=True))

@@ -121,9 +121,9 @@ class LateralQP:
         pdiag = np.zeros(self.n)
         self._ix_d = np.array([ix(k, 0) for k in range(1, N + 1)])          # d_k and kappa_k in z
         self._ix_kappa = np.array([ix(k, 2) for k in range(1, N + 1)])
-        pdiag[[ix(k, 0) for k in range(1, N + 1)]] = 2 * fp.w_d
+        pdiag[self._ix_d] = 2 * fp.w_d
         pdiag[[ix(k, 1) for k in range(1, N + 1)]] = 2 * fp.w_theta
-        pdiag[[ix(k, 2) for k in range(1, N + 1)]] = 2 * fp.w_kappa
+        pdiag[self._ix_kappa] = 2 * fp.w_kappa
         pdiag[[ix(k, 3) for k in range(1, N + 1)]] = 2 * fp.w_kappa_dot
         pdiag[4 * N:] = 2 * fp.w_kappa_ddot
         self.pdiag = pdiag

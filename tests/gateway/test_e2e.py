@@ -65,3 +65,15 @@ def test_out_of_range_refused_like_cantools(name):
             if math.isfinite(bad):
                 with pytest.raises(cantools.database.EncodeError):
                     m.encode({**base, s.name: bad, "Counter": 0, "CRC": 0}, strict=True, scaling=True)
+
+
+def test_encode_takes_numpy_numbers_and_refuses_non_numbers():
+    import numpy as np
+
+    ok = CODEC.encode("GatewayCommand", {"TimestampMs": np.int64(5), "Mode": np.int64(1), "TrajId": np.int64(2),
+                                         "AccelRequest": np.float32(-1.5), "CurvatureRequest": 0.0}, 1)
+    assert CODEC.decode(ok, 0.0).signals["TrajId"] == 2
+    for bad in ("1", None, b"\x01"):
+        with pytest.raises(ValueError):
+            CODEC.encode("GatewayCommand", {"TimestampMs": 5, "Mode": bad, "TrajId": 2, "AccelRequest": 0.0,
+                                            "CurvatureRequest": 0.0}, 1)

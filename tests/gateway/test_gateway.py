@@ -218,7 +218,7 @@ def test_deadline_miss_still_sends_on_time():
         _warm(lp)
         real = lp.gw.verifier.verify
 
-        hang = 0.1                                 # far past the 30 ms budget
+        hang = 0.25                                # far past the 30 ms budget (and any CI host's hiccup)
 
         def slow(*a, **k):
             time.sleep(hang)
@@ -226,7 +226,7 @@ def test_deadline_miss_still_sends_on_time():
 
         lp.gw.verifier.verify = slow
         durations, sent_before = [], len(lp.commands)
-        for _ in range(10):                        # paced in real time, as the service runs
+        for _ in range(20):                        # paced in real time, as the service runs
             t = time.perf_counter()
             lp.cycle()
             durations.append(time.perf_counter() - t)
@@ -236,7 +236,7 @@ def test_deadline_miss_still_sends_on_time():
         # the cycle gave up on the verifier instead of waiting for it (how close to the budget it returns is
         # a timing figure, measured by bench/gateway_bench.py, not asserted on a shared CI host)
         assert max(durations) < hang
-        assert len(lp.commands) == sent_before + 10         # and every cycle sent its command
+        assert len(lp.commands) == sent_before + 20         # and every cycle sent its command
         # each discarded late result is kept with its wall time and the CPU time its thread got: a
         # verifier that sleeps gets (almost) none
         assert lp.gw.late

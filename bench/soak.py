@@ -63,18 +63,23 @@ PROBE_LATE_S = 0.005     # a probe wake-up this much late is a stall
 
 
 def _probe(stop, ready, out) -> None:
-    """Sleep 1 ms at a time; send back (start, duration) of every wake-up later than PROBE_LATE_S."""
+    """Sleep 1 ms at a time; send back (start, duration) of every wake-up later than PROBE_LATE_S. Ends
+    with its parent too (a killed soak must not leave it running)."""
     stalls = []
+    parent = os.getppid()
     ready.set()
     t = time.monotonic()
-    while not stop.is_set():
+    while not stop.is_set() and os.getppid() == parent:
         time.sleep(0.001)
         now = time.monotonic()
         if now - t - 0.001 > PROBE_LATE_S:
             stalls.append((t + 0.001, now - t - 0.001))
         t = now
-    out.send(stalls)
-    out.close()
+    try:
+        out.send(stalls)
+        out.close()
+    except OSError:                                  # the parent is gone: nobody to tell
+        pass
 
 
 class StallProbe:

@@ -78,6 +78,21 @@ class ReducedPolisher:
         self._diag = ex & (col_d[cols] == row_e[rows])
         if np.any(strict_upper) or np.count_nonzero(self._diag) != self.dep.size:
             raise ValueError("A[eq_rows, dep_cols] must be lower-triangular with a full diagonal")
+        # Ex is banded (each state depends on the previous step's states only): LAPACK banded storage
+        # (lower, bandwidth bw), filled per call at fixed positions
+        pos, r_, c_ = self._ex
+        self.bw = int(np.max(r_ - c_, initial=0))
+        nd = self.dep.size
+        self._ab = np.zeros((self.bw + 1, nd))
+        self._ab_at = (r_ - c_, c_)
+        self._tbtrs = sla.get_lapack_funcs("tbtrs", (self._ab,))     # triangular banded solve
+        self._AIT = AI.T                     # built once: it shares AI.data, which is refreshed per call
+        self._AIT_shared = bool(np.shares_memory(self._AIT.data, AI.data))
+        # right-hand sides [l_E, -Eu] of the state elimination, and the map M: z = M w + c
+        self._rhs = np.zeros((nd, 1 + self.ind.size), order="F")
+        self._M = np.zeros((n, self.ind.size))
+        self._M[self.ind] = np.eye(self.ind.size)
+        self._c = np.zeros(n)
 
     def polish(self, P: sp.spmatrix, q: np.ndarray, A: sp.spmatrix, l: np.ndarray, u: np.ndarray,
                x: np.ndarray, y: np.ndarray) -> Polished | None:
@@ -92,20 +107,21 @@ class ReducedPolisher:
         data = A.data
         if not np.all(data[self._diag] == 1.0):
             return None
-        Ex = np.zeros((E.size, dep.size))
-        pos, r_, c_ = self._ex
-        Ex[r_, c_] = data[pos]
-        Eu = np.zeros((E.size, ind.size))
+        # x[dep] = T w + t with w = x[ind]: one banded solve of Ex [t T] = [l_E -Eu]
+        ab = self._ab
+        ab[self._ab_at] = data[self._ex[0]]
+        rhs = self._rhs
+        rhs[:, 0] = l[E]
         pos, r_, c_ = self._eu
-        Eu[r_, c_] = data[pos]
-        # x[dep] = T w + t with w = x[ind]
-        Tt = sla.solve_triangular(Ex, np.c_[l[E], -Eu], lower=True, unit_diagonal=True, check_finite=False)
+        rhs[r_, c_ + 1] = -data[pos]
+        Tt, info = self._tbtrs(ab, rhs, uplo="L", diag="U")
+        if info != 0:
+            return None
         t, T = Tt[:, 0], Tt[:, 1:]
         n, k = A.shape[1], ind.size
-        M = np.zeros((n, k))
+        M = self._M
         M[dep] = T
-        M[ind] = np.eye(k)
-        c = np.zeros(n)
+        c = self._c
         c[dep] = t
         PM = P @ M
         H = M.T @ PM
@@ -132,7 +148,7 @@ class ReducedPolisher:
             K[:k, k:] = GW.T
             K[k:, :k] = GW
             K[k:, k:] = -REG * np.eye(W.size)
-            rhs = np.r_[-g, np.where(lower[W], lo[W], hi[W])]
+            rhs = np.concatenate((-g, np.where(lower[W], lo[W], hi[W])))
             try:
                 sol = np.linalg.solve(K, rhs)
             except np.linalg.LinAlgError:
@@ -151,12 +167,14 @@ class ReducedPolisher:
             bad_hi = upper & (yI < -DUAL_TOL * scale)
             if not (viol_lo.any() or viol_hi.any() or bad_lo.any() or bad_hi.any()):
                 xs = M @ w + c
-                zf = sp.csc_matrix((data, A.indices, A.indptr), shape=self.shape) @ xs
+                zf = A @ xs
                 if np.any(zf < l - PRIMAL_TOL) or np.any(zf > u + PRIMAL_TOL):
                     return None
                 # multipliers of the dynamics from stationarity on the states: Ex' yE = -(Px + q + AI'yI)[dep]
-                r = (P @ xs + q + AI.T @ yI)[dep]
-                yE = sla.solve_triangular(Ex, -r, lower=True, trans="T", unit_diagonal=True, check_finite=False)
+                r = (P @ xs + q + (self._AIT if self._AIT_shared else AI.T) @ yI)[dep]
+                yE, info = self._tbtrs(ab, -r, uplo="L", trans="T", diag="U")
+                if info != 0:
+                    return None
                 ys = np.zeros(A.shape[0])
                 ys[I] = yI
                 ys[E] = yE

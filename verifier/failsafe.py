@@ -5,7 +5,7 @@ acceleration, longitudinal QP, lateral QP along it, and the fallback when latera
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -50,6 +50,8 @@ class PlanningContext:
     t0: float
     dt: float
     budget: ComputeBudget = UNLIMITED          # compute left for this verification (checked before QPs)
+    memo: dict = field(default_factory=dict, repr=False)   # constraint extractions of this verification:
+                                               # the search asks for the same ones several times
 
 
 @dataclass(frozen=True)
@@ -82,7 +84,14 @@ class FailSafePlanner:
     def _followers(self, ctx: PlanningContext, x0: FailSafeStart, lo: float, hi: float) -> np.ndarray:
         """Obstacles that are legal followers in the band [lo, hi]: lane-following along the reference
         direction with their least position behind the ego's centre at the start (Sec. V-C, eq. 20).
-        A boolean mask over the obstacle indices of the occupancy set."""
+        A boolean mask over the obstacle indices of the occupancy set (read-only, memoised per context)."""
+        key = ("followers", x0, lo, hi)
+        hit = ctx.memo.get(key)
+        if hit is None:
+            hit = ctx.memo[key] = self._followers_of(ctx, x0, lo, hi)
+        return hit
+
+    def _followers_of(self, ctx: PlanningContext, x0: FailSafeStart, lo: float, hi: float) -> np.ndarray:
         occ = ctx.occ
         sl = occ.interval(x0.k0, x0.k0 + 1)
         r = self.p.vehicle.circle_radius
@@ -90,6 +99,7 @@ class FailSafePlanner:
         m = (occ.follow[sl] & (occ.d_lo[sl] - r < hi) & (occ.d_hi[sl] + r > lo) & (occ.s_lo[sl] < centre))
         mask = np.zeros(len(occ.obstacle_ids) + 1, dtype=bool)
         mask[occ.obs[sl][m]] = True
+        mask.setflags(write=False)
         return mask
 
     def longitudinal_bounds(self, ctx: PlanningContext, x0: FailSafeStart, lo: float, hi: float,
@@ -99,7 +109,16 @@ class FailSafePlanner:
         ``pass_speed``: boxes that the ego, at this constant speed, would already have passed completely
         are left to the lateral QP (which checks every box along the planned s(t), so an unpassable one
         still makes the manoeuvre infeasible); None: stay behind every box ahead (eq. 19).
+        Memoised per context (read-only arrays).
         """
+        key = ("lon", x0, lo, hi, with_followers, pass_speed)
+        hit = ctx.memo.get(key)
+        if hit is None:
+            hit = ctx.memo[key] = self._longitudinal_bounds(ctx, x0, lo, hi, with_followers, pass_speed)
+        return hit
+
+    def _longitudinal_bounds(self, ctx: PlanningContext, x0: FailSafeStart, lo: float, hi: float,
+                             with_followers: bool, pass_speed: float | None):
         vp = self.p.vehicle
         occ, N, k0 = ctx.occ, self.N, x0.k0
         r = vp.circle_radius
@@ -136,7 +155,10 @@ class FailSafePlanner:
         else:
             lead = LeaderBound(math.inf, math.inf, 0.0, self.p.failsafe.a_brake_obstacle)
         s1_rhs = min(lead.s_stop, ctx.s_end) - front
-        return s_min[1:], s_max[1:], lead, s1_rhs
+        s_min, s_max = s_min[1:], s_max[1:]
+        s_min.setflags(write=False)
+        s_max.setflags(write=False)
+        return s_min, s_max, lead, s1_rhs
 
     def braking_possible(self, x0: FailSafeStart, s_max: np.ndarray) -> bool:
         """ITSC 2018 Prop. 1 (Prop. 4 here): s0 + v0 (τ + δ_brake) - |a| τ^2 / 2 <= s_max(t), τ = min(t, v0/|a|)."""
@@ -209,9 +231,20 @@ class FailSafePlanner:
         return LonSolution(s, v, a, np.clip(j, vp.jerk_min, vp.jerk_max), np.zeros(self.N), float("nan"), 0.0, 0)
 
     def emergency_braking(self, x0: FailSafeStart, a_min: float | None = None) -> LonSolution:
-        """The full-braking profile (min_position_profile) as a longitudinal solution."""
-        s, v = self.min_position_profile(x0, self.p.vehicle.a_lon_min if a_min is None else a_min)
-        return self.profile_solution(x0, s, v)
+        """The full-braking profile (min_position_profile) as a longitudinal solution. Memoised like the
+        profile (read-only arrays): the braking test and the plan at one start share it, and so do the
+        lateral bounds along it."""
+        a_min = self.p.vehicle.a_lon_min if a_min is None else a_min
+        key = ("braking", x0, a_min)
+        hit = self._profiles.get(key)
+        if hit is None:
+            if len(self._profiles) >= 256:
+                self._profiles.clear()
+            hit = self.profile_solution(x0, *self.min_position_profile(x0, a_min))
+            for arr in (hit.s, hit.v, hit.a, hit.j, hit.u):
+                arr.setflags(write=False)
+            self._profiles[key] = hit
+        return hit
 
     def profile_ok(self, s: np.ndarray, v: np.ndarray, a_min: float, s_min: np.ndarray, s_max: np.ndarray,
                    s1_rhs: float) -> bool:
@@ -259,7 +292,16 @@ class FailSafePlanner:
     def lateral_bounds(self, ctx: PlanningContext, x0: FailSafeStart, s: np.ndarray, d_target: float,
                        ignore: np.ndarray, ignore_band: tuple[float, float]):
         """d_i,min / d_i,max for the three circles along the planned s(t) (steps 1..N), and road bounds;
-        ``ignore``: mask of the obstacles (legal followers) whose rows in ``ignore_band`` are left out."""
+        ``ignore``: mask of the obstacles (legal followers) whose rows in ``ignore_band`` are left out.
+        Memoised per context on the identity of ``s`` and ``ignore`` (kept in the memo, so never reused)."""
+        key = ("lat", x0, id(s), d_target, id(ignore), ignore_band)
+        hit = ctx.memo.get(key)
+        if hit is None or hit[0] is not s or hit[1] is not ignore:
+            hit = ctx.memo[key] = (s, ignore, self._lateral_bounds(ctx, x0, s, d_target, ignore, ignore_band))
+        return hit[2]
+
+    def _lateral_bounds(self, ctx: PlanningContext, x0: FailSafeStart, s: np.ndarray, d_target: float,
+                        ignore: np.ndarray, ignore_band: tuple[float, float]):
         vp = self.p.vehicle
         occ, N, k0 = ctx.occ, self.N, x0.k0
         r = vp.circle_radius
@@ -291,7 +333,10 @@ class FailSafePlanner:
         rr, cc = r_all[~b], c_all[~b]
         for st in (m[rr], m[rr] + 1):
             np.minimum.at(dmax, (st, cc), occ.d_lo[rows[rr]] - r)
-        return dmin[1:], dmax[1:]
+        dmin, dmax = dmin[1:], dmax[1:]
+        dmin.setflags(write=False)
+        dmax.setflags(write=False)
+        return dmin, dmax
 
     # ------------------------------------------------------------------ Fig. 7
     def _road_lateral(self, ctx: PlanningContext, x0: FailSafeStart) -> float:

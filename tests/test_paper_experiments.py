@@ -24,7 +24,7 @@ def lateral_acc(traj):
 
 
 def assert_independently_safe(v, verdict):
-    occ = v.last_occupancy
+    occ = v.full_occupancy()
     hits = collisions(verdict.trajectory, occ, v.last_route.frame, v.params.vehicle, occ.t0, occ.dt)
     assert hits == [], f"verified trajectory meets an occupancy at t = {hits[:3]}"
 

@@ -275,12 +275,15 @@ class Predictor:
         return seen
 
     def predict(self, obstacles: tuple[Obstacle, ...], t0: float, dt: float, steps: int,
-                cut_in_guard: tuple[frozenset[str], float] | None = None) -> OccupancySet:
+                cut_in_guard: tuple[frozenset[str], float] | None = None,
+                relevant: np.ndarray | None = None) -> OccupancySet:
         """Occupancy of every obstacle over the intervals [t0 + k dt, t0 + (k+1) dt], k < steps.
 
         ``cut_in_guard`` = (ego lanes, s of the ego's front): a vehicle not yet in an ego lane may change
         into it only ahead of the ego's front (legal behaviour: a lane change must not force a collision
         on the traffic already in that lane; cf. Sec. IV, S2 note). None: no such restriction.
+        ``relevant``: (steps,) upper bounds on s; boxes of interval k lying wholly beyond relevant[k] are
+        left out (the caller's bound on where the ego can be; verify.py). None: every box.
         """
         p = self.p
         margin = p.frame_margin + p.tracking_margin
@@ -341,15 +344,19 @@ class Predictor:
                     pair_rows.append((row, ch, s_i, guard))
             lf_obs.append((i, a_max, vmax, lim.v_switch, tau_a, tau_b))
         if pair_rows:
-            parts.append(self._lane_following(pair_rows, obstacles, lf_obs, k, margin))
+            parts.append(self._lane_following(pair_rows, obstacles, lf_obs, k, margin, relevant))
+        if relevant is not None:
+            parts = [tuple(c[keep] for c in part) for part in parts
+                     for keep in (part[2] <= relevant[part[0]],)]
         return _assemble(parts, t0, dt, steps, tuple(o.obj_id for o in obstacles))
 
     # ------------------------------------------------------------------ lane following (M2 ∩ M1)
-    def _lane_following(self, rows, obstacles, lf_obs, k, margin):
+    def _lane_following(self, rows, obstacles, lf_obs, k, margin, relevant=None):
         """M2 along every (obstacle, reachable lane chain) pair, clipped by the obstacle's M1 box.
 
         The reach along the lane (closest / furthest distance, design note Sec. 4) depends only on the
-        obstacle, so it is computed once per obstacle and gathered for its pairs.
+        obstacle, so it is computed once per obstacle and gathered for its pairs. ``relevant``: boxes
+        whose least s exceeds relevant[k] are dropped before the M1 clipping (see ``predict``).
         """
         P = len(rows)
         K = len(k)
@@ -378,36 +385,51 @@ class Predictor:
         s_lo, s_hi, d_lo, d_hi = self.tables.query(O, C, lo.ravel(), hi.ravel())
         guard = np.repeat(np.array([r[3] for r in rows]), K)
         s_lo = np.maximum(s_lo, guard)
+        pair = np.repeat(np.arange(P), K)              # pair and interval of each flat entry
+        step = np.tile(k, P)
+        if relevant is not None:
+            # M1 only raises s_lo: a box dropped here would stay beyond relevant[k] after the clipping
+            idx = np.flatnonzero(s_lo - margin <= relevant[step])
+            s_lo, s_hi, d_lo, d_hi, pair, step = s_lo[idx], s_hi[idx], d_lo[idx], d_hi[idx], pair[idx], step[idx]
         # earliest stop position of the max-braking behaviour, through the slab table
         stop_sig = np.clip(sig0[:, 0] + stop_o[row], 0.0, clen[:, 0] - 1e-9)
         stop_idx = off + np.clip(np.floor(stop_sig / SLAB).astype(np.int64), 0, cnt - 1)
-        stop = np.repeat(self.tables.slab_s_lo[stop_idx], K)
-        sameK = np.repeat(same, K)
+        stop = self.tables.slab_s_lo[stop_idx][pair]
+        sameK = same[pair]
         s_stop = np.where(sameK, np.maximum(s_lo, stop), s_lo)
-        # M1: clip with the acceleration-based box where it is informative (first seconds)
-        b = self._disc_boxes(lf, ta, tb, a[:, 0], limit_width=12.0)
-        S0, S1, D0, D1 = (q[row].ravel() for q in b)
+        # M1: clip with the acceleration-based box where it is informative (first seconds), and only for
+        # the (obstacle, interval) pairs that still have a box
+        obs_row = row[pair]
+        need = None
+        if relevant is not None:
+            need = np.zeros((len(lf), K), dtype=bool)
+            need[obs_row, step] = True
+        b = self._disc_boxes(lf, ta, tb, a[:, 0], limit_width=12.0, need=need)
+        S0, S1, D0, D1 = (q[obs_row, step] for q in b)
         s_lo = np.maximum(s_lo, S0)
         s_hi = np.minimum(s_hi, S1)
         d_lo = np.maximum(d_lo, D0)
         d_hi = np.minimum(d_hi, D1)
         s_stop = np.maximum(s_stop, s_lo)
-        step = np.tile(k, P)
-        ob = np.repeat(which[row], K)
-        ab = np.repeat(a[row, 0], K)
+        ob = which[obs_row]
+        ab = a[obs_row, 0]
         keep = (s_lo <= s_hi) & (d_lo <= d_hi) & np.isfinite(s_lo) & np.isfinite(d_lo)
         return (step[keep], ob[keep], s_lo[keep] - margin, s_hi[keep] + margin, d_lo[keep] - margin,
                 d_hi[keep] + margin, s_stop[keep] - margin, ab[keep], sameK[keep])
 
     def _disc_boxes(self, obs: list[Obstacle], ta: np.ndarray, tb: np.ndarray, a_max: np.ndarray,
-                    limit_width: float, body: np.ndarray | None = None) -> list[np.ndarray]:
+                    limit_width: float, body: np.ndarray | None = None, need: np.ndarray | None = None
+                    ) -> list[np.ndarray]:
         """M1 for several obstacles at once (rows): centre moving at v0 along the heading, disc
-        0.5 a_max t^2, plus the body; boxes (O, K) with +-inf where uninformative or off the frame."""
+        0.5 a_max t^2, plus the body; boxes (O, K) with +-inf where uninformative, off the frame or not
+        in ``need`` (an (O, K) mask; None: everywhere)."""
         O, K = ta.shape
         out = [np.full((O, K), -np.inf), np.full((O, K), np.inf), np.full((O, K), -np.inf),
                np.full((O, K), np.inf)]
         rad = 0.5 * a_max[:, None] * tb * tb
         use = rad <= limit_width
+        if need is not None:
+            use &= need
         if not np.any(use):
             return out
         x = np.array([o.x for o in obs])[:, None]

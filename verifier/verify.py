@@ -48,7 +48,8 @@ class Verifier:
         self._routes: dict[tuple[str, ...], _Route] = {}
         self._bounds = road.bounds(50.0)
         self._corridor_cache: dict = {}
-        self.last_occupancy: OccupancySet | None = None
+        self.last_occupancy: OccupancySet | None = None    # as used: boxes beyond the ego's reach left out
+        self._last_predict: tuple | None = None
         self.last_route: _Route | None = None
         self._brake_hint: int | None = None      # last braking boundary (start index): the next search's guess
 
@@ -67,6 +68,13 @@ class Verifier:
                     break
                 self._corridors(r, cell * CORRIDOR_CELL)
         return len(self._routes)
+
+    def full_occupancy(self) -> OccupancySet | None:
+        """The last verification's occupancy with every box, also those beyond the ego's reach that it
+        left out (``_reach_bound``): for independent checks and displays."""
+        if self._last_predict is None or self.last_route is None:
+            return None
+        return self.last_route.predictor.predict(*self._last_predict)
 
     # ------------------------------------------------------------------ routes
     def route(self, chain: tuple[str, ...]) -> _Route:
@@ -216,15 +224,17 @@ class Verifier:
         steps = n - 1 + N
         ego_lanes = frozenset(lid for lid, a, b in route.lane_spans)
         front0 = float(s[0]) + vp.center_offset + vp.front_reach
-        occ = route.predictor.predict(tuple(scene.obstacles), intended.t0, fp.dt, steps, (ego_lanes, front0))
-        self.last_occupancy, self.last_route = occ, route
+        k_min = int(math.ceil(fp.min_time_to_react / fp.dt - 1e-9))
+        relevant = self._reach_bound(s, intended.v, n, steps, k_min)
+        args = (tuple(scene.obstacles), intended.t0, fp.dt, steps, (ego_lanes, front0))
+        occ = route.predictor.predict(*args, relevant)
+        self.last_occupancy, self.last_route, self._last_predict = occ, route, args
         timings["prediction"] = (time.perf_counter() - t) * 1e3
         # ---- collision check of the intended part
         t = time.perf_counter()
         k_col = self._first_collision(occ, s, d, psi, n)
         timings["intended_check"] = (time.perf_counter() - t) * 1e3
         k_max = min(k_col, n - 1)
-        k_min = int(math.ceil(fp.min_time_to_react / fp.dt - 1e-9))
         if k_max < k_min:
             timings["total"] = (time.perf_counter() - t_start) * 1e3
             return Verdict(False, f"intended trajectory collides within the hand-over time "
@@ -358,6 +368,36 @@ class Verifier:
                 return fs, k, ""
             why = why_k
         return None, -1, why
+
+    def _reach_bound(self, s: np.ndarray, v: np.ndarray, n: int, steps: int, k_min: int) -> np.ndarray:
+        """Per interval k, an s beyond which no box can matter to this verification (inf: any may).
+
+        Every trajectory the verifier can return is intended[0..k0] plus a fail-safe from state k0 < n,
+        whose acceleration is at most a_lon_max (QP box, eq. 10; the closed-form profiles never exceed
+        it): its rear axle stays below s_k0 + v_k0 t + a_lon_max t^2 / 2. A box whose least s lies beyond
+        that, plus the reach of the collision circles and the front (eq. 19), plus the braking reaction
+        distance of the braking test (Prop. 4) and a margin, meets no constraint, no circle and no
+        test. Intervals that can be the last of a fail-safe keep every box: there the distant leaders
+        still bound the terminal safe distance (eq. 4).
+        """
+        vp, fp = self.params.vehicle, self.params.failsafe
+        N = fp.steps
+        s = np.asarray(s[:n], dtype=float)
+        v0 = np.maximum(np.asarray(v[:n], dtype=float), 0.0)
+        tau = fp.dt * np.arange(N + 1)
+        a_up = vp.a_lon_max + fp.residual_tolerance / fp.dt
+        reach = s[:, None] + v0[:, None] * tau[None, :] + 0.5 * a_up * tau[None, :] ** 2 + fp.residual_tolerance
+        S = np.full(steps + 1, -np.inf)
+        idx = np.arange(n)[:, None] + np.arange(N + 1)[None, :]
+        ok = idx <= steps
+        np.maximum.at(S, idx[ok], reach[ok])
+        S = np.maximum.accumulate(S)              # (loose, simpler) nondecreasing in time
+        v_up = min(float(np.max(v0, initial=0.0)) + a_up * N * fp.dt, vp.v_max + 1.0)
+        extra = (max(vp.center_offset + vp.front_reach, vp.wheelbase + vp.circle_radius) + 0.05
+                 + v_up * fp.delta_brake + 1.0)
+        out = np.maximum(S[:-1], S[1:]) + extra
+        out[max(k_min + N - 1, 0):] = np.inf
+        return out
 
     def _first_collision(self, occ: OccupancySet, s, d, psi, n) -> int:
         """First interval q in which the ego's three circles (swept) may meet an occupancy, or n."""

@@ -32,7 +32,7 @@ SCENES = [static_obstacle_scene, cut_in_scene, pedestrian_scene]
 
 
 def independently_safe(v: Verifier, verdict) -> bool:
-    occ = v.last_occupancy
+    occ = v.full_occupancy()
     return collisions(verdict.trajectory, occ, v.last_route.frame, v.params.vehicle, occ.t0, occ.dt) == []
 
 

@@ -97,7 +97,7 @@ def check_failsafe(v: Verifier, verdict, scene):
     # ends at standstill or inside the invariably safe set (exact safe distance to every box ahead that
     # touches the final footprint's lateral extent, at the last interval)
     if tr.v[-1] > 0.05:
-        occ = v.last_occupancy
+        occ = v.full_occupancy()
         kN = k + fp.steps - 1
         sl = occ.interval(kN, kN + 1)
         psi = tr.yaw[-1] - v.last_route.frame.heading_at(fs.s[-1])
@@ -122,7 +122,7 @@ def test_verified_trajectories_are_safe(case):
         assert verdict.trajectory is None and verdict.reason
         return
     check_failsafe(v, verdict, scene)
-    occ = v.last_occupancy
+    occ = v.full_occupancy()
     hits = collisions(verdict.trajectory, occ, v.last_route.frame, v.params.vehicle, occ.t0, occ.dt)
     assert hits == [], f"{name}: collision at t = {hits[:3]} ({verdict.failsafe.maneuver})"
 
@@ -135,7 +135,7 @@ def test_safe_stopping_intended_trajectory_is_verified_in_full(case):
     intended = scene.intended
     assume(intended.v[-1] < 0.05)                       # ends at standstill: invariably safe
     verdict = v.verify(scene)
-    occ = v.last_occupancy
+    occ = v.full_occupancy()
     assume(occ is not None)
     # collision-free by the independent check, for the footprint that the verifier's three circles cover
     # (the circles stick out 0.55 m ahead and behind and 0.3 m aside: a stop closer than that to an

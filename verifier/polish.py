@@ -93,6 +93,21 @@ class ReducedPolisher:
         self._M = np.zeros((n, self.ind.size))
         self._M[self.ind] = np.eye(self.ind.size)
         self._c = np.zeros(n)
+        self._p_obj = None                   # the last P seen, and its diagonal when P is diagonal
+        self._p_diag = None
+
+    def _diagonal(self, P: sp.spmatrix) -> np.ndarray | None:
+        """P's diagonal if P is diagonal, else None (checked once per P object: CheckedQP replaces P on
+        an update, never changes it in place)."""
+        if P is not self._p_obj:
+            C = sp.csr_matrix(P)
+            rows = np.repeat(np.arange(C.shape[0]), np.diff(C.indptr))
+            self._p_diag = None
+            if np.all(C.indices == rows):
+                self._p_diag = np.zeros(C.shape[0])
+                self._p_diag[rows] = C.data
+            self._p_obj = P
+        return self._p_diag
 
     def polish(self, P: sp.spmatrix, q: np.ndarray, A: sp.spmatrix, l: np.ndarray, u: np.ndarray,
                x: np.ndarray, y: np.ndarray) -> Polished | None:
@@ -123,9 +138,15 @@ class ReducedPolisher:
         M[dep] = T
         c = self._c
         c[dep] = t
-        PM = P @ M
-        H = M.T @ PM
-        g = M.T @ (P @ c + q)
+        pd = self._diagonal(P)
+        if pd is not None:             # both fail-safe QPs: H = T' P_dd T + P_ii, g = T'(P_dd t + q_d) + q_i
+            TP = T * pd[dep][:, None]
+            H = T.T @ TP
+            H[np.diag_indices(k)] += pd[ind]
+            g = T.T @ (pd[dep] * t + q[dep]) + q[ind]
+        else:
+            H = M.T @ (P @ M)
+            g = M.T @ (P @ c + q)
         AI = self._AI
         AI.data[:] = data[self._ai_pos]
         G = AI @ M
@@ -171,7 +192,8 @@ class ReducedPolisher:
                 if np.any(zf < l - PRIMAL_TOL) or np.any(zf > u + PRIMAL_TOL):
                     return None
                 # multipliers of the dynamics from stationarity on the states: Ex' yE = -(Px + q + AI'yI)[dep]
-                r = (P @ xs + q + (self._AIT if self._AIT_shared else AI.T) @ yI)[dep]
+                Px = pd * xs if pd is not None else P @ xs
+                r = (Px + q + (self._AIT if self._AIT_shared else AI.T) @ yI)[dep]
                 yE, info = self._tbtrs(ab, -r, uplo="L", trans="T", diag="U")
                 if info != 0:
                     return None

@@ -434,13 +434,11 @@ class FailSafePlanner:
                         continue
                     a_brake = min(abs(vp.a_lon_min), math.sqrt(vp.a_max ** 2 - a_lat ** 2))
                     lo_t, hi_t = lane.d_lo + hw, lane.d_hi - hw
-                    why = ""
-                    for pass_speed in (x0.v, None):      # first: pass what can be passed; then: stay behind
-                        s_min_t, s_max_t, lead_t, rhs_t = self.longitudinal_bounds(ctx, x0, lo_t, hi_t, True,
-                                                                                   pass_speed)
-                        why = self._lon_precheck(x0, -a_brake, s_max_t, rhs_t)
-                        if not why:
-                            break
+                    # pass what can be passed (the lateral QP checks those boxes along s(t)). Staying
+                    # behind every box instead bounds s by a superset of boxes (tighter s_max and leader),
+                    # so it cannot pass the precheck when this fails
+                    s_min_t, s_max_t, lead_t, rhs_t = self.longitudinal_bounds(ctx, x0, lo_t, hi_t, True, x0.v)
+                    why = self._lon_precheck(x0, -a_brake, s_max_t, rhs_t)
                     if why:
                         reasons.append(f"{man.value}: {why}")
                         continue

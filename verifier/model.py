@@ -63,8 +63,15 @@ class Obstacle:
     a: float = 0.0
 
     def validate(self) -> None:
-        _finite(f"obstacle {self.obj_id}", t=self.t, x=self.x, y=self.y, yaw=self.yaw, v=self.v,
-                a=self.a, length=self.length, width=self.width)
+        isf = math.isfinite
+        try:      # fast path (an object list is validated every cycle); _finite names the bad field
+            ok = (isf(self.t) and isf(self.x) and isf(self.y) and isf(self.yaw) and isf(self.v) and isf(self.a)
+                  and isf(self.length) and isf(self.width))
+        except TypeError:
+            ok = False
+        if not ok:
+            _finite(f"obstacle {self.obj_id}", t=self.t, x=self.x, y=self.y, yaw=self.yaw, v=self.v,
+                    a=self.a, length=self.length, width=self.width)
         if not (0.0 < self.length <= 50.0 and 0.0 < self.width <= 10.0):
             raise InputError(f"obstacle {self.obj_id}: size {self.length} x {self.width} out of (0, 50] x (0, 10]")
 

@@ -305,6 +305,9 @@ class Predictor:
                 on_lane[j] = ok & (np.abs(d) <= 0.5 * lane.width) & (s >= 0) & (s <= lane.length) & (
                     dh <= p.heading_tolerance)
                 proj[lid] = (s.tolist(), ok.tolist())
+        located_on: list[list[str]] = [[] for _ in range(n)]
+        for j, i in zip(*(q.tolist() for q in np.nonzero(on_lane))):
+            located_on[i].append(self.lane_ids[j])
         taus: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         pair_rows = []     # (obs index, chain, sigma0, guard)
         lf_obs = []        # lane-following obstacles: (index, a_max, v_max) (M2 reach and M1 clipping)
@@ -324,7 +327,7 @@ class Predictor:
             backward = o.v < -0.1                            # observed violation: allow backward
             located = ()
             if lim.lane_following and not backward:
-                located = tuple(self.lane_ids[j] for j in np.flatnonzero(on_lane[:, i]))
+                located = tuple(located_on[i])
             if not located:
                 parts.append(self._m1_only(i, o, k, tau_a, tau_b, lim, a_max, margin))
                 continue

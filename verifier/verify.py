@@ -216,7 +216,7 @@ class Verifier:
             raise InputError("intended trajectory leaves the mapped road immediately")
         intended = intended.slice(0, n)
         s, d = s[:n], d[:n]
-        psi = np.array([math.remainder(a, 2 * math.pi) for a in intended.yaw - frame.heading_at(s)])
+        psi = np.remainder(intended.yaw - frame.heading_at(s) + math.pi, 2 * math.pi) - math.pi
         timings["frame"] = (time.perf_counter() - t) * 1e3
         # ---- prediction over the intended part and a full fail-safe horizon after its end
         t = time.perf_counter()
@@ -248,8 +248,7 @@ class Verifier:
         ego_lane, neigh, road_lo, road_hi = self._corridors(route, float(s[0]))
         ctx = PlanningContext(frame, occ, ego_lane, neigh, road_lo, road_hi, route.lane_spans[-1][2],
                               intended.t0, fp.dt, budget)
-        jerk = np.gradient(intended.a, fp.dt) if n > 2 else np.zeros(n)
-        kdot = np.gradient(intended.kappa, fp.dt) if n > 2 else np.zeros(n)
+        jerk, kdot = _rate(intended.a, fp.dt), _rate(intended.kappa, fp.dt)
 
         def start(k: int) -> FailSafeStart:
             return FailSafeStart(k, float(s[k]), float(d[k]), float(psi[k]), float(max(intended.v[k], 0.0)),
@@ -426,3 +425,15 @@ class Verifier:
                & (occ.d_lo[rows, None] < d_hi) & (occ.d_hi[rows, None] > d_lo))
         hit_q = q[np.any(hit, axis=1)]
         return int(hit_q.min()) if hit_q.size else n
+
+
+def _rate(x: np.ndarray, dt: float) -> np.ndarray:
+    """d/dt of samples x: central differences inside, one-sided at the ends (as np.gradient); 0 for < 3."""
+    n = x.shape[0]
+    if n < 3:
+        return np.zeros(n)
+    out = np.empty(n)
+    out[1:-1] = (x[2:] - x[:-2]) * (0.5 / dt)
+    out[0] = (x[1] - x[0]) / dt
+    out[-1] = (x[-1] - x[-2]) / dt
+    return out

@@ -238,6 +238,15 @@ class Predictor:
         self.lane_frames = FrameSet([road.lanes[lid].frame for lid in self.lane_ids])
         self._neigh = {lid: road.same_direction_neighbours(lid) for lid in road.lanes}
         self._reach_memo: dict[tuple[str, ...], tuple[list[str], float]] = {}
+        self._lane_index = {lid: j for j, lid in enumerate(self.lane_ids)}
+        self._reach_idx: dict[tuple[str, ...], tuple[np.ndarray, float]] = {}
+        # every lane's chains as flat arrays: lane j owns chains chain_start[j] .. chain_start[j+1]-1
+        chains = [ch for lid in self.lane_ids for ch in self.tables.chains[lid]]
+        self._chain_start = np.cumsum([0] + [len(self.tables.chains[lid]) for lid in self.lane_ids])
+        self._chain_offset = np.array([ch.offset for ch in chains], dtype=np.int64)
+        self._chain_count = np.array([ch.count for ch in chains], dtype=np.int64)
+        self._chain_length = np.array([ch.length for ch in chains])
+        self._chain_same = np.array([ch.same_dir for ch in chains], dtype=bool)
         # lateral extent of all lanes near the reference path (for the "can it reach the road" test)
         spans = np.abs(self.tables.d_extent).ravel()
         finite = spans[np.isfinite(spans)]
@@ -258,6 +267,15 @@ class Predictor:
         if hit is None:
             lanes = self.reachable_lanes(list(located))
             hit = self._reach_memo[located] = (lanes, max(self.road.lanes[lid].speed_limit for lid in lanes))
+        return hit
+
+    def _reachable_idx(self, located: tuple[str, ...]) -> tuple[np.ndarray, float]:
+        """_reachable as lane indices (memoised)."""
+        hit = self._reach_idx.get(located)
+        if hit is None:
+            lanes, v_limit = self._reachable(located)
+            hit = self._reach_idx[located] = (np.array([self._lane_index[l] for l in lanes], dtype=np.int64),
+                                              v_limit)
         return hit
 
     def reachable_lanes(self, start: list[str]) -> list[str]:
@@ -290,8 +308,9 @@ class Predictor:
         k = np.arange(steps)
         parts: list[tuple[np.ndarray, ...]] = []
         n = len(obstacles)
-        proj: dict[str, tuple[list, list]] = {}
         on_lane = np.zeros((len(self.lane_ids), n), dtype=bool)    # obstacle i located on lane j
+        s_proj = np.full((len(self.lane_ids), n), np.nan)             # its arc length on lane j
+        ok_proj = np.zeros((len(self.lane_ids), n), dtype=bool)
         if n:
             ox = np.array([o.x for o in obstacles])
             oy = np.array([o.y for o in obstacles])
@@ -304,13 +323,13 @@ class Predictor:
                 dh = np.abs(np.remainder(oyaw - h + math.pi, 2 * math.pi) - math.pi)
                 on_lane[j] = ok & (np.abs(d) <= 0.5 * lane.width) & (s >= 0) & (s <= lane.length) & (
                     dh <= p.heading_tolerance)
-                proj[lid] = (s.tolist(), ok.tolist())
+                s_proj[j] = s
+                ok_proj[j] = ok
         located_on: list[list[str]] = [[] for _ in range(n)]
         for j, i in zip(*(q.tolist() for q in np.nonzero(on_lane))):
             located_on[i].append(self.lane_ids[j])
         taus: dict[float, tuple[np.ndarray, np.ndarray]] = {}
-        pair_rows = []     # (obs index, chain, sigma0, guard)
-        lf_obs = []        # lane-following obstacles: (index, a_max, v_max) (M2 reach and M1 clipping)
+        lf_i, lf_a, lf_vm, lf_vs, lf_t, lf_reach, lf_loc = [], [], [], [], [], [], []
         for i, o in enumerate(obstacles):
             tau = taus.get(o.t)
             if tau is None:                                  # objects of one list share their time stamp
@@ -331,62 +350,88 @@ class Predictor:
             if not located:
                 parts.append(self._m1_only(i, o, k, tau_a, tau_b, lim, a_max, margin))
                 continue
-            lanes, v_limit = self._reachable(located)
+            reach, v_limit = self._reachable_idx(located)
             vmax = v_limit * (1 + lim.speeding_factor)
             if o.v > vmax:
                 vmax = math.inf                                # observed violation: drop the speed limit
-            row = len(lf_obs)
-            for lid in lanes:
-                if not proj[lid][1][i]:
-                    continue
-                guard = -math.inf
-                if cut_in_guard is not None and lid in cut_in_guard[0] and lid not in located:
-                    guard = cut_in_guard[1]
-                s_i = proj[lid][0][i]
-                for ch in self.tables.chains[lid]:
-                    pair_rows.append((row, ch, s_i, guard))
-            lf_obs.append((i, a_max, vmax, lim.v_switch, tau_a, tau_b))
-        if pair_rows:
-            parts.append(self._lane_following(pair_rows, obstacles, lf_obs, k, margin, relevant))
+            lf_i.append(i)
+            lf_a.append(a_max)
+            lf_vm.append(vmax)
+            lf_vs.append(lim.v_switch)
+            lf_t.append(o.t)
+            lf_reach.append(reach)
+            lf_loc.append(located)
+        if lf_i:
+            pairs = self._pairs(lf_i, lf_reach, lf_loc, s_proj, ok_proj, cut_in_guard)
+            if pairs[0].size:
+                tau_of = [taus[t] for t in lf_t]
+                lf_obs = (np.array(lf_i), np.array(lf_a), np.array(lf_vm), np.array(lf_vs), tau_of)
+                parts.append(self._lane_following(pairs, obstacles, lf_obs, k, margin, relevant))
         if relevant is not None:
             parts = [tuple(c[keep] for c in part) for part in parts
                      for keep in (part[2] <= relevant[part[0]],)]
         return _assemble(parts, t0, dt, steps, tuple(o.obj_id for o in obstacles))
 
     # ------------------------------------------------------------------ lane following (M2 ∩ M1)
-    def _lane_following(self, rows, obstacles, lf_obs, k, margin, relevant=None):
+    def _pairs(self, lf_i, lf_reach, lf_loc, s_proj, ok_proj, cut_in_guard):
+        """Every (lane-following obstacle, reachable lane chain) pair on which it projects: its row among
+        the lane-following obstacles, the chain index, the arc length on the lane and the cut-in guard.
+        In the order obstacle, reachable lane (its own lanes first), chain."""
+        lens = np.array([len(r) for r in lf_reach])
+        lane = np.concatenate(lf_reach)
+        owner = np.repeat(np.arange(len(lf_i)), lens)
+        obs = np.asarray(lf_i)[owner]
+        # the first len(located) lanes of a reach list are the obstacle's own (reachable_lanes)
+        own = (np.arange(lane.size) - np.repeat(np.cumsum(lens) - lens, lens)
+               < np.repeat(np.array([len(loc) for loc in lf_loc]), lens))
+        ok = ok_proj[lane, obs]
+        lane, owner, obs, own = lane[ok], owner[ok], obs[ok], own[ok]
+        guard = np.full(lane.size, -math.inf)
+        if cut_in_guard is not None and lane.size:
+            ego = np.array([lid in cut_in_guard[0] for lid in self.lane_ids], dtype=bool)
+            guard[ego[lane] & ~own] = cut_in_guard[1]
+        s0 = s_proj[lane, obs]
+        cs = self._chain_start[lane]
+        nch = self._chain_start[lane + 1] - cs
+        rep = np.repeat(np.arange(lane.size), nch)
+        within = np.arange(rep.size) - np.repeat(np.cumsum(nch) - nch, nch)
+        return owner[rep], cs[rep] + within, s0[rep], guard[rep]
+
+    def _lane_following(self, pairs, obstacles, lf_obs, k, margin, relevant=None):
         """M2 along every (obstacle, reachable lane chain) pair, clipped by the obstacle's M1 box.
 
         The reach along the lane (closest / furthest distance, design note Sec. 4) depends only on the
         obstacle, so it is computed once per obstacle and gathered for its pairs. ``relevant``: boxes
         whose least s exceeds relevant[k] are dropped before the M1 clipping (see ``predict``).
         """
-        P = len(rows)
+        row, chain, s0, guard_p = pairs
+        P = row.size
         K = len(k)
-        which = np.array([r[0] for r in lf_obs])
-        a = np.array([r[1] for r in lf_obs])[:, None]
-        vm = np.array([r[2] for r in lf_obs])[:, None]
-        vs = np.array([r[3] for r in lf_obs])[:, None]
-        ta = np.stack([r[4] for r in lf_obs])
-        tb = np.stack([r[5] for r in lf_obs])
+        which, a, vm, vs, tau_of = lf_obs
+        a, vm, vs = a[:, None], vm[:, None], vs[:, None]
+        if all(t is tau_of[0] for t in tau_of):          # one time stamp (the usual object list)
+            ta = np.broadcast_to(tau_of[0][0], (len(tau_of), K))
+            tb = np.broadcast_to(tau_of[0][1], (len(tau_of), K))
+        else:
+            ta = np.stack([t[0] for t in tau_of])
+            tb = np.stack([t[1] for t in tau_of])
         lf = [obstacles[i] for i in which]
         v0 = np.array([o.v for o in lf])[:, None]
         half_o = 0.5 * np.array([o.length for o in lf])[:, None]
         near = closest_distance(v0, ta, a) - half_o                      # (O, K)
         far = furthest_distance(v0, tb, a, vs, vm) + half_o
         stop_o = np.maximum(v0[:, 0], 0) ** 2 / (2 * a[:, 0]) - half_o[:, 0]
-        row = np.array([r[0] for r in rows])
-        off = np.array([r[1].offset for r in rows])
-        cnt = np.array([r[1].count for r in rows])
-        clen = np.array([r[1].length for r in rows])[:, None]
-        same = np.array([r[1].same_dir for r in rows])
-        sig0 = np.array([r[2] for r in rows])[:, None]
+        off = self._chain_offset[chain]
+        cnt = self._chain_count[chain]
+        clen = self._chain_length[chain][:, None]
+        same = self._chain_same[chain]
+        sig0 = s0[:, None]
         lo = np.clip(sig0 + near[row], 0.0, clen)
         hi = np.clip(sig0 + far[row], 0.0, clen)
         O = np.repeat(off, K)
         C = np.repeat(cnt, K)
         s_lo, s_hi, d_lo, d_hi = self.tables.query(O, C, lo.ravel(), hi.ravel())
-        guard = np.repeat(np.array([r[3] for r in rows]), K)
+        guard = np.repeat(guard_p, K)
         s_lo = np.maximum(s_lo, guard)
         pair = np.repeat(np.arange(P), K)              # pair and interval of each flat entry
         step = np.tile(k, P)

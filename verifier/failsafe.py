@@ -315,7 +315,7 @@ class FailSafePlanner:
         sc = s[:, None] + off[None, :]                  # circle arc positions (N+1, 3)
         lo_i = np.minimum(sc[:-1], sc[1:]) - r + 1e-2   # swept over each interval (N, 3)
         hi_i = np.maximum(sc[:-1], sc[1:]) + r - 1e-2
-        ov = (occ.s_lo[rows, None] < hi_i[m]) & (occ.s_hi[rows, None] > lo_i[m])
+        ov = (occ.s_lo[rows, None] < np.take(hi_i, m, axis=0)) & (occ.s_hi[rows, None] > np.take(lo_i, m, axis=0))
         half_w = 0.5 * vp.width
         dmin = np.full((N + 1, 3), ctx.road_lo + half_w)
         dmax = np.full((N + 1, 3), ctx.road_hi - half_w)
@@ -328,11 +328,12 @@ class FailSafePlanner:
         r_all, c_all = np.nonzero(ov)
         b = below[r_all]
         rr, cc = r_all[b], c_all[b]
+        dmin_f, dmax_f = dmin.ravel(), dmax.ravel()         # views: 1-D ufunc.at is ~8x faster than 2-D
         for st in (m[rr], m[rr] + 1):
-            np.maximum.at(dmin, (st, cc), occ.d_hi[rows[rr]] + r)
+            np.maximum.at(dmin_f, st * 3 + cc, occ.d_hi[rows[rr]] + r)
         rr, cc = r_all[~b], c_all[~b]
         for st in (m[rr], m[rr] + 1):
-            np.minimum.at(dmax, (st, cc), occ.d_lo[rows[rr]] - r)
+            np.minimum.at(dmax_f, st * 3 + cc, occ.d_lo[rows[rr]] - r)
         dmin, dmax = dmin[1:], dmax[1:]
         dmin.setflags(write=False)
         dmax.setflags(write=False)

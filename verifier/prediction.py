@@ -139,7 +139,9 @@ class _RangeTable:
         """op over values[lo..hi] inclusive (lo <= hi)."""
         lvl = self.log2[hi - lo + 1]
         base = lvl * self.n
-        return self.op(self.flat[base + lo], self.flat[base + hi - np.left_shift(1, lvl) + 1])
+        # np.take: a row gather with fancy indexing is ~8x slower here (numpy 2.x)
+        return self.op(np.take(self.flat, base + lo, axis=0),
+                       np.take(self.flat, base + hi - np.left_shift(1, lvl) + 1, axis=0))
 
 
 @dataclass(frozen=True, eq=False)
@@ -453,7 +455,8 @@ class Predictor:
             need = np.zeros((len(lf), K), dtype=bool)
             need[obs_row, step] = True
         b = self._disc_boxes(lf, ta, tb, a[:, 0], limit_width=12.0, need=need)
-        S0, S1, D0, D1 = (q[obs_row, step] for q in b)
+        at = obs_row * K + step
+        S0, S1, D0, D1 = (np.take(q, at) for q in b)
         s_lo = np.maximum(s_lo, S0)
         s_hi = np.minimum(s_hi, S1)
         d_lo = np.maximum(d_lo, D0)

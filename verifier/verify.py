@@ -417,10 +417,12 @@ class Verifier:
         rows, q = rows[~fol], q[~fol]
         if rows.size == 0:
             return n
-        s_lo = np.minimum(sc[q], sc[q + 1]) - r
-        s_hi = np.maximum(sc[q], sc[q + 1]) + r
-        d_lo = np.minimum(dc[q], dc[q + 1]) - r
-        d_hi = np.maximum(dc[q], dc[q + 1]) + r
+        sa, sb = np.take(sc, q, axis=0), np.take(sc, q + 1, axis=0)     # np.take: fast row gathers
+        da, db = np.take(dc, q, axis=0), np.take(dc, q + 1, axis=0)
+        s_lo = np.minimum(sa, sb) - r
+        s_hi = np.maximum(sa, sb) + r
+        d_lo = np.minimum(da, db) - r
+        d_hi = np.maximum(da, db) + r
         hit = ((occ.s_lo[rows, None] < s_hi) & (occ.s_hi[rows, None] > s_lo)
                & (occ.d_lo[rows, None] < d_hi) & (occ.d_hi[rows, None] > d_lo))
         hit_q = q[np.any(hit, axis=1)]

@@ -79,6 +79,9 @@ class FailSafePlanner:
         self.N = params.failsafe.steps
         self._last: dict = {}
         self._profiles: dict = {}       # min_position_profile results: the search asks for each several times
+        self._t = params.failsafe.dt * np.arange(1, self.N + 1)      # times of states 1..N
+        self._t.setflags(write=False)
+        self._unit = np.linspace(0.0, 1.0, 40)                        # road curvature samples ahead
 
     # ------------------------------------------------------------------ constraint extraction
     def _followers(self, ctx: PlanningContext, x0: FailSafeStart, lo: float, hi: float) -> np.ndarray:
@@ -163,7 +166,7 @@ class FailSafePlanner:
     def braking_possible(self, x0: FailSafeStart, s_max: np.ndarray) -> bool:
         """ITSC 2018 Prop. 1 (Prop. 4 here): s0 + v0 (τ + δ_brake) - |a| τ^2 / 2 <= s_max(t), τ = min(t, v0/|a|)."""
         vp, fp = self.p.vehicle, self.p.failsafe
-        t = fp.dt * np.arange(1, self.N + 1)
+        t = self._t
         a = abs(vp.a_lon_min)
         v0 = max(x0.v, 0.0)
         tau = np.minimum(t, v0 / a)
@@ -184,7 +187,7 @@ class FailSafePlanner:
 
     def _min_position_profile(self, x0: FailSafeStart, a_min: float) -> tuple[np.ndarray, np.ndarray]:
         vp, fp = self.p.vehicle, self.p.failsafe
-        t = fp.dt * np.arange(1, self.N + 1)
+        t = self._t
         j = vp.jerk_min
         a0 = min(max(x0.a, a_min), vp.a_lon_max)
         v0 = max(x0.v, 0.0)
@@ -212,7 +215,7 @@ class FailSafePlanner:
     def coasting_profile(self, x0: FailSafeStart) -> tuple[np.ndarray, np.ndarray]:
         """s(t), v(t) when the acceleration is brought to zero at the jerk limit and the speed then held."""
         vp, fp = self.p.vehicle, self.p.failsafe
-        t = fp.dt * np.arange(1, self.N + 1)
+        t = self._t
         a0 = min(max(x0.a, vp.a_lon_min), vp.a_lon_max)
         j = vp.jerk_min if a0 > 0 else vp.jerk_max
         t1 = -a0 / j if a0 != 0 else 0.0
@@ -278,7 +281,7 @@ class FailSafePlanner:
                              ) -> float:
         """ITSC 2018 Prop. 2 (Prop. 5 here): lateral acceleration to reach the target lane before the GTTC."""
         vp, fp = self.p.vehicle, self.p.failsafe
-        t = fp.dt * np.arange(1, self.N + 1)
+        t = self._t
         hit = np.nonzero(x0.s + x0.v * t > s_max_lane)[0]
         gttc = float(t[hit[0]]) if hit.size else float(t[-1])
         d_eva = max(0.0, abs(target.center - x0.d) - max(0.0, 0.5 * (target.d_hi - target.d_lo) - 0.5 * vp.width))
@@ -342,9 +345,13 @@ class FailSafePlanner:
     # ------------------------------------------------------------------ Fig. 7
     def _road_lateral(self, ctx: PlanningContext, x0: FailSafeStart) -> float:
         """Lateral acceleration that following the road's curvature needs at the current speed."""
-        reach = x0.v * self.p.failsafe.horizon + 10.0
-        k_road = float(np.max(np.abs(ctx.ref.curvature_at(np.linspace(x0.s, x0.s + reach, 40)))))
-        return x0.v ** 2 * k_road
+        key = ("road_lateral", x0.s, x0.v)
+        hit = ctx.memo.get(key)
+        if hit is None:
+            reach = x0.v * self.p.failsafe.horizon + 10.0
+            k_road = float(np.max(np.abs(ctx.ref.curvature_at(x0.s + reach * self._unit))))
+            hit = ctx.memo[key] = x0.v ** 2 * k_road
+        return hit
 
     def braking_limit(self, ctx: PlanningContext, x0: FailSafeStart) -> float:
         """a_min for braking along the road: the friction circle (eq. 17) minus the road's lateral
@@ -484,7 +491,7 @@ class FailSafePlanner:
         curvature ramps at most at κ̇_max up to the eq. 17 limit (a necessary condition for eq. 13-17)."""
         vp, dt = self.p.vehicle, self.p.failsafe.dt
         from .lateral import PSI_MAX, curvature_limit
-        t = dt * np.arange(1, self.N + 1)
+        t = self._t
         klim = curvature_limit(v[1:], a[1:], vp.a_max, vp.kappa_max)
         kb = np.minimum(np.maximum(klim, abs(x0.kappa)), abs(x0.kappa) + vp.kappa_dot_max * t)
         psi_b = np.minimum(abs(x0.psi) + np.cumsum(v[1:] * kb * dt), PSI_MAX)

@@ -135,7 +135,10 @@ class LateralQP:
         self.qp = CheckedQP(sp.diags(pdiag, format="csc"), np.zeros(self.n), A, l, u, col_scale=col, rho=1.0,
                             residual_tolerance=fp.residual_tolerance, name='lateral QP', eps_abs=fp.osqp_eps_abs,
                             eps_rel=fp.osqp_eps_rel, max_iter=fp.osqp_max_iter, time_limit=fp.osqp_time_limit,
-                            adaptive_rho=True, adaptive_rho_interval=25, scaling=10,
+                            adaptive_rho=True, adaptive_rho_interval=25,
+                            scaling=1,     # each call updates A (v-dependent dynamics): OSQP re-equilibrates it on
+                            # every update (106 us at 10 Ruiz iterations, 32 us at 1; same ADMM iterations on 196
+                            # recorded problems, as col_scale already evens out the variables)
                             check_termination=10, polishing=False,     # OSQP's own polish failed on 189 of
                             # 200 bench problems (0.2 ms each); ours (polish.py) is certified and runs anyway
                             polisher=ReducedPolisher(A, np.arange(4 * N), np.arange(4 * N)),

@@ -94,6 +94,14 @@ class FailSafePlanner:
             hit = ctx.memo[key] = self._followers_of(ctx, x0, lo, hi)
         return hit
 
+    def _grown(self, ctx: PlanningContext) -> tuple[np.ndarray, np.ndarray]:
+        """d_lo - r and d_hi + r of every box (grown by the circle radius), once per verification."""
+        hit = ctx.memo.get("grown")
+        if hit is None:
+            r = self.p.vehicle.circle_radius
+            hit = ctx.memo["grown"] = (ctx.occ.d_lo - r, ctx.occ.d_hi + r)
+        return hit
+
     def _followers_of(self, ctx: PlanningContext, x0: FailSafeStart, lo: float, hi: float) -> np.ndarray:
         occ = ctx.occ
         sl = occ.interval(x0.k0, x0.k0 + 1)
@@ -128,10 +136,11 @@ class FailSafePlanner:
         front = vp.center_offset + vp.front_reach      # rear axle -> front of the collision model
         sl = occ.interval(k0, k0 + N)
         rows = np.arange(sl.start, sl.stop)
-        band = (occ.d_lo[sl] - r < hi) & (occ.d_hi[sl] + r > lo)
+        d_lo_r, d_hi_r = self._grown(ctx)
+        d_lo_r, d_hi_r = d_lo_r[sl], d_hi_r[sl]
         # a box that leaves room for the circles beside it inside [lo, hi] is left to the lateral QP
         # (it checks every box along s(t)); only boxes spanning the whole band force "stay behind"
-        blocking = (occ.d_lo[sl] - r < lo) & (occ.d_hi[sl] + r > hi)
+        blocking = (d_lo_r < lo) & (d_hi_r > hi)
         fol = self._followers(ctx, x0, lo, hi)
         is_fol = fol[occ.obs[sl]] & occ.follow[sl]
         lead_rows = rows[blocking & ~is_fol]
@@ -145,6 +154,7 @@ class FailSafePlanner:
         np.minimum.at(s_max, np.maximum(m, 1), occ.s_lo[lead_rows] - front)
         s_min = np.full(N + 1, -np.inf)
         if with_followers:
+            band = (d_lo_r < hi) & (d_hi_r > lo)
             fol_rows = rows[band & is_fol]
             mf = occ.step[fol_rows] - k0
             np.maximum.at(s_min, mf + 1, occ.s_hi[fol_rows] + r)
@@ -311,8 +321,9 @@ class FailSafePlanner:
         off = self.lat.offsets
         sl = occ.interval(k0, k0 + N)
         rows = np.arange(sl.start, sl.stop)
-        skip = (ignore[occ.obs[sl]] & occ.follow[sl] & (occ.d_lo[sl] - r < ignore_band[1])
-                & (occ.d_hi[sl] + r > ignore_band[0]))
+        d_lo_r, d_hi_r = self._grown(ctx)
+        skip = (ignore[occ.obs[sl]] & occ.follow[sl] & (d_lo_r[sl] < ignore_band[1])
+                & (d_hi_r[sl] > ignore_band[0]))
         rows = rows[~skip]
         m = occ.step[rows] - k0
         sc = s[:, None] + off[None, :]                  # circle arc positions (N+1, 3)
@@ -496,7 +507,7 @@ class FailSafePlanner:
         kb = np.minimum(np.maximum(klim, abs(x0.kappa)), abs(x0.kappa) + vp.kappa_dot_max * t)
         psi_b = np.minimum(abs(x0.psi) + np.cumsum(v[1:] * kb * dt), PSI_MAX)
         d_b = np.cumsum(v[1:] * psi_b * dt)
-        return d_b - abs(x0.psi) * v[1:] * 0 , psi_b
+        return d_b, psi_b
 
     def _warm(self, man: Maneuver, lane: LaneCorridor, ctx: PlanningContext, x0: FailSafeStart) -> None:
         """Warm-start the longitudinal QP from the last solution of the same manoeuvre, shifted to this start
@@ -532,7 +543,8 @@ class FailSafePlanner:
         occ, N, k0 = ctx.occ, self.N, x0.k0
         r = vp.circle_radius
         sl = occ.interval(k0 + N - 1, k0 + N)
-        band = (occ.d_lo[sl] - r < hi) & (occ.d_hi[sl] + r > lo)
+        d_lo_r, d_hi_r = self._grown(ctx)
+        band = (d_lo_r[sl] < hi) & (d_hi_r[sl] > lo)
         fol = self._followers(ctx, x0, lo, hi)[occ.obs[sl]] & occ.follow[sl]
         rear = lon.s[-1] - r
         front = lon.s[-1] + vp.center_offset + vp.front_reach

@@ -405,17 +405,17 @@ class FailSafePlanner:
         lo_b = min(x0.d, ego.d_lo + hw)
         hi_b = max(x0.d, ego.d_hi - hw)
         s_min_b, s_max_b, lead_b, rhs_b = self.longitudinal_bounds(ctx, x0, lo_b, hi_b, with_followers=False)
-        order: list[tuple[Maneuver, LaneCorridor]] = []
-        brake_ok = self.braking_possible(x0, s_max_b)
         evasions = []
         for nb in ctx.neighbours:
             man = Maneuver.EVADE_LEFT if nb.center > ego.center else Maneuver.EVADE_RIGHT
             evasions.append((man, nb))
-        order = ([(Maneuver.BRAKE, ego)] + evasions) if brake_ok else (evasions + [(Maneuver.BRAKE, ego)])
         if evasive_only:
             order = evasions
+        elif self.braking_possible(x0, s_max_b):
+            order = [(Maneuver.BRAKE, ego)] + evasions
+        else:
+            order = evasions + [(Maneuver.BRAKE, ego)]
         reasons = []
-        fol_ego = self._followers(ctx, x0, lo_b, hi_b)
         for man, lane in order:
             if ctx.budget.remaining() <= 0:
                 raise BudgetExhausted(f"compute budget exhausted before {man.value}")
@@ -484,7 +484,7 @@ class FailSafePlanner:
                             raise
                         reasons.append(f"{man.value}: {exc}; using a closed-form profile")
                     terminal_kind = "standstill" if lon.v[-1] < 0.05 else "safe_distance"
-                traj = self._lateral(ctx, x0, lon, man, lane, fol_ego, (lo_b, hi_b))
+                traj = self._lateral(ctx, x0, lon, man, lane, self._followers(ctx, x0, lo_b, hi_b), (lo_b, hi_b))
                 dN = traj[1][-1] + self.lat.offsets * float(traj[0].yaw[-1] - ctx.ref.heading_at(lon.s[-1]))
                 a_after = a_min_b if man == Maneuver.BRAKE else -a_brake
                 why = self.terminal_postcheck(ctx, x0, lon, float(dN.min()), float(dN.max()), a_after)

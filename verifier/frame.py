@@ -66,10 +66,15 @@ class CurvilinearFrame:
         kmax = max(float(np.max(np.abs(kv))) if len(kv) else 0.0,
                    float(np.max(np.abs(turn) / np.minimum(length[:-1], length[1:]))) if len(turn) else 0.0)
         self.band = float(min(band, 0.5 / kmax if kmax > 1e-9 else band))
-        self._build_hash()
+        self._seg = _Segments.of(self)
+        self._guess_flat: np.ndarray | None = None     # spatial hash, built on the first projection
+        self._bbox_lo = pts.min(axis=0) - self.band - _CELL      # no valid point lies outside this box
+        self._bbox_hi = pts.max(axis=0) + self.band + _CELL
 
     # ---------------------------------------------------------------- hash for the projection
     def _build_hash(self) -> None:
+        """Nearest segment per 1 m cell around the path (lazily: frames that only map (s, d) -> (x, y),
+        like the lane-chain frames of the prediction tables, never need it)."""
         lo = self.points.min(axis=0) - self.band - _CELL
         hi = self.points.max(axis=0) + self.band + _CELL
         self._origin = lo
@@ -92,16 +97,26 @@ class CurvilinearFrame:
             bestd[i:i + chunk] = np.sqrt(d2[np.arange(len(c)), best[i:i + chunk]])
         best[bestd > self.band + 2 * _CELL + 1.0] = -1
         guess.ravel()[:] = best
-        self._guess = guess
-        self._build_segment_table()
+        self._guess_flat = guess.ravel()
 
     # ---------------------------------------------------------------- conversions
-    def _build_segment_table(self) -> None:
-        self._seg = _Segments.of(self)
-        self._guess_flat = self._guess.ravel()
+
+    def may_contain(self, bbox: tuple[float, float, float, float]) -> bool:
+        """Can a point of the box (x_min, y_min, x_max, y_max) lie within the band? False only when the
+        box is wholly outside the band's bounding box (a cheap test before projecting)."""
+        lo = self._bbox_lo
+        hi = self._bbox_hi
+        return not (bbox[2] < lo[0] or bbox[0] > hi[0] or bbox[3] < lo[1] or bbox[1] > hi[1])
+
+    def warm(self) -> None:
+        """Build the projection's spatial hash now (a process does this at start-up, not in a cycle)."""
+        if self._guess_flat is None:
+            self._build_hash()
 
     def _guesses(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
         """(indices of the points near the path or None for all of them, their hashed segment guess)."""
+        if self._guess_flat is None:
+            self._build_hash()
         with np.errstate(invalid="ignore"):
             fx = np.floor((x - self._origin[0]) * (1.0 / _CELL))
             fy = np.floor((y - self._origin[1]) * (1.0 / _CELL))
@@ -175,31 +190,45 @@ class FrameSet:
         self.frames = list(frames)
         self.offsets = np.cumsum([0] + [len(f.seg_len) for f in self.frames])
         self._seg = _Segments.concat([f._seg for f in self.frames])
+        self._lo = np.array([f._bbox_lo for f in self.frames]).reshape(-1, 2)
+        self._hi = np.array([f._bbox_hi for f in self.frames]).reshape(-1, 2)
 
-    def to_curvilinear(self, x, y) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        """For each frame, what its ``to_curvilinear(x, y)`` returns."""
-        x, y, shape = _flat_points(x, y)
+    def project(self, x, y) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(s, d, frames): (F, n) arrays of every point's (s, d) on every frame (NaN where invalid, as
+        ``to_curvilinear``), and the indices of the frames on which some point may lie. Only frames whose
+        band's bounding box holds a point are searched, so a map's many far lanes cost little."""
+        x, y, _ = _flat_points(x, y)
         n = x.shape[0]
+        F = len(self.frames)
+        s_all = np.full((F, n), np.nan)
+        d_all = np.full((F, n), np.nan)
+        if n == 0 or F == 0:
+            return s_all, d_all, np.zeros(0, dtype=np.int64)
+        with np.errstate(invalid="ignore"):
+            near = ((x[None, :] >= self._lo[:, :1]) & (x[None, :] <= self._hi[:, :1])
+                    & (y[None, :] >= self._lo[:, 1:]) & (y[None, :] <= self._hi[:, 1:]))
+        active = np.flatnonzero(near.any(axis=1))
         parts = []
-        for f, off in zip(self.frames, self.offsets):
+        for fi in active.tolist():
+            f, off = self.frames[fi], int(self.offsets[fi])
             idx, g = f._guesses(x, y)
             idx = np.arange(n) if idx is None else idx
             parts.append((idx, g + off, np.full(len(g), off), np.full(len(g), off + len(f.seg_len) - 1),
-                          np.full(len(g), f.band)))
-        idx, g, lo, hi, band = (np.concatenate([p[j] for p in parts]) for j in range(5))
-        which = np.repeat(np.arange(len(self.frames)), [len(p[0]) for p in parts])
-        s_all = np.full(len(self.frames) * n, np.nan)
-        d_all = np.full(len(self.frames) * n, np.nan)
-        if g.size:
-            sel, s_sel, d_sel = _project(self._seg, x[idx], y[idx], g, lo, hi, band)
-            flat = which[sel] * n + idx[sel]
-            s_all[flat] = s_sel
-            d_all[flat] = d_sel
-        out = []
-        for i in range(len(self.frames)):
-            s_i, d_i = s_all[i * n:(i + 1) * n], d_all[i * n:(i + 1) * n]
-            out.append((s_i.reshape(shape), d_i.reshape(shape), np.isfinite(s_i).reshape(shape)))
-        return out
+                          np.full(len(g), f.band), np.full(len(g), fi)))
+        if parts:
+            idx, g, lo, hi, band, which = (np.concatenate([p[j] for p in parts]) for j in range(6))
+            if g.size:
+                sel, s_sel, d_sel = _project(self._seg, x[idx], y[idx], g, lo, hi, band)
+                s_all[which[sel], idx[sel]] = s_sel
+                d_all[which[sel], idx[sel]] = d_sel
+        return s_all, d_all, active
+
+    def to_curvilinear(self, x, y) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """For each frame, what its ``to_curvilinear(x, y)`` returns."""
+        shape = np.broadcast_shapes(np.shape(x), np.shape(y)) or (1,)
+        s_all, d_all, _ = self.project(x, y)
+        return [(s_i.reshape(shape), d_i.reshape(shape), np.isfinite(s_i).reshape(shape))
+                for s_i, d_i in zip(s_all, d_all)]
 
 
 class _Segments:

@@ -147,38 +147,38 @@ class _RangeTable:
 @dataclass(frozen=True, eq=False)
 class _Chain:
     lanes: tuple[str, ...]
-    offset: int          # first slab index in the concatenated table
-    count: int           # number of slabs
+    offset: int          # index in the concatenated table of its first stored slab
+    count: int           # number of slabs stored
     length: float
     same_dir: bool
+    first: int = 0       # chain slab index of the first stored slab (slabs off the band at either end are
+                         # not stored, but for one on each side: boxes there are empty anyway)
 
 
 class LaneTables:
     """For one reference frame: every lane chain of the map cut into 1 m slabs, each slab's curvilinear box."""
 
-    def __init__(self, road: RoadMap, ref: CurvilinearFrame, chain_length: float, margin: float) -> None:
+    def __init__(self, road: RoadMap, ref: CurvilinearFrame, chain_length: float, margin: float,
+                 shared: dict | None = None) -> None:
+        """``shared``: a cache of the chains' geometry, which does not depend on the reference frame (one
+        per map: Verifier passes its own to every route's tables)."""
         self.road = road
         self.ref = ref
         self.chains: dict[str, list[_Chain]] = {}
+        shared = {} if shared is None else shared
         boxes = []
         offset = 0
         for lid in road.lanes:
             out = []
-            for chain in road.chains_from(lid, chain_length):
-                pts = road.chain_centerline(chain)
-                cf = CurvilinearFrame(pts, band=max(road.lanes[lid].width, 4.0))
-                widths = self._widths(chain, cf)
-                n = max(1, int(math.ceil(cf.length / SLAB)))
-                sig = np.linspace(0.0, cf.length, n + 1)
-                w = np.interp(sig, widths[0], widths[1]) * 0.5
-                xs, ys = [], []
-                for dd in (-w, np.zeros_like(w), w):
-                    x, y = cf.to_cartesian(sig, dd)
-                    xs.append(x)
-                    ys.append(y)
-                X = np.stack(xs)            # (3, n+1)
-                Y = np.stack(ys)
+            key = ("chains", lid, chain_length)
+            if key not in shared:
+                shared[key] = [(chain, *self._chain_samples(chain, lid)) for chain in road.chains_from(lid, chain_length)]
+            for chain, length, n, X, Y, hd, bbox in shared[key]:
+                if not ref.may_contain(bbox):
+                    continue       # wholly away from the reference band: every box would be empty
                 s, d, ok = ref.to_curvilinear(X, Y)
+                if not np.any(ok):
+                    continue       # never within the reference band: every box would be empty (dropped)
                 bad = ~ok
                 s = np.where(bad, np.nan, s)
                 d = np.where(bad, np.nan, d)
@@ -190,20 +190,41 @@ class LaneTables:
                 D = np.where(anybad[None, :], 0.0, D)
                 box = np.stack([S.min(0) - margin, S.max(0) + margin, D.min(0) - margin, D.max(0) + margin], axis=1)
                 box[anybad] = [np.inf, -np.inf, np.inf, -np.inf]   # off the reference band: irrelevant
-                hd = cf.heading_at(0.5 * (sig[:-1] + sig[1:]))
                 sm = np.where(anybad, 0.0, 0.5 * (S.min(0) + S.max(0)))
                 href = ref.heading_at(sm)
                 align = np.cos(hd - href)
                 same_dir = bool(np.all(align[~anybad] > 0.9)) if np.any(~anybad) else False
-                boxes.append(box)
-                out.append(_Chain(chain, offset, n, cf.length, same_dir))
-                offset += n
+                valid = np.flatnonzero(~anybad)
+                if valid.size == 0:
+                    continue       # no slab within the band: every box would be empty (dropped)
+                a, b = max(int(valid[0]) - 1, 0), min(int(valid[-1]) + 1, n - 1)
+                boxes.append(box[a:b + 1])
+                out.append(_Chain(chain, offset, b - a + 1, length, same_dir, a))
+                offset += b - a + 1
             self.chains[lid] = out
-        allbox = np.vstack(boxes)
+        allbox = np.vstack(boxes) if boxes else np.full((1, 4), [np.inf, -np.inf, np.inf, -np.inf])
         # one sparse table over the four bounds, lower bounds negated so that one max serves all
         self.boxes = _RangeTable(allbox * np.array([-1.0, 1.0, -1.0, 1.0]), np.maximum)
         self.d_extent = allbox[:, 2:4]
         self.slab_s_lo = allbox[:, 0]
+
+    def _chain_samples(self, chain: tuple[str, ...], lid: str):
+        """(length, slab count n, X, Y of the right edge, centre and left edge at n+1 stations, heading at
+        the slab midpoints, bounding box): the chain's geometry in the map frame."""
+        pts = self.road.chain_centerline(chain)
+        cf = CurvilinearFrame(pts, band=max(self.road.lanes[lid].width, 4.0))
+        widths = self._widths(chain, cf)
+        n = max(1, int(math.ceil(cf.length / SLAB)))
+        sig = np.linspace(0.0, cf.length, n + 1)
+        w = np.interp(sig, widths[0], widths[1]) * 0.5
+        xs, ys = [], []
+        for dd in (-w, np.zeros_like(w), w):
+            x, y = cf.to_cartesian(sig, dd)
+            xs.append(x)
+            ys.append(y)
+        X, Y = np.stack(xs), np.stack(ys)
+        bbox = (float(X.min()), float(Y.min()), float(X.max()), float(Y.max()))
+        return cf.length, n, X, Y, cf.heading_at(0.5 * (sig[:-1] + sig[1:])), bbox
 
     def _widths(self, chain, cf):
         sig = [0.0]
@@ -217,10 +238,17 @@ class LaneTables:
         sx = np.repeat(np.array(sig), 2)[1:-1]
         return sx, np.array(wid)
 
-    def query(self, offset: np.ndarray, count: np.ndarray, sig_lo: np.ndarray, sig_hi: np.ndarray):
+    @staticmethod
+    def slab(offset: np.ndarray, count: np.ndarray, first: np.ndarray, sig: np.ndarray) -> np.ndarray:
+        """Index (in the concatenated table) of the stored slab of a chain that holds arc length sig (the
+        nearest stored one beyond its stored range: off the band there, so empty)."""
+        return offset + np.clip(np.floor(sig * (1.0 / SLAB)).astype(np.int64) - first, 0, count - 1)
+
+    def query(self, offset: np.ndarray, count: np.ndarray, first: np.ndarray, sig_lo: np.ndarray,
+              sig_hi: np.ndarray):
         """Curvilinear box of the union of slabs covering [sig_lo, sig_hi] of a chain (vectorised)."""
-        lo = offset + np.clip(np.floor(sig_lo * (1.0 / SLAB)).astype(np.int64), 0, count - 1)
-        hi = offset + np.clip(np.floor(sig_hi * (1.0 / SLAB)).astype(np.int64), 0, count - 1)
+        lo = self.slab(offset, count, first, sig_lo)
+        hi = self.slab(offset, count, first, sig_hi)
         np.maximum(hi, lo, out=hi)
         box = self.boxes.query(lo, hi)          # (M, 4) of (-s_lo, s_hi, -d_lo, d_hi)
         return -box[:, 0], box[:, 1], -box[:, 2], box[:, 3]
@@ -231,14 +259,20 @@ class Predictor:
     """Computes OccupancySets on one road map for one reference frame (tables built once)."""
 
     def __init__(self, road: RoadMap, ref: CurvilinearFrame, params: PredictionParams,
-                 chain_length: float = 600.0) -> None:
+                 chain_length: float = 600.0, shared: dict | None = None) -> None:
+        """``shared``: what does not depend on the reference frame, for every Predictor of one map."""
         self.road = road
         self.ref = ref
         self.p = params
-        self.tables = LaneTables(road, ref, chain_length, params.frame_margin)
+        shared = {} if shared is None else shared
+        self.tables = LaneTables(road, ref, chain_length, params.frame_margin, shared)
         self.lane_ids = list(road.lanes)
-        self.lane_frames = FrameSet([road.lanes[lid].frame for lid in self.lane_ids])
-        self._neigh = {lid: road.same_direction_neighbours(lid) for lid in road.lanes}
+        if "lane_frames" not in shared:
+            shared["lane_frames"] = FrameSet([road.lanes[lid].frame for lid in self.lane_ids])
+        self.lane_frames = shared["lane_frames"]
+        if "neighbours" not in shared:
+            shared["neighbours"] = {lid: road.same_direction_neighbours(lid) for lid in road.lanes}
+        self._neigh = shared["neighbours"]
         self._reach_memo: dict[tuple[str, ...], tuple[list[str], float]] = {}
         self._lane_index = {lid: j for j, lid in enumerate(self.lane_ids)}
         self._reach_idx: dict[tuple[str, ...], tuple[np.ndarray, float]] = {}
@@ -247,6 +281,7 @@ class Predictor:
         self._chain_start = np.cumsum([0] + [len(self.tables.chains[lid]) for lid in self.lane_ids])
         self._chain_offset = np.array([ch.offset for ch in chains], dtype=np.int64)
         self._chain_count = np.array([ch.count for ch in chains], dtype=np.int64)
+        self._chain_first = np.array([ch.first for ch in chains], dtype=np.int64)
         self._chain_length = np.array([ch.length for ch in chains])
         self._chain_same = np.array([ch.same_dir for ch in chains], dtype=bool)
         # lateral extent of all lanes near the reference path (for the "can it reach the road" test)
@@ -319,7 +354,10 @@ class Predictor:
             oyaw = np.array([o.yaw for o in obstacles])
             # (lane, obstacle) projections once per lane, vectorised over obstacles (as lists: the loop
             # below is scalar): on the lane, within its width and length, heading along it
-            for j, (lid, (s, d, ok)) in enumerate(zip(self.lane_ids, self.lane_frames.to_curvilinear(ox, oy))):
+            s_all, d_all, active = self.lane_frames.project(ox, oy)
+            for j in active.tolist():                   # lanes whose band may hold an obstacle
+                lid, s, d = self.lane_ids[j], s_all[j], d_all[j]
+                ok = np.isfinite(s)
                 lane = self.road.lanes[lid]
                 h = lane.frame.heading_at(np.nan_to_num(s))
                 dh = np.abs(np.remainder(oyaw - h + math.pi, 2 * math.pi) - math.pi)
@@ -425,6 +463,7 @@ class Predictor:
         stop_o = np.maximum(v0[:, 0], 0) ** 2 / (2 * a[:, 0]) - half_o[:, 0]
         off = self._chain_offset[chain]
         cnt = self._chain_count[chain]
+        first = self._chain_first[chain]
         clen = self._chain_length[chain][:, None]
         same = self._chain_same[chain]
         sig0 = s0[:, None]
@@ -432,7 +471,7 @@ class Predictor:
         hi = np.clip(sig0 + far[row], 0.0, clen)
         O = np.repeat(off, K)
         C = np.repeat(cnt, K)
-        s_lo, s_hi, d_lo, d_hi = self.tables.query(O, C, lo.ravel(), hi.ravel())
+        s_lo, s_hi, d_lo, d_hi = self.tables.query(O, C, np.repeat(first, K), lo.ravel(), hi.ravel())
         guard = np.repeat(guard_p, K)
         s_lo = np.maximum(s_lo, guard)
         pair = np.repeat(np.arange(P), K)              # pair and interval of each flat entry
@@ -443,7 +482,7 @@ class Predictor:
             s_lo, s_hi, d_lo, d_hi, pair, step = s_lo[idx], s_hi[idx], d_lo[idx], d_hi[idx], pair[idx], step[idx]
         # earliest stop position of the max-braking behaviour, through the slab table
         stop_sig = np.clip(sig0[:, 0] + stop_o[row], 0.0, clen[:, 0] - 1e-9)
-        stop_idx = off + np.clip(np.floor(stop_sig / SLAB).astype(np.int64), 0, cnt - 1)
+        stop_idx = self.tables.slab(off, cnt, first, stop_sig)
         stop = self.tables.slab_s_lo[stop_idx][pair]
         sameK = same[pair]
         s_stop = np.where(sameK, np.maximum(s_lo, stop), s_lo)

@@ -48,6 +48,7 @@ class Verifier:
         self._routes: dict[tuple[str, ...], _Route] = {}
         self._bounds = road.bounds(50.0)
         self._corridor_cache: dict = {}
+        self._shared: dict = {}                  # what every route's predictor shares (chain geometry, lane frames)
         self.last_occupancy: OccupancySet | None = None    # as used: boxes beyond the ego's reach left out
         self._last_predict: tuple | None = None
         self.last_route: _Route | None = None
@@ -56,6 +57,8 @@ class Verifier:
     def prepare(self, max_length: float = 600.0) -> int:
         """Build every route of the map up front (frames, lane tables): a process calls this at start-up so
         that no cycle pays for it. Returns the number of routes."""
+        for lane in self.road.lanes.values():
+            lane.frame.warm()                    # projection hashes (obstacles onto lanes, locate)
         for lid, lane in self.road.lanes.items():
             if lane.kind != "driving":
                 continue
@@ -88,7 +91,8 @@ class Verifier:
                 ln = self.road.lanes[lid].length
                 spans.append((lid, acc, acc + ln))
                 acc += ln
-            r = _Route(chain, frame, Predictor(self.road, frame, self.params.prediction), tuple(spans))
+            r = _Route(chain, frame, Predictor(self.road, frame, self.params.prediction, shared=self._shared),
+                       tuple(spans))
             self._routes[chain] = r
         return r
 

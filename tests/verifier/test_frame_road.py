@@ -117,3 +117,35 @@ def test_bad_map_files(tmp_path):
     p.write_bytes(b"\xff\xfe")
     with pytest.raises(RoadMapError, match="UTF-8"):
         load_road_map(p)
+
+
+@pytest.mark.parametrize("name", ["curved_3lane", "urban_crossing", "straight_2lane_shoulder"])
+def test_frame_set_projects_like_each_frame(name):
+    """FrameSet (every lane at once, far lanes skipped by their bounding boxes) gives exactly what each
+    lane's own frame gives, valid or not; lazily built hashes give the same as built ones."""
+    from verifier.frame import FrameSet
+    m = load_road_map(sample_map_path(name))
+    frames = [lane.frame for lane in m.lanes.values()]
+    fs = FrameSet(frames)
+    rng = np.random.default_rng(1)
+    x0, y0, x1, y1 = m.bounds(60.0)
+    x = rng.uniform(x0, x1, 400)
+    y = rng.uniform(y0, y1, 400)
+    s_all, d_all, active = fs.project(x, y)
+    valid_somewhere = 0
+    for j, f in enumerate(frames):
+        s, d, ok = f.to_curvilinear(x, y)
+        np.testing.assert_array_equal(s_all[j], s)
+        np.testing.assert_array_equal(d_all[j], d)
+        if ok.any():
+            assert j in active
+            valid_somewhere += 1
+    assert valid_somewhere == len(frames)
+    # a frame built fresh (its hash not built yet) projects the same
+    g = CurvilinearFrame(frames[0].points, band=frames[0].band)
+    np.testing.assert_array_equal(g.to_curvilinear(x, y)[0], frames[0].to_curvilinear(x, y)[0])
+    # the bounding-box test never rules out a point the frame accepts
+    for f in frames:
+        s, _, ok = f.to_curvilinear(x, y)
+        for xi, yi in zip(x[ok], y[ok]):
+            assert f.may_contain((xi, yi, xi, yi))

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .errors import FrameError
 
@@ -84,18 +85,13 @@ class CurvilinearFrame:
         gy = lo[1] + _CELL * (np.arange(shape[1]) + 0.5)
         guess = np.full((shape[0], shape[1]), -1, dtype=np.int64)
         mid = 0.5 * (self.points[:-1] + self.points[1:])
-        # nearest segment midpoint per cell, in chunks (built once per frame)
+        # nearest segment midpoint per cell (a k-d tree: brute force took 0.1 s for a 600 m path), none
+        # beyond the band and two cells
         cx, cy = np.meshgrid(gx, gy, indexing="ij")
         cells = np.stack([cx.ravel(), cy.ravel()], axis=1)
-        best = np.empty(len(cells), dtype=np.int64)
-        bestd = np.empty(len(cells))
-        chunk = max(1, 2_000_000 // max(1, len(mid)))
-        for i in range(0, len(cells), chunk):
-            c = cells[i:i + chunk]
-            d2 = (c[:, None, 0] - mid[None, :, 0]) ** 2 + (c[:, None, 1] - mid[None, :, 1]) ** 2
-            best[i:i + chunk] = np.argmin(d2, axis=1)
-            bestd[i:i + chunk] = np.sqrt(d2[np.arange(len(c)), best[i:i + chunk]])
-        best[bestd > self.band + 2 * _CELL + 1.0] = -1
+        limit = self.band + 2 * _CELL + 1.0
+        dist, best = cKDTree(mid).query(cells, k=1, distance_upper_bound=limit * (1 + 1e-9))
+        best = np.where(np.isfinite(dist) & (dist <= limit), best, -1).astype(np.int64)
         guess.ravel()[:] = best
         self._guess_flat = guess.ravel()
 

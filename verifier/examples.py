@@ -9,7 +9,7 @@ import math
 import numpy as np
 
 from .model import EgoState, ObjClass, Obstacle, Scene, Trajectory
-from .road import load_road_map, sample_map_path
+from .road import RoadMap, load_road_map, parse_road_map, sample_map_path
 
 
 def road(name: str):
@@ -79,3 +79,30 @@ def random_traffic(m, lane_ids, n: int, rng: np.random.Generator, s_range=(0.0, 
     return tuple(out)
 
 
+
+
+def grid_town(n: int, block: float = 100.0, speed_limit: float = 13.9) -> RoadMap:
+    """A synthetic town of n x n crossings ``block`` m apart: two-way roads (one 3.5 m lane per direction,
+    straight on through every crossing), 4 n (n - 1) lanes. For scaling tests and benchmarks."""
+    lanes = []
+
+    def line(x0, y0, x1, y1, k=50):
+        return [[x0 + (x1 - x0) * i / k, y0 + (y1 - y0) * i / k] for i in range(k + 1)]
+
+    def lane(lid, pts, left, succ):
+        lanes.append({"id": lid, "centerline": pts, "width": 3.5, "speed_limit": speed_limit,
+                      "left": left, "right": None, "successors": succ})
+
+    L = block
+    for r in range(n):
+        for c in range(n - 1):
+            e, w = f"h{r}_{c}_e", f"h{r}_{c}_w"
+            lane(e, line(c * L, r * L - 1.75, (c + 1) * L, r * L - 1.75), w, [f"h{r}_{c + 1}_e"] if c + 2 < n else [])
+            lane(w, line((c + 1) * L, r * L + 1.75, c * L, r * L + 1.75), e, [f"h{r}_{c - 1}_w"] if c > 0 else [])
+    for c in range(n):
+        for r in range(n - 1):
+            no, so = f"v{c}_{r}_n", f"v{c}_{r}_s"
+            lane(no, line(c * L + 1.75, r * L, c * L + 1.75, (r + 1) * L), so, [f"v{c}_{r + 1}_n"] if r + 2 < n else [])
+            lane(so, line(c * L - 1.75, (r + 1) * L, c * L - 1.75, r * L), no, [f"v{c}_{r - 1}_s"] if r > 0 else [])
+    return parse_road_map({"format": "fsgw-road-map", "version": 1, "name": f"grid_town_{n}", "lanes": lanes},
+                          source=f"grid_town({n})")

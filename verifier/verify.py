@@ -24,6 +24,7 @@ from .prediction import OccupancySet, Predictor
 from .road import RoadMap
 
 REF_BAND = 25.0
+ROUTE_LENGTH = 600.0       # reference paths are lane chains of at least this length (or to the map's end)
 CORRIDOR_CELL = 5.0        # lane corridors are looked up per cell of this length along a route [m]
 CORRIDOR_CACHE = 4096      # cells kept (filled by prepare(); cleared when full)
 
@@ -49,21 +50,23 @@ class Verifier:
         self._bounds = road.bounds(50.0)
         self._corridor_cache: dict = {}
         self._shared: dict = {}                  # what every route's predictor shares (chain geometry, lane frames)
+        self._route_length = ROUTE_LENGTH
         self.last_occupancy: OccupancySet | None = None    # as used: boxes beyond the ego's reach left out
         self._last_predict: tuple | None = None
         self.last_route: _Route | None = None
         self._brake_hint: int | None = None      # last braking boundary (start index): the next search's guess
 
-    def prepare(self, max_length: float = 600.0) -> int:
+    def prepare(self, max_length: float = ROUTE_LENGTH) -> int:
         """Build every route of the map up front (frames, lane tables): a process calls this at start-up so
         that no cycle pays for it. Returns the number of routes."""
+        self._route_length = max_length
         for lane in self.road.lanes.values():
             lane.frame.warm()                    # projection hashes (obstacles onto lanes, locate)
         for lid, lane in self.road.lanes.items():
             if lane.kind != "driving":
                 continue
             for chain in self.road.chains_from(lid, max_length):
-                self.route(chain)
+                self.route(chain).frame.warm()
         # the lane corridors along every route (5 m cells), as far as the cache holds them
         for r in self._routes.values():
             for cell in range(int(r.lane_spans[-1][2] // CORRIDOR_CELL) + 1):
@@ -115,7 +118,10 @@ class Verifier:
             raise InputError(f"ego at ({intended.x[0]:.1f}, {intended.y[0]:.1f}) is not on any lane of the "
                              f"map in its driving direction (ego off the road)")
         lane = hits[0][0]
-        need = float(np.sum(np.hypot(np.diff(intended.x), np.diff(intended.y)))) + 200.0
+        # the route length of prepare(), not the trajectory's: the chains (and so the routes, their frames
+        # and lane tables) are then the prepared ones, and no cycle builds one (that took 25-300 ms)
+        need = max(self._route_length,
+                   float(np.sum(np.hypot(np.diff(intended.x), np.diff(intended.y)))) + 200.0)
         best, best_score = None, -1
         for chain in self.road.chains_from(lane, need):
             r = self.route(chain)

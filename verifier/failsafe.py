@@ -196,7 +196,7 @@ class FailSafePlanner:
         return hit
 
     def _min_position_profile(self, x0: FailSafeStart, a_min: float) -> tuple[np.ndarray, np.ndarray]:
-        vp, fp = self.p.vehicle, self.p.failsafe
+        vp = self.p.vehicle
         t = self._t
         j = vp.jerk_min
         a0 = min(max(x0.a, a_min), vp.a_lon_max)
@@ -224,7 +224,7 @@ class FailSafePlanner:
 
     def coasting_profile(self, x0: FailSafeStart) -> tuple[np.ndarray, np.ndarray]:
         """s(t), v(t) when the acceleration is brought to zero at the jerk limit and the speed then held."""
-        vp, fp = self.p.vehicle, self.p.failsafe
+        vp = self.p.vehicle
         t = self._t
         a0 = min(max(x0.a, vp.a_lon_min), vp.a_lon_max)
         j = vp.jerk_min if a0 > 0 else vp.jerk_max

@@ -66,7 +66,8 @@ def main(argv=None) -> int:
         print(json.dumps(one(args.one)))
         return 0
     rows = []
-    print(f"{'grid':>4} {'lanes':>6} {'routes':>7} {'prepare s':>10} {'memory MB':>10} {'verify median ms':>17} {'p99 ms':>7}")
+    print(f"{'grid':>4} {'lanes':>6} {'routes':>7} {'prepare s':>10} {'memory MB':>10} "
+          f"{'verify median ms':>17} {'p99 ms':>7}")
     for n in (int(s) for s in args.sizes.split(",")):
         out = subprocess.run([sys.executable, __file__, "--one", str(n)], capture_output=True, text=True, check=True)
         r = json.loads(out.stdout.strip().splitlines()[-1])

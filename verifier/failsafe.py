@@ -54,6 +54,14 @@ class PlanningContext:
                                                # the search asks for the same ones several times
 
 
+def _memo(ctx: PlanningContext, key, compute):
+    """ctx.memo[key], computed once per verification (the search asks for the same extractions often)."""
+    hit = ctx.memo.get(key)
+    if hit is None:
+        hit = ctx.memo[key] = compute()
+    return hit
+
+
 @dataclass(frozen=True)
 class FailSafeStart:
     """Initial state of the fail-safe at step k0 of the grid, curvilinear (rear axle)."""
@@ -88,19 +96,12 @@ class FailSafePlanner:
         """Obstacles that are legal followers in the band [lo, hi]: lane-following along the reference
         direction with their least position behind the ego's centre at the start (Sec. V-C, eq. 20).
         A boolean mask over the obstacle indices of the occupancy set (read-only, memoised per context)."""
-        key = ("followers", x0, lo, hi)
-        hit = ctx.memo.get(key)
-        if hit is None:
-            hit = ctx.memo[key] = self._followers_of(ctx, x0, lo, hi)
-        return hit
+        return _memo(ctx, ("followers", x0, lo, hi), lambda: self._followers_of(ctx, x0, lo, hi))
 
     def _grown(self, ctx: PlanningContext) -> tuple[np.ndarray, np.ndarray]:
         """d_lo - r and d_hi + r of every box (grown by the circle radius), once per verification."""
-        hit = ctx.memo.get("grown")
-        if hit is None:
-            r = self.p.vehicle.circle_radius
-            hit = ctx.memo["grown"] = (ctx.occ.d_lo - r, ctx.occ.d_hi + r)
-        return hit
+        r = self.p.vehicle.circle_radius
+        return _memo(ctx, "grown", lambda: (ctx.occ.d_lo - r, ctx.occ.d_hi + r))
 
     def _followers_of(self, ctx: PlanningContext, x0: FailSafeStart, lo: float, hi: float) -> np.ndarray:
         occ = ctx.occ
@@ -122,11 +123,8 @@ class FailSafePlanner:
         still makes the manoeuvre infeasible); None: stay behind every box ahead (eq. 19).
         Memoised per context (read-only arrays).
         """
-        key = ("lon", x0, lo, hi, with_followers, pass_speed)
-        hit = ctx.memo.get(key)
-        if hit is None:
-            hit = ctx.memo[key] = self._longitudinal_bounds(ctx, x0, lo, hi, with_followers, pass_speed)
-        return hit
+        return _memo(ctx, ("lon", x0, lo, hi, with_followers, pass_speed),
+                     lambda: self._longitudinal_bounds(ctx, x0, lo, hi, with_followers, pass_speed))
 
     def _longitudinal_bounds(self, ctx: PlanningContext, x0: FailSafeStart, lo: float, hi: float,
                              with_followers: bool, pass_speed: float | None):
@@ -356,13 +354,11 @@ class FailSafePlanner:
     # ------------------------------------------------------------------ Fig. 7
     def _road_lateral(self, ctx: PlanningContext, x0: FailSafeStart) -> float:
         """Lateral acceleration that following the road's curvature needs at the current speed."""
-        key = ("road_lateral", x0.s, x0.v)
-        hit = ctx.memo.get(key)
-        if hit is None:
+        def compute() -> float:
             reach = x0.v * self.p.failsafe.horizon + 10.0
-            k_road = float(np.max(np.abs(ctx.ref.curvature_at(x0.s + reach * self._unit))))
-            hit = ctx.memo[key] = x0.v ** 2 * k_road
-        return hit
+            return x0.v ** 2 * float(np.max(np.abs(ctx.ref.curvature_at(x0.s + reach * self._unit))))
+
+        return _memo(ctx, ("road_lateral", x0.s, x0.v), compute)
 
     def braking_limit(self, ctx: PlanningContext, x0: FailSafeStart) -> float:
         """a_min for braking along the road: the friction circle (eq. 17) minus the road's lateral

@@ -7,9 +7,9 @@ working set, add the violated constraints, drop the ones with a wrong-signed mul
 
 The fail-safe QPs are optimal-control problems: equality rows x_k - A_k x_{k-1} - B_k u_k = e_k fix the
 states given the inputs. The KKT systems are solved in the inputs only (states eliminated through the
-unit lower-triangular, banded dynamics: one LAPACK banded solve), so each is a small dense system. A result comes only with a KKT
-certificate (primal feasible, multipliers of the right sign, stationary by construction): it is the QP's
-optimum up to rounding, whatever iterate it started from.
+unit lower-triangular, banded dynamics: one LAPACK banded solve), so each is a small dense system. A
+result comes only with a KKT certificate (primal feasible, multipliers of the right sign, stationary by
+construction): it is the QP's optimum up to rounding, whatever iterate it started from.
 """
 
 from __future__ import annotations

@@ -172,7 +172,8 @@ class LaneTables:
             out = []
             key = ("chains", lid, chain_length)
             if key not in shared:
-                shared[key] = [(chain, *self._chain_samples(chain, lid)) for chain in road.chains_from(lid, chain_length)]
+                shared[key] = [(chain, *self._chain_samples(chain, lid))
+                               for chain in road.chains_from(lid, chain_length)]
             for chain, length, n, X, Y, hd, bbox in shared[key]:
                 if not ref.may_contain(bbox):
                     continue       # wholly away from the reference band: every box would be empty
@@ -273,9 +274,8 @@ class Predictor:
         if "neighbours" not in shared:
             shared["neighbours"] = {lid: road.same_direction_neighbours(lid) for lid in road.lanes}
         self._neigh = shared["neighbours"]
-        self._reach_memo: dict[tuple[str, ...], tuple[list[str], float]] = {}
+        self._reach_memo: dict[tuple[str, ...], tuple[np.ndarray, float]] = {}
         self._lane_index = {lid: j for j, lid in enumerate(self.lane_ids)}
-        self._reach_idx: dict[tuple[str, ...], tuple[np.ndarray, float]] = {}
         # every lane's chains as flat arrays: lane j owns chains chain_start[j] .. chain_start[j+1]-1
         chains = [ch for lid in self.lane_ids for ch in self.tables.chains[lid]]
         self._chain_start = np.cumsum([0] + [len(self.tables.chains[lid]) for lid in self.lane_ids])
@@ -298,21 +298,14 @@ class Predictor:
             return self.p.unknown
         return None
 
-    def _reachable(self, located: tuple[str, ...]) -> tuple[list[str], float]:
-        """reachable_lanes(located) and their highest speed limit (memoised: the map does not change)."""
+    def _reachable(self, located: tuple[str, ...]) -> tuple[np.ndarray, float]:
+        """Lane indices of reachable_lanes(located) (its order) and their highest speed limit (memoised: the
+        map does not change)."""
         hit = self._reach_memo.get(located)
         if hit is None:
             lanes = self.reachable_lanes(list(located))
-            hit = self._reach_memo[located] = (lanes, max(self.road.lanes[lid].speed_limit for lid in lanes))
-        return hit
-
-    def _reachable_idx(self, located: tuple[str, ...]) -> tuple[np.ndarray, float]:
-        """_reachable as lane indices (memoised)."""
-        hit = self._reach_idx.get(located)
-        if hit is None:
-            lanes, v_limit = self._reachable(located)
-            hit = self._reach_idx[located] = (np.array([self._lane_index[l] for l in lanes], dtype=np.int64),
-                                              v_limit)
+            hit = self._reach_memo[located] = (np.array([self._lane_index[lid] for lid in lanes], dtype=np.int64),
+                                               max(self.road.lanes[lid].speed_limit for lid in lanes))
         return hit
 
     def reachable_lanes(self, start: list[str]) -> list[str]:
@@ -390,7 +383,7 @@ class Predictor:
             if not located:
                 parts.append(self._m1_only(i, o, k, tau_a, tau_b, lim, a_max, margin))
                 continue
-            reach, v_limit = self._reachable_idx(located)
+            reach, v_limit = self._reachable(located)
             vmax = v_limit * (1 + lim.speeding_factor)
             if o.v > vmax:
                 vmax = math.inf                                # observed violation: drop the speed limit

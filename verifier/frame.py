@@ -76,8 +76,7 @@ class CurvilinearFrame:
     def _build_hash(self) -> None:
         """Nearest segment per 1 m cell around the path (lazily: frames that only map (s, d) -> (x, y),
         like the lane-chain frames of the prediction tables, never need it)."""
-        lo = self.points.min(axis=0) - self.band - _CELL
-        hi = self.points.max(axis=0) + self.band + _CELL
+        lo, hi = self._bbox_lo, self._bbox_hi
         self._origin = lo
         shape = np.ceil((hi - lo) / _CELL).astype(int) + 1
         self._shape = shape
@@ -218,13 +217,6 @@ class FrameSet:
                 s_all[which[sel], idx[sel]] = s_sel
                 d_all[which[sel], idx[sel]] = d_sel
         return s_all, d_all, active
-
-    def to_curvilinear(self, x, y) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        """For each frame, what its ``to_curvilinear(x, y)`` returns."""
-        shape = np.broadcast_shapes(np.shape(x), np.shape(y)) or (1,)
-        s_all, d_all, _ = self.project(x, y)
-        return [(s_i.reshape(shape), d_i.reshape(shape), np.isfinite(s_i).reshape(shape))
-                for s_i, d_i in zip(s_all, d_all)]
 
 
 class _Segments:

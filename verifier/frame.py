@@ -222,8 +222,11 @@ class FrameSet:
 class _Segments:
     """Per-segment constants of the projection, as a struct of arrays (one gather per term per point)."""
 
+    FIELDS = ("px", "py", "dx", "dy", "n0x", "n0y", "dnx", "dny", "qa", "dxn0", "s0", "length")
+
     def __init__(self, **arrays: np.ndarray) -> None:
         self.__dict__.update(arrays)
+        self.table = np.stack([arrays[k] for k in self.FIELDS])     # (12, segments): one gather per point
 
     @classmethod
     def of(cls, f: CurvilinearFrame) -> "_Segments":
@@ -237,12 +240,14 @@ class _Segments:
 
     @classmethod
     def concat(cls, tables: list["_Segments"]) -> "_Segments":
-        return cls(**{k: np.concatenate([t.__dict__[k] for t in tables]) for k in tables[0].__dict__})
+        return cls(**{k: np.concatenate([getattr(t, k) for t in tables]) for k in cls.FIELDS})
 
 
 def _flat_points(x, y) -> tuple[np.ndarray, np.ndarray, tuple[int, ...]]:
     x = np.asarray(x, dtype=float)
     y = np.asarray(y, dtype=float)
+    if x.shape == y.shape and x.ndim:
+        return x.ravel(), y.ravel(), x.shape
     shape = np.broadcast_shapes(x.shape, y.shape) or (1,)
     return np.broadcast_to(x, shape).ravel(), np.broadcast_to(y, shape).ravel(), shape
 
@@ -254,53 +259,62 @@ def _project(seg: _Segments, x: np.ndarray, y: np.ndarray, g: np.ndarray, lo, hi
     normals: (w - λ D) x (N0 + λ dN) = 0, a quadratic in λ per candidate segment; the valid root with
     the least |d| within ``band`` wins. Returns (indices of the points that have one, s, d).
     """
-    lo_c = lo if np.isscalar(lo) else lo[:, None]
-    hi_c = hi if np.isscalar(hi) else hi[:, None]
-    cand = np.clip(g[:, None] + _OFFSETS[None, :], lo_c, hi_c)
-    wx = x[:, None] - seg.px[cand]
-    wy = y[:, None] - seg.py[cand]
-    dnx, dny = seg.dnx[cand], seg.dny[cand]
-    n0x, n0y = seg.n0x[cand], seg.n0y[cand]
-    qb = seg.dxn0[cand] - (wx * dny - wy * dnx)
+    with np.errstate(divide="ignore", invalid="ignore"):       # NaN/inf roots are rejected below
+        return _project_points(seg, x, y, g, lo, hi, band)
+
+
+def _project_points(seg: _Segments, x, y, g, lo, hi, band):
+    """The body of ``_project`` (under its np.errstate)."""
+    scalar = np.isscalar(lo)
+    lo_c = lo if scalar else lo[:, None]
+    hi_c = hi if scalar else hi[:, None]
+    cand = np.minimum(np.maximum(g[:, None] + _OFFSETS[None, :], lo_c), hi_c)
+    # one gather of every per-segment constant (rows of seg.table) for all candidates
+    px, py, dx, dy, n0x, n0y, dnx, dny, qa, dxn0, s0, length = np.take(seg.table, cand, axis=1)
+    wx = x[:, None] - px
+    wy = y[:, None] - py
+    qb = dxn0 - (wx * dny - wy * dnx)
     qc = wy * n0x - wx * n0y
-    lam = _quadratic_root(seg.qa[cand], qb, qc)
+    lam = _quadratic_root(qa, qb, qc)
     nx = n0x + lam * dnx
     ny = n0y + lam * dny
-    rx = wx - lam * seg.dx[cand]
-    ry = wy - lam * seg.dy[cand]
+    rx = wx - lam * dx
+    ry = wy - lam * dy
     dd = (rx * nx + ry * ny) / (nx * nx + ny * ny)
-    with np.errstate(invalid="ignore"):
-        valid = (lam >= -1e-9) & (lam <= 1 + 1e-9)          # NaN: False
-        # beyond the path's ends only by rounding
-        valid[:, 0] |= (cand[:, 0] == lo) & (lam[:, 0] < 0) & (lam[:, 0] > -1e-6)
-        valid[:, -1] |= (cand[:, -1] == hi) & (lam[:, -1] > 1) & (lam[:, -1] < 1 + 1e-6)
-        add = np.abs(dd)
-        valid &= add <= (band if np.isscalar(band) else band[:, None])
+    valid = (lam >= -1e-9) & (lam <= 1 + 1e-9)          # NaN: False
+    # beyond the path's ends only by rounding
+    valid[:, 0] |= (cand[:, 0] == lo) & (lam[:, 0] < 0) & (lam[:, 0] > -1e-6)
+    valid[:, -1] |= (cand[:, -1] == hi) & (lam[:, -1] > 1) & (lam[:, -1] < 1 + 1e-6)
+    add = np.abs(dd)
+    valid &= add <= (band if np.isscalar(band) else band[:, None])
     score = np.where(valid, add, np.inf)
     j = np.argmin(score, axis=1)
     rows = np.arange(len(g))
-    good = np.isfinite(score[rows, j])
+    flat = rows * cand.shape[1] + j
+    good = np.isfinite(np.take(score, flat))
     rr = rows[good]
-    jj = j[good]
-    seg_i = cand[rr, jj]
-    return rr, seg.s0[seg_i] + np.clip(lam[rr, jj], 0.0, 1.0) * seg.length[seg_i], dd[rr, jj]
+    at = flat[good]
+    return rr, np.take(s0, at) + np.minimum(np.maximum(np.take(lam, at), 0.0), 1.0) * np.take(length, at), \
+        np.take(dd, at)
 
 
 def _quadratic_root(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """The root of a λ^2 + b λ + c = 0 nearest to [0, 1] (the linear case when a ~ 0)."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        lin = -c / b
-        disc = b * b - 4 * a * c
-        sq = np.sqrt(np.maximum(disc, 0.0))
-        # numerically stable pair of roots
-        qq = -0.5 * (b + np.copysign(sq, b))
-        r1 = qq / a
-        r2 = c / qq
-        small = np.abs(a) < 1e-12 * np.maximum(1.0, np.abs(b))
-        dist = lambda r: np.where(np.isfinite(r), np.abs(r - np.clip(r, 0, 1)), np.inf)  # noqa: E731
-        quad = np.where(dist(r1) <= dist(r2), r1, r2)
-        quad = np.where(disc < 0, np.nan, quad)
-        return np.where(small, lin, quad)
+    """The root of a λ^2 + b λ + c = 0 nearest to [0, 1] (the linear case when a ~ 0). Divisions by zero
+    give inf/NaN roots: the caller runs it under np.errstate and rejects them."""
+    disc = b * b - 4 * a * c
+    # numerically stable pair of roots
+    qq = -0.5 * (b + np.copysign(np.sqrt(np.maximum(disc, 0.0)), b))
+    r1 = qq / a
+    r2 = c / qq
+    # distance of a root to [0, 1] (NaN for a NaN root: never preferred over a number)
+    d1 = np.maximum(np.maximum(-r1, r1 - 1.0), 0.0)
+    d2 = np.maximum(np.maximum(-r2, r2 - 1.0), 0.0)
+    quad = np.where((d1 <= d2) | np.isnan(d2), r1, r2)
+    quad[disc < 0] = np.nan
+    small = np.abs(a) < 1e-12 * np.maximum(1.0, np.abs(b))
+    if small.any():
+        quad = np.where(small, -c / b, quad)
+    return quad
 
 
 def _densify(pts: np.ndarray, max_spacing: float) -> np.ndarray:

@@ -37,8 +37,8 @@ def closest_distance(v0, t, a_max, backward=False):
 
 def furthest_distance(v0, t, a_max, v_switch, v_max):
     """ξ_furthest(t): full acceleration up to v_s, then a_max*v_s/v up to v_max, then constant v_max."""
-    v0, t, a_max, v_switch, v_max = np.broadcast_arrays(*(np.asarray(q, dtype=float)
-                                                          for q in (v0, t, a_max, v_switch, v_max)))
+    # per-obstacle terms stay in their own (smaller) shapes; only the t-dependent ones broadcast
+    v0, t, a_max, v_switch, v_max = (np.asarray(q, dtype=float) for q in (v0, t, a_max, v_switch, v_max))
     v0 = np.maximum(v0, 0.0)
     vm = np.maximum(v_max, v0)                      # a faster observation already dropped the cap
     v1 = np.minimum(np.maximum(v0, np.minimum(v_switch, vm)), vm)

@@ -96,16 +96,17 @@ class ReducedPolisher:
         self._p_obj = None                   # the last P seen, and its diagonal when P is diagonal
         self._p_diag = None
 
-    def _diagonal(self, P: sp.spmatrix) -> np.ndarray | None:
-        """P's diagonal if P is diagonal, else None (checked once per P object: CheckedQP replaces P on
-        an update, never changes it in place)."""
+    def _diagonal(self, P: sp.spmatrix) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(diagonal, its dependent part, its independent part) if P is diagonal, else None (checked once
+        per P object: CheckedQP replaces P on an update, never changes it in place)."""
         if P is not self._p_obj:
             C = sp.csr_matrix(P)
             rows = np.repeat(np.arange(C.shape[0]), np.diff(C.indptr))
             self._p_diag = None
             if np.all(C.indices == rows):
-                self._p_diag = np.zeros(C.shape[0])
-                self._p_diag[rows] = C.data
+                pd = np.zeros(C.shape[0])
+                pd[rows] = C.data
+                self._p_diag = (pd, pd[self.dep], pd[self.ind])
             self._p_obj = P
         return self._p_diag
 
@@ -117,16 +118,17 @@ class ReducedPolisher:
         bound, y > 0 at an active upper bound).
         """
         E, I, dep, ind = self.eq_rows, self.ineq, self.dep, self.ind
-        if A.shape != self.shape or A.nnz != self.nnz or not np.all(l[E] == u[E]):
+        lE = l[E]
+        if A.shape != self.shape or A.nnz != self.nnz or not (lE == u[E]).all():
             return None
         data = A.data
-        if not np.all(data[self._diag] == 1.0):
+        if not (data[self._diag] == 1.0).all():
             return None
         # x[dep] = T w + t with w = x[ind]: one banded solve of Ex [t T] = [l_E -Eu]
         ab = self._ab
         ab[self._ab_at] = data[self._ex[0]]
         rhs = self._rhs
-        rhs[:, 0] = l[E]
+        rhs[:, 0] = lE
         pos, r_, c_ = self._eu
         rhs[r_, c_ + 1] = -data[pos]
         Tt, info = self._tbtrs(ab, rhs, uplo="L", diag="U")
@@ -138,13 +140,15 @@ class ReducedPolisher:
         M[dep] = T
         c = self._c
         c[dep] = t
-        pd = self._diagonal(P)
-        if pd is not None:             # both fail-safe QPs: H = T' P_dd T + P_ii, g = T'(P_dd t + q_d) + q_i
-            TP = T * pd[dep][:, None]
-            H = T.T @ TP
-            H[np.diag_indices(k)] += pd[ind]
-            g = T.T @ (pd[dep] * t + q[dep]) + q[ind]
+        diag = self._diagonal(P)
+        if diag is not None:           # both fail-safe QPs: H = T' P_dd T + P_ii, g = T'(P_dd t + q_d) + q_i
+            pd, pd_dep, pd_ind = diag
+            H = T.T @ (T * pd_dep[:, None])
+            Hd = H.ravel()[::k + 1]    # a view of the diagonal
+            Hd += pd_ind
+            g = T.T @ (pd_dep * t + q[dep]) + q[ind]
         else:
+            pd = None
             H = M.T @ (P @ M)
             g = M.T @ (P @ c + q)
         AI = self._AI
@@ -158,38 +162,41 @@ class ReducedPolisher:
         lower = zI - lo < -yI
         upper = ~lower & (hi - zI < yI)
         for it in range(1, self.max_iter + 1):
-            W = np.flatnonzero(lower | upper)
-            if W.size > k:
+            act = lower | upper
+            W = np.flatnonzero(act)
+            nw = W.size
+            if nw > k:
                 # more active rows than inputs: a degenerate vertex or a guess from a poor iterate; no
                 # certificate is tried (it also bounds each KKT solve to a 2k x 2k system)
                 return None
             GW = G[W]
-            K = np.zeros((k + W.size, k + W.size))
+            K = np.empty((k + nw, k + nw))
             K[:k, :k] = H
             K[:k, k:] = GW.T
             K[k:, :k] = GW
-            K[k:, k:] = -REG * np.eye(W.size)
+            K[k:, k:] = 0.0
+            K.ravel()[k * (k + nw + 1)::k + nw + 1] = -REG      # the working-set block's diagonal
             rhs = np.concatenate((-g, np.where(lower[W], lo[W], hi[W])))
             try:
                 sol = np.linalg.solve(K, rhs)
             except np.linalg.LinAlgError:
                 return None
-            if not np.all(np.isfinite(sol)):
+            if not np.isfinite(sol).all():
                 return None
             w, yW = sol[:k], sol[k:]
             z = G @ w
             yI = np.zeros(I.size)
             yI[W] = yW
-            free = ~(lower | upper)
+            free = ~act
             viol_lo = free & (z < lo - PRIMAL_TOL)
             viol_hi = free & (z > hi + PRIMAL_TOL)
-            scale = max(1.0, float(np.max(np.abs(yW), initial=0.0)))
+            scale = max(1.0, float(np.abs(yW).max())) if nw else 1.0
             bad_lo = lower & (yI > DUAL_TOL * scale)
             bad_hi = upper & (yI < -DUAL_TOL * scale)
-            if not (viol_lo.any() or viol_hi.any() or bad_lo.any() or bad_hi.any()):
+            if not (viol_lo | viol_hi | bad_lo | bad_hi).any():
                 xs = M @ w + c
                 zf = A @ xs
-                if np.any(zf < l - PRIMAL_TOL) or np.any(zf > u + PRIMAL_TOL):
+                if (zf < l - PRIMAL_TOL).any() or (zf > u + PRIMAL_TOL).any():
                     return None
                 # multipliers of the dynamics from stationarity on the states: Ex' yE = -(Px + q + AI'yI)[dep]
                 Px = pd * xs if pd is not None else P @ xs
@@ -204,4 +211,3 @@ class ReducedPolisher:
             lower = (lower & ~bad_lo) | viol_lo
             upper = (upper & ~bad_hi) | viol_hi
         return None
-

@@ -106,9 +106,9 @@ class FailSafePlanner:
     def _followers_of(self, ctx: PlanningContext, x0: FailSafeStart, lo: float, hi: float) -> np.ndarray:
         occ = ctx.occ
         sl = occ.interval(x0.k0, x0.k0 + 1)
-        r = self.p.vehicle.circle_radius
+        d_lo_r, d_hi_r = self._grown(ctx)
         centre = x0.s + self.p.vehicle.center_offset
-        m = (occ.follow[sl] & (occ.d_lo[sl] - r < hi) & (occ.d_hi[sl] + r > lo) & (occ.s_lo[sl] < centre))
+        m = occ.follow[sl] & (d_lo_r[sl] < hi) & (d_hi_r[sl] > lo) & (occ.s_lo[sl] < centre)
         mask = np.zeros(len(occ.obstacle_ids) + 1, dtype=bool)
         mask[occ.obs[sl][m]] = True
         mask.setflags(write=False)
@@ -133,7 +133,6 @@ class FailSafePlanner:
         r = vp.circle_radius
         front = vp.center_offset + vp.front_reach      # rear axle -> front of the collision model
         sl = occ.interval(k0, k0 + N)
-        rows = np.arange(sl.start, sl.stop)
         d_lo_r, d_hi_r = self._grown(ctx)
         d_lo_r, d_hi_r = d_lo_r[sl], d_hi_r[sl]
         # a box that leaves room for the circles beside it inside [lo, hi] is left to the lateral QP
@@ -141,7 +140,7 @@ class FailSafePlanner:
         blocking = (d_lo_r < lo) & (d_hi_r > hi)
         fol = self._followers(ctx, x0, lo, hi)
         is_fol = fol[occ.obs[sl]] & occ.follow[sl]
-        lead_rows = rows[blocking & ~is_fol]
+        lead_rows = np.flatnonzero(blocking & ~is_fol) + sl.start
         if pass_speed is not None:
             t_end = (occ.step[lead_rows] - k0 + 1) * self.p.failsafe.dt
             rear = x0.s + pass_speed * t_end - vp.circle_radius
@@ -153,16 +152,18 @@ class FailSafePlanner:
         s_min = np.full(N + 1, -np.inf)
         if with_followers:
             band = (d_lo_r < hi) & (d_hi_r > lo)
-            fol_rows = rows[band & is_fol]
+            fol_rows = np.flatnonzero(band & is_fol) + sl.start
             mf = occ.step[fol_rows] - k0
             np.maximum.at(s_min, mf + 1, occ.s_hi[fol_rows] + r)
             np.maximum.at(s_min, np.maximum(mf, 1), occ.s_hi[fol_rows] + r)
         last = lead_rows[occ.step[lead_rows] == k0 + N - 1]
         if last.size:
-            j = last[np.argmin(occ.s_stop[last])]
+            stops = occ.s_stop[last]
+            j = last[stops.argmin()]
+            s_stop_j = float(occ.s_stop[j])          # the least stop position
             ab = float(occ.a_brake[j]) if occ.a_brake[j] > 0 else self.p.failsafe.a_brake_obstacle
-            vmin = math.sqrt(max(0.0, 2 * ab * float(occ.s_stop[j] - occ.s_lo[j])))
-            lead = LeaderBound(float(np.min(occ.s_lo[last])), float(np.min(occ.s_stop[last])), vmin, ab)
+            vmin = math.sqrt(max(0.0, 2 * ab * (s_stop_j - float(occ.s_lo[j]))))
+            lead = LeaderBound(float(occ.s_lo[last].min()), s_stop_j, vmin, ab)
         else:
             lead = LeaderBound(math.inf, math.inf, 0.0, self.p.failsafe.a_brake_obstacle)
         s1_rhs = min(lead.s_stop, ctx.s_end) - front
@@ -388,7 +389,7 @@ class FailSafePlanner:
         fol_ego = self._followers(ctx, x0, lo_b, hi_b)
         dmin, dmax = self.lateral_bounds(ctx, x0, lon.s, ego.center, fol_ego, (lo_b, hi_b))
         held = x0.d + self.lat.offsets * x0.psi
-        if np.any(dmin > held[None, :] + 1e-9) or np.any(dmax < held[None, :] - 1e-9):
+        if (dmin > held[None, :] + 1e-9).any() or (dmax < held[None, :] - 1e-9).any():
             return False
         return not self.terminal_postcheck(ctx, x0, lon, float(held.min()), float(held.max()), a_min)
 
@@ -545,10 +546,10 @@ class FailSafePlanner:
         rear = lon.s[-1] - r
         front = lon.s[-1] + vp.center_offset + vp.front_reach
         keep = band & ~fol & (occ.s_hi[sl] >= rear)
-        if not np.any(keep):
+        if not keep.any():
             need = ctx.s_end
         else:
-            need = min(float(np.min(occ.s_stop[sl][keep])), ctx.s_end)
+            need = min(float(occ.s_stop[sl][keep].min()), ctx.s_end)
         D = lon.v[-1] ** 2 / (2 * abs(a_brake)) + lon.v[-1] * fp.delta_brake
         if front + D > need + fp.residual_tolerance:
             return f"ends outside the invariably safe set (needs {front + D - need:.2f} m more, eq. 4)"

@@ -401,8 +401,9 @@ class Predictor:
                 lf_obs = (np.array(lf_i), np.array(lf_a), np.array(lf_vm), np.array(lf_vs), tau_of)
                 parts.append(self._lane_following(pairs, obstacles, lf_obs, k, margin, relevant))
         if relevant is not None:
-            parts = [tuple(c[keep] for c in part) for part in parts
-                     for keep in (part[2] <= relevant[part[0]],)]
+            # boxes wholly beyond relevant[k] (the comparison is False for the NaN rows of a masked part)
+            parts = [part[:9] + ((part[2] <= relevant[part[0]]) & part[9] if len(part) > 9 else
+                                 part[2] <= relevant[part[0]],) for part in parts]
         return _assemble(parts, t0, dt, steps, tuple(o.obj_id for o in obstacles))
 
     # ------------------------------------------------------------------ lane following (M2 ∩ M1)
@@ -497,8 +498,9 @@ class Predictor:
         ob = which[obs_row]
         ab = a[obs_row, 0]
         keep = (s_lo <= s_hi) & (d_lo <= d_hi) & np.isfinite(s_lo) & np.isfinite(d_lo)
-        return (step[keep], ob[keep], s_lo[keep] - margin, s_hi[keep] + margin, d_lo[keep] - margin,
-                d_hi[keep] + margin, s_stop[keep] - margin, ab[keep], sameK[keep])
+        # unfiltered columns and their mask: _assemble selects and sorts the rows in one gather
+        return (step, ob, s_lo - margin, s_hi + margin, d_lo - margin, d_hi + margin, s_stop - margin, ab, sameK,
+                keep)
 
     def _disc_boxes(self, obs: list[Obstacle], ta: np.ndarray, tb: np.ndarray, a_max: np.ndarray,
                     limit_width: float, body: np.ndarray | None = None, need: np.ndarray | None = None
@@ -625,15 +627,27 @@ def _capped_reach(v0, t, a_max, cap):
 
 
 def _assemble(parts, t0, dt, steps, ids) -> OccupancySet:
+    """The OccupancySet of the parts' rows, sorted by interval. A part is 9 columns (step, obstacle, s_lo,
+    s_hi, d_lo, d_hi, s_stop, a_brake, follow), optionally followed by a mask of the rows to keep."""
     if parts:
-        cols = [np.concatenate([p[j] for p in parts]) for j in range(9)]
+        cols = [np.concatenate([p[j] for p in parts]) if len(parts) > 1 else parts[0][j] for j in range(9)]
+        masks = [p[9] if len(p) > 9 else None for p in parts]
+        if all(m is None for m in masks):
+            rows = None
+        else:
+            rows = np.flatnonzero(np.concatenate([np.ones(len(p[0]), dtype=bool) if m is None else m
+                                                  for p, m in zip(parts, masks)]))
     else:
         cols = ([np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)] + [np.zeros(0)] * 6
                 + [np.zeros(0, dtype=bool)])
+        rows = None
     # a stable sort by interval; on 16-bit keys numpy uses a radix sort (steps < 32768 always here)
-    key = cols[0].astype(np.int16) if steps < 2 ** 15 else cols[0]
+    step = cols[0] if rows is None else np.take(cols[0], rows)
+    key = step.astype(np.int16) if steps < 2 ** 15 else step
     order = np.argsort(key, kind="stable")
-    cols = [c[order] for c in cols]
+    if rows is not None:
+        order = np.take(rows, order)
+    cols = [np.take(c, order) for c in cols]
     offsets = np.searchsorted(cols[0], np.arange(steps + 1), side="left")
     return OccupancySet(t0, dt, steps, cols[0].astype(np.int64), cols[1].astype(np.int64), *cols[2:8],
                         cols[8].astype(bool), offsets, ids)

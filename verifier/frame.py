@@ -154,20 +154,15 @@ class CurvilinearFrame:
                              f"(beyond its ends or more than {self.band:.1f} m away)")
         return s, d
 
-    def _locate(self, s) -> tuple[np.ndarray, np.ndarray]:
-        s = np.asarray(s, dtype=float)
-        i = np.clip(np.searchsorted(self.s_vertex, s, side="right") - 1, 0, len(self.seg_len) - 1)
-        lam = (s - self.s_vertex[i]) / self.seg_len[i]
-        return i, lam
-
     def to_cartesian(self, s, d) -> tuple[np.ndarray, np.ndarray]:
         """Inverse map; s outside [0, length] is extrapolated along the end segments."""
         s = np.asarray(s, dtype=float)
         d = np.asarray(d, dtype=float)
-        i, lam = self._locate(s)
-        n = self.normal_vertex[i] + lam[..., None] * (self.normal_vertex[i + 1] - self.normal_vertex[i])
-        p = self.points[i] + lam[..., None] * self.seg[i] + d[..., None] * n
-        return p[..., 0], p[..., 1]
+        i = np.clip(np.searchsorted(self.s_vertex, s, side="right") - 1, 0, len(self.seg_len) - 1)
+        # the segment's constants in one gather: point P, direction D, normal N0 and its change dN
+        px, py, dx, dy, n0x, n0y, dnx, dny, _, _, s0, length = np.take(self._seg.table, i, axis=-1)
+        lam = (s - s0) / length
+        return px + lam * dx + d * (n0x + lam * dnx), py + lam * dy + d * (n0y + lam * dny)
 
     def heading_at(self, s) -> np.ndarray:
         """θ_Γ(s), continuous (linear between vertex headings)."""

@@ -127,6 +127,8 @@ class LateralQP:
         pdiag[[ix(k, 3) for k in range(1, N + 1)]] = 2 * fp.w_kappa_dot
         pdiag[4 * N:] = 2 * fp.w_kappa_ddot
         self.pdiag = pdiag
+        self._st_l = np.tile([-PSI_MAX, 0.0, -vp.kappa_dot_max], (N, 1))     # psi and kappa_dot bounds
+        self._st_u = np.tile([PSI_MAX, 0.0, vp.kappa_dot_max], (N, 1))
         self.ix = ix
         l = np.full(self.m, -1e3)
         u = np.full(self.m, 1e3)
@@ -181,8 +183,10 @@ class LateralQP:
         u[self.r_circ:self.r_state] = d_max.ravel()
         klim = curvature_limit(v[1:], np.asarray(a, dtype=float)[1:], vp.a_max, vp.kappa_max)
         klim = np.maximum(klim, np.abs(kref[1:]) + 1e-3)   # the road itself must stay drivable
-        st_l = np.stack([np.full(N, -PSI_MAX), -klim, np.full(N, -vp.kappa_dot_max)], axis=1)
-        st_u = np.stack([np.full(N, PSI_MAX), klim, np.full(N, vp.kappa_dot_max)], axis=1)
+        st_l = self._st_l.copy()                  # (psi, kappa, kappa_dot) bounds per step
+        st_u = self._st_u.copy()
+        st_l[:, 1] = -klim
+        st_u[:, 1] = klim
         if terminal is not None:
             st_l[-1] = [-0.02, kref[-1] - 0.003, -0.01]
             st_u[-1] = [0.02, kref[-1] + 0.003, 0.01]

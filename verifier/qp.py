@@ -86,13 +86,15 @@ class CheckedQP:
     # ------------------------------------------------------------------ checks
     def _check_vec(self, q=None, l=None, u=None) -> None:
         if q is not None:
-            if q.shape != (self.n,) or not np.all(np.isfinite(q)):
+            if q.shape != (self.n,) or not np.isfinite(q).all():
                 raise SolverError(f"q: expected {self.n} finite values, got shape {q.shape}")
         if l is not None or u is not None:
             if l is None or u is None:
                 raise SolverError("l and u must be updated together")
             if l.shape != (self.m,) or u.shape != (self.m,):
                 raise SolverError(f"l/u: expected {self.m} values, got {l.shape}/{u.shape}")
+            if ((l <= u) & (l < np.inf) & (u > -np.inf)).all():
+                return                   # the usual case in one pass (False for NaN, l > u or infinities)
             if np.any(np.isnan(l)) or np.any(np.isnan(u)) or np.any(l == np.inf) or np.any(u == -np.inf):
                 raise SolverError("l/u contain NaN or impossible infinities")
             bad = np.nonzero(l > u)[0]
@@ -108,11 +110,11 @@ class CheckedQP:
         self._check_vec(q, l, u)
         if Px is not None:
             Px = np.asarray(Px, dtype=float)
-            if Px.shape != self.P.data.shape or not np.all(np.isfinite(Px)):
+            if Px.shape != self.P.data.shape or not np.isfinite(Px).all():
                 raise SolverError(f"Px: expected {self.P.data.shape[0]} finite values")
         if Ax is not None:
             Ax = np.asarray(Ax, dtype=float)
-            if Ax.shape != self.A.data.shape or not np.all(np.isfinite(Ax)):
+            if Ax.shape != self.A.data.shape or not np.isfinite(Ax).all():
                 raise SolverError(f"Ax: expected {self.A.data.shape[0]} finite values")
         kw = {}
         if q is not None:

@@ -141,14 +141,15 @@ class FailSafePlanner:
         fol = self._followers(ctx, x0, lo, hi)
         is_fol = fol[occ.obs[sl]] & occ.follow[sl]
         lead_rows = np.flatnonzero(blocking & ~is_fol) + sl.start
-        if pass_speed is not None:
-            t_end = (occ.step[lead_rows] - k0 + 1) * self.p.failsafe.dt
-            rear = x0.s + pass_speed * t_end - vp.circle_radius
-            lead_rows = lead_rows[occ.s_hi[lead_rows] >= rear]
         m = occ.step[lead_rows] - k0                    # interval index 0..N-1 touches states m and m+1
+        if pass_speed is not None:
+            rear = x0.s + pass_speed * ((m + 1) * self.p.failsafe.dt) - vp.circle_radius
+            passed = occ.s_hi[lead_rows] >= rear
+            lead_rows, m = lead_rows[passed], m[passed]
         s_max = np.full(N + 1, ctx.s_end - front)
-        np.minimum.at(s_max, m + 1, occ.s_lo[lead_rows] - front)
-        np.minimum.at(s_max, np.maximum(m, 1), occ.s_lo[lead_rows] - front)
+        bound = occ.s_lo[lead_rows] - front
+        np.minimum.at(s_max, m + 1, bound)
+        np.minimum.at(s_max, np.maximum(m, 1), bound)
         s_min = np.full(N + 1, -np.inf)
         if with_followers:
             band = (d_lo_r < hi) & (d_hi_r > lo)
@@ -156,7 +157,7 @@ class FailSafePlanner:
             mf = occ.step[fol_rows] - k0
             np.maximum.at(s_min, mf + 1, occ.s_hi[fol_rows] + r)
             np.maximum.at(s_min, np.maximum(mf, 1), occ.s_hi[fol_rows] + r)
-        last = lead_rows[occ.step[lead_rows] == k0 + N - 1]
+        last = lead_rows[m == N - 1]
         if last.size:
             stops = occ.s_stop[last]
             j = last[stops.argmin()]

@@ -182,6 +182,7 @@ class FrameSet:
         self._seg = _Segments.concat([f._seg for f in self.frames])
         self._lo = np.array([f._bbox_lo for f in self.frames]).reshape(-1, 2)
         self._hi = np.array([f._bbox_hi for f in self.frames]).reshape(-1, 2)
+        self._band = np.array([f.band for f in self.frames], dtype=float)
 
     def project(self, x, y) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(s, d, frames): (F, n) arrays of every point's (s, d) on every frame (NaN where invalid, as
@@ -198,19 +199,22 @@ class FrameSet:
             near = ((x[None, :] >= self._lo[:, :1]) & (x[None, :] <= self._hi[:, :1])
                     & (y[None, :] >= self._lo[:, 1:]) & (y[None, :] <= self._hi[:, 1:]))
         active = np.flatnonzero(near.any(axis=1))
-        parts = []
+        idx_p, g_p, counts = [], [], []
         for fi in active.tolist():
-            f, off = self.frames[fi], int(self.offsets[fi])
-            idx, g = f._guesses(x, y)
-            idx = np.arange(n) if idx is None else idx
-            parts.append((idx, g + off, np.full(len(g), off), np.full(len(g), off + len(f.seg_len) - 1),
-                          np.full(len(g), f.band), np.full(len(g), fi)))
-        if parts:
-            idx, g, lo, hi, band, which = (np.concatenate([p[j] for p in parts]) for j in range(6))
-            if g.size:
-                sel, s_sel, d_sel = _project(self._seg, x[idx], y[idx], g, lo, hi, band)
-                s_all[which[sel], idx[sel]] = s_sel
-                d_all[which[sel], idx[sel]] = d_sel
+            idx, g = self.frames[fi]._guesses(x, y)
+            idx_p.append(np.arange(n) if idx is None else idx)
+            g_p.append(g + int(self.offsets[fi]))
+            counts.append(g.size)
+        if sum(counts):
+            idx, g = np.concatenate(idx_p), np.concatenate(g_p)
+            # per point: its frame, and that frame's segment range and band
+            which = np.repeat(active, counts)
+            lo = np.take(self.offsets, which)
+            hi = np.take(self.offsets, which + 1) - 1
+            band = np.take(self._band, which)
+            sel, s_sel, d_sel = _project(self._seg, x[idx], y[idx], g, lo, hi, band)
+            s_all[which[sel], idx[sel]] = s_sel
+            d_all[which[sel], idx[sel]] = d_sel
         return s_all, d_all, active
 
 

@@ -342,9 +342,9 @@ class Predictor:
         s_proj = np.full((len(self.lane_ids), n), np.nan)             # its arc length on lane j
         ok_proj = np.zeros((len(self.lane_ids), n), dtype=bool)
         if n:
-            ox = np.array([o.x for o in obstacles])
-            oy = np.array([o.y for o in obstacles])
-            oyaw = np.array([o.yaw for o in obstacles])
+            # per-obstacle attributes once: (x, y, yaw, v, length, width) columns
+            attrs = np.array([(o.x, o.y, o.yaw, o.v, o.length, o.width) for o in obstacles], dtype=float).T
+            ox, oy, oyaw = attrs[0], attrs[1], attrs[2]
             # (lane, obstacle) projections once per lane, vectorised over obstacles (as lists: the loop
             # below is scalar): on the lane, within its width and length, heading along it
             s_all, d_all, active = self.lane_frames.project(ox, oy)
@@ -352,7 +352,7 @@ class Predictor:
                 lid, s, d = self.lane_ids[j], s_all[j], d_all[j]
                 ok = np.isfinite(s)
                 lane = self.road.lanes[lid]
-                h = lane.frame.heading_at(np.nan_to_num(s))
+                h = lane.frame.heading_at(s)             # NaN where off the lane (then not ok anyway)
                 dh = np.abs(np.remainder(oyaw - h + math.pi, 2 * math.pi) - math.pi)
                 on_lane[j] = ok & (np.abs(d) <= 0.5 * lane.width) & (s >= 0) & (s <= lane.length) & (
                     dh <= p.heading_tolerance)
@@ -399,7 +399,8 @@ class Predictor:
             if pairs[0].size:
                 tau_of = [taus[t] for t in lf_t]
                 lf_obs = (np.array(lf_i), np.array(lf_a), np.array(lf_vm), np.array(lf_vs), tau_of)
-                parts.append(self._lane_following(pairs, obstacles, lf_obs, k, margin, relevant))
+                parts.append(self._lane_following(pairs, obstacles, lf_obs, k, margin, relevant,
+                                                  np.take(attrs, lf_obs[0], axis=1)))
         if relevant is not None:
             # boxes wholly beyond relevant[k] (the comparison is False for the NaN rows of a masked part)
             parts = [part[:9] + ((part[2] <= relevant[part[0]]) & part[9] if len(part) > 9 else
@@ -431,12 +432,13 @@ class Predictor:
         within = np.arange(rep.size) - np.repeat(np.cumsum(nch) - nch, nch)
         return owner[rep], cs[rep] + within, s0[rep], guard[rep]
 
-    def _lane_following(self, pairs, obstacles, lf_obs, k, margin, relevant=None):
+    def _lane_following(self, pairs, obstacles, lf_obs, k, margin, relevant=None, attrs=None):
         """M2 along every (obstacle, reachable lane chain) pair, clipped by the obstacle's M1 box.
 
         The reach along the lane (closest / furthest distance, design note Sec. 4) depends only on the
         obstacle, so it is computed once per obstacle and gathered for its pairs. ``relevant``: boxes
-        whose least s exceeds relevant[k] are dropped before the M1 clipping (see ``predict``).
+        whose least s exceeds relevant[k] are dropped before the M1 clipping (see ``predict``). ``attrs``:
+        the (x, y, yaw, v, length, width) rows of the lane-following obstacles (None: from the obstacles).
         """
         row, chain, s0, guard_p = pairs
         P = row.size
@@ -450,8 +452,10 @@ class Predictor:
             ta = np.stack([t[0] for t in tau_of])
             tb = np.stack([t[1] for t in tau_of])
         lf = [obstacles[i] for i in which]
-        v0 = np.array([o.v for o in lf])[:, None]
-        half_o = 0.5 * np.array([o.length for o in lf])[:, None]
+        if attrs is None:
+            attrs = np.array([(o.x, o.y, o.yaw, o.v, o.length, o.width) for o in lf], dtype=float).T
+        v0 = attrs[3][:, None]
+        half_o = 0.5 * attrs[4][:, None]
         near = closest_distance(v0, ta, a) - half_o                      # (O, K)
         far = furthest_distance(v0, tb, a, vs, vm) + half_o
         stop_o = np.maximum(v0[:, 0], 0) ** 2 / (2 * a[:, 0]) - half_o[:, 0]
@@ -487,7 +491,7 @@ class Predictor:
         if relevant is not None:
             need = np.zeros((len(lf), K), dtype=bool)
             need[obs_row, step] = True
-        b = self._disc_boxes(lf, ta, tb, a[:, 0], limit_width=12.0, need=need)
+        b = self._disc_boxes(lf, ta, tb, a[:, 0], limit_width=12.0, need=need, attrs=attrs)
         at = obs_row * K + step
         S0, S1, D0, D1 = (np.take(q, at) for q in b)
         s_lo = np.maximum(s_lo, S0)
@@ -503,11 +507,12 @@ class Predictor:
                 keep)
 
     def _disc_boxes(self, obs: list[Obstacle], ta: np.ndarray, tb: np.ndarray, a_max: np.ndarray,
-                    limit_width: float, body: np.ndarray | None = None, need: np.ndarray | None = None
-                    ) -> list[np.ndarray]:
+                    limit_width: float, body: np.ndarray | None = None, need: np.ndarray | None = None,
+                    attrs: np.ndarray | None = None) -> list[np.ndarray]:
         """M1 for several obstacles at once (rows): centre moving at v0 along the heading, disc
         0.5 a_max t^2, plus the body; boxes (O, K) with +-inf where uninformative, off the frame or not
-        in ``need`` (an (O, K) mask; None: everywhere)."""
+        in ``need`` (an (O, K) mask; None: everywhere). ``attrs``: the obstacles' (x, y, yaw, v, length,
+        width) rows, if the caller has them."""
         O, K = ta.shape
         out = [np.full((O, K), -np.inf), np.full((O, K), np.inf), np.full((O, K), -np.inf),
                np.full((O, K), np.inf)]
@@ -517,10 +522,9 @@ class Predictor:
             use &= need
         if not np.any(use):
             return out
-        x = np.array([o.x for o in obs])[:, None]
-        y = np.array([o.y for o in obs])[:, None]
-        yaw = np.array([o.yaw for o in obs])[:, None]
-        v = np.array([o.v for o in obs])[:, None]
+        if attrs is None:
+            attrs = np.array([(o.x, o.y, o.yaw, o.v, o.length, o.width) for o in obs], dtype=float).T
+        x, y, yaw, v = (attrs[j][:, None] for j in range(4))
         # interval k spans the sample times ta[k] and tb[k] = ta[k+1]: project each sample once
         times = np.concatenate([ta[:, :1], tb], axis=1)                      # (O, K+1)
         need = np.zeros((O, K + 1), dtype=bool)
@@ -538,8 +542,8 @@ class Predictor:
         da, db = D[:, :-1][use], D[:, 1:][use]
         ok2 = np.isfinite(sa) & np.isfinite(sb)
         if body is None:
-            L = np.broadcast_to(np.array([o.length for o in obs])[:, None], (O, K))[use]
-            W = np.broadcast_to(np.array([o.width for o in obs])[:, None], (O, K))[use]
+            L = np.broadcast_to(attrs[4][:, None], (O, K))[use]
+            W = np.broadcast_to(attrs[5][:, None], (O, K))[use]
             rel = np.broadcast_to(yaw, (O, K))[use] - self.ref.heading_at(np.nan_to_num(sa))
             es = np.abs(0.5 * L * np.cos(rel)) + np.abs(0.5 * W * np.sin(rel))
             ed = np.abs(0.5 * L * np.sin(rel)) + np.abs(0.5 * W * np.cos(rel))

@@ -214,9 +214,8 @@ class FailSafePlanner:
             tq = np.maximum(tt - t1, 0.0)
             return s + v * tq + 0.5 * a_min * tq ** 2, v + a_min * tq
 
-        s, v = state(np.minimum(t, t_stop))
-        s_stop, _ = state(np.array([t_stop]))
-        s = x0.s + np.where(t >= t_stop, s_stop[0], s)
+        s, v = state(np.minimum(t, t_stop))      # at t >= t_stop: the standstill position state(t_stop)
+        s = x0.s + s
         v = np.where(t >= t_stop, 0.0, np.maximum(v, 0.0))
         s.setflags(write=False)
         v.setflags(write=False)

@@ -6,6 +6,7 @@ with the module's own error type. Anything else (another exception, an invariant
 
 from __future__ import annotations
 
+import atexit
 import json
 import math
 import struct
@@ -47,6 +48,9 @@ def gateway():
 
         bus = can.Bus(interface="virtual", channel="fsgw-fuzz", receive_own_messages=False, ignore_config=True)
         _gw = Gateway(bus, Config(zenoh=ZenohConfig(enabled=False)), codec=codec(), clock=lambda: _t[0])
+        # it lives as long as the process: close it (and its bus) at exit, not in the garbage collector
+        atexit.register(bus.shutdown)
+        atexit.register(_gw.close)
     return _gw
 
 

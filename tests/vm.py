@@ -36,6 +36,10 @@ def run_in_vm(out: Path, body: str, timeout: float) -> str:
                       "modprobe vcan && ip link add dev vcan0 type vcan && ip link set vcan0 mtu 72 && "
                       f"ip link set vcan0 up\ncd {ROOT}\n" + textwrap.dedent(body))
     script.chmod(0o755)
-    subprocess.run([vng, "--run", kernel, "--user", "root", "--disable-kvm", "--memory", "2G", "--rwdir", str(out),
-                    "--exec", f"bash {script}"], capture_output=True, text=True, timeout=timeout)
-    return (out / "log").read_text() if (out / "log").exists() else ""
+    # vng runs its helpers (virtme-run, ...) by name: they live next to it, in the venv's bin
+    env = dict(os.environ, PATH=str(Path(vng).parent) + os.pathsep + os.environ.get("PATH", ""))
+    r = subprocess.run([vng, "--run", kernel, "--user", "root", "--disable-kvm", "--memory", "2G", "--rwdir", str(out),
+                        "--exec", f"bash {script}"], capture_output=True, text=True, timeout=timeout, env=env)
+    if (out / "log").exists():
+        return (out / "log").read_text()
+    return f"the script never started; vng said:\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}"

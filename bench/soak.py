@@ -23,7 +23,6 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # as the gateway runs (gate
 import argparse
 import gc
 import json
-import multiprocessing as mp
 import sys
 import time
 import warnings
@@ -35,6 +34,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench import write_json  # noqa: E402
+from bench.stall_probe import StallProbe  # noqa: E402
 
 from gateway.app import Gateway, realtime_tuning  # noqa: E402
 from gateway.config import Config, ZenohConfig  # noqa: E402
@@ -57,51 +57,6 @@ def rss_mb() -> float:
             if line.startswith("VmRSS:"):
                 return int(line.split()[1]) / 1024.0
     return float("nan")
-
-
-PROBE_LATE_S = 0.005     # a probe wake-up this much late is a stall
-
-
-def _probe(stop, ready, out) -> None:
-    """Sleep 1 ms at a time; send back (start, duration) of every wake-up later than PROBE_LATE_S. Ends
-    with its parent too (a killed soak must not leave it running)."""
-    stalls = []
-    parent = os.getppid()
-    ready.set()
-    t = time.monotonic()
-    while not stop.is_set() and os.getppid() == parent:
-        time.sleep(0.001)
-        now = time.monotonic()
-        if now - t - 0.001 > PROBE_LATE_S:
-            stalls.append((t + 0.001, now - t - 0.001))
-        t = now
-    try:
-        out.send(stalls)
-        out.close()
-    except OSError:                                  # the parent is gone: nobody to tell
-        pass
-
-
-class StallProbe:
-    """The probe process: start(), then stop() returns its stalls as (start [monotonic s], length [s])."""
-
-    def __init__(self) -> None:
-        ctx = mp.get_context("spawn")
-        self._stop = ctx.Event()
-        self._ready = ctx.Event()
-        self._rx, tx = ctx.Pipe(duplex=False)
-        self._proc = ctx.Process(target=_probe, args=(self._stop, self._ready, tx), daemon=True)
-
-    def start(self) -> "StallProbe":
-        self._proc.start()
-        self._ready.wait(60.0)
-        return self
-
-    def stop(self) -> list[tuple[float, float]]:
-        self._stop.set()
-        stalls = self._rx.recv() if self._rx.poll(10.0) else []
-        self._proc.join(5.0)
-        return stalls
 
 
 def soak(cycles: int, fam: str = "random-malicious", realtime: bool = False, progress: bool = True) -> dict:

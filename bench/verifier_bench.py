@@ -11,7 +11,10 @@ Each episode is run online-style: the scene advances 0.1 s per cycle (every acto
 is verified again, as the gateway does, so warm starts carry from cycle to cycle.
 QP references (on the QP problems recorded during the same run): (i) CVXPY + ECOS rebuilt per call (the
 paper's tool chain), (ii) CVXPY with parameters (DPP), built once, solved with Clarabel.
-Times are medians / p99 / max of one run on this machine (noisy: compare ratios within a run).
+Times are medians / p99 / max of one run on this machine (noisy: compare ratios within a run). A stall
+probe (``bench/stall_probe.py``) runs beside the scenes: the table also counts the verifications that
+overlapped a stall of the machine and gives the p99 of the others, to tell the host's stalls from our tail
+(the p99 column, the one the targets are about, counts every verification).
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from verifier import (EgoState, ObjClass, Obstacle, Scene, Trajectory, Verifier, load_road_map,  # noqa: E402
                       sample_map_path)
+from bench.stall_probe import StallProbe, overlaps  # noqa: E402
 from verifier.errors import SolverError  # noqa: E402
 
 
@@ -142,12 +146,29 @@ def stats(ms):
     return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)), "max": float(np.max(a))}
 
 
+def _stall_report(stalls: list[tuple[float, float]], rows: list[dict], windows: list) -> None:
+    """Print and store, per scene row, how many verifications overlapped a probe stall and the p99 of
+    the others (the machine's stalls apart from our tail)."""
+    ms = sorted((d * 1e3 for _, d in stalls), reverse=True)
+    print(f"\nstall probe (another process): {len(ms)} wake-ups > 5 ms late during the scenes, max "
+          f"{ms[0] if ms else 0.0:.1f} ms")
+    print(f"{'family':>7} {'obstacles':>9} {'p99 ms':>8} {'overlapping a stall':>20} {'p99 of the others':>18}")
+    for row, wins in zip(rows, windows):
+        hit = np.array(overlaps(stalls, wins), dtype=bool)
+        clean = stats(np.asarray(row["_times"])[~hit])
+        row["stalled_runs"] = int(hit.sum())
+        row["p99_ms_outside_stalls"] = clean["p99"]
+        print(f"{row['family']:>7} {row['obstacles']:>9} {row['p99_ms']:>8.2f} {int(hit.sum()):>20} "
+              f"{clean['p99']:>18.2f}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--json", type=Path, help="write the results as JSON")
     ap.add_argument("--cycles", type=int, default=200, help="verifications per obstacle count")
     ap.add_argument("--ref-calls", type=int, default=60, help="QP problems re-solved with each reference")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--no-probe", action="store_true", help="do not run the stall probe beside the scenes")
     args = ap.parse_args(argv)
     road = load_road_map(sample_map_path("curved_3lane"))
     verifier = Verifier(road)
@@ -173,18 +194,22 @@ def main(argv=None) -> int:
         verifier.verify(sc)
     setup_ms = (time.perf_counter() - t) * 1e3
     scenes_out = []
+    windows: list[list[tuple[float, float]]] = []   # per scene row: each verification's (start, end)
     print(f"set-up (frames, lane tables, QPs) {setup_ms:.0f} ms")
+    probe = None if args.no_probe else StallProbe().start()
     for family in ("mixed", "behind"):
         print(f"\nscene family {family!r}")
         print(f"{'obstacles':>9} {'median ms':>10} {'p99 ms':>8} {'max ms':>8} {'verified':>9} {'full':>6} "
               f"{'fallback':>9}  stage medians (ms)")
         for n_obs in (1, 8, 32, 64):
-            times, stages = [], {}
+            times, stages, wins = [], {}, []
             verified = full = fallback = 0
             per_episode = 20
             for _ in range(max(1, args.cycles // per_episode)):
                 for sc in episode(road, n_obs, rng, per_episode, family):
+                    w0 = time.monotonic()
                     v = verifier.verify(sc)
+                    wins.append((w0, time.monotonic()))
                     times.append(v.timings_ms["total"])
                     for key, val in v.timings_ms.items():
                         stages.setdefault(key, []).append(val)
@@ -198,9 +223,15 @@ def main(argv=None) -> int:
             scenes_out.append({"family": family, "obstacles": n_obs, "median_ms": s["median"], "p99_ms": s["p99"],
                                "max_ms": s["max"], "runs": len(times), "verified": verified,
                                "verified_in_full": full, "fallback_profiles": fallback,
-                               "stage_median_ms": {k: float(np.median(x)) for k, x in stages.items()}})
+                               "stage_median_ms": {k: float(np.median(x)) for k, x in stages.items()},
+                               "_times": times})
+            windows.append(wins)
         fam = [x for x in scenes_out if x["family"] == family]
         print(f"median time 64 vs 1 obstacle: x{fam[-1]['median_ms'] / fam[0]['median_ms']:.2f}")
+    if probe is not None:
+        _stall_report(probe.stop(), scenes_out, windows)
+    for row in scenes_out:
+        del row["_times"]
 
     # ------------------------------------------------------------------ QP references
     from bench.reference_qps import LatDPP, LonDPP, lat_rebuilt, lon_rebuilt

@@ -30,12 +30,14 @@ def test_soak_memory_and_misses():
 
 
 def test_stall_probe_sees_a_stall_and_matches_misses():
-    """The soak's stall probe: a process frozen for 150 ms records a stall of about that length, and the
-    summary counts a miss as overlapping only when their intervals meet."""
+    """The benchmarks' stall probe: a process frozen for 150 ms records a stall of about that length, and
+    the soak's summary (and the verifier bench's overlap test) count a miss as overlapping a stall only
+    when their intervals meet."""
     import signal
     import time
 
-    from bench.soak import StallProbe, _stall_summary
+    from bench.soak import _stall_summary
+    from bench.stall_probe import StallProbe, overlaps
 
     probe = StallProbe().start()
     time.sleep(0.05)
@@ -51,3 +53,5 @@ def test_stall_probe_sees_a_stall_and_matches_misses():
     hs = _stall_summary([(10.0, 0.02)], [(10.015, 10.05), (10.03, 10.06)], 100.0)
     assert hs["misses_overlapping_a_stall"] == 1 and hs["miss_count"] == 2 and hs["over_10ms"] == 1
     assert hs["longest_stall_per_miss_ms"] == [20.0, 0.0] and 0 < hs["chance_overlap"] <= 0.001
+    assert overlaps([(10.0, 0.02)], [(10.015, 10.05), (10.03, 10.06), (9.9, 10.001)]) == [True, False, True]
+    assert overlaps([], [(0.0, 1.0)]) == [False]

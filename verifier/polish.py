@@ -111,11 +111,12 @@ class ReducedPolisher:
         return self._p_diag
 
     def polish(self, P: sp.spmatrix, q: np.ndarray, A: sp.spmatrix, l: np.ndarray, u: np.ndarray,
-               x: np.ndarray, y: np.ndarray) -> Polished | None:
+               x: np.ndarray, y: np.ndarray, max_iter: int | None = None) -> Polished | None:
         """The exact solution near (x, y) of min 0.5 z'Pz + q'z s.t. l <= Az <= u, or None.
 
         ``P``: the full symmetric matrix; ``y`` in OSQP's sign convention (y < 0 at an active lower
-        bound, y > 0 at an active upper bound).
+        bound, y > 0 at an active upper bound). ``max_iter``: working-set updates tried (default: the
+        polisher's own bound).
         """
         E, I, dep, ind = self.eq_rows, self.ineq, self.dep, self.ind
         lE = l[E]
@@ -161,7 +162,7 @@ class ReducedPolisher:
         yI = y[I]
         lower = zI - lo < -yI
         upper = ~lower & (hi - zI < yI)
-        for it in range(1, self.max_iter + 1):
+        for it in range(1, (self.max_iter if max_iter is None else max_iter) + 1):
             act = lower | upper
             W = np.flatnonzero(act)
             nw = W.size

@@ -40,13 +40,27 @@ class CheckedQP:
 
     ``col_scale`` c: OSQP works on z = c * w (variables of similar magnitude), which matters when
     states differ by orders of magnitude (d ~ 1 m, κ ~ 0.01 1/m); all inputs and outputs stay in z.
+
+    With a ``polisher``, a solve first tries the polish from the last certified optimum (the previous
+    problem's active set, ``direct_iter`` working-set updates): when that is certified, OSQP is not run
+    at all, and the data updates wait until a solve needs OSQP (``_flush``). A failed try costs one
+    polish; the next solves then go to OSQP first, 2, 4, ... up to ``DIRECT_PAUSE_MAX`` of them after
+    failures in a row (where the active set keeps changing, the try rarely pays).
     """
+
+    DIRECT_PAUSE_MAX = 32
 
     def __init__(self, P: sp.spmatrix, q: np.ndarray, A: sp.spmatrix, l: np.ndarray, u: np.ndarray,
                  residual_tolerance: float = 1e-3, name: str = "QP", col_scale: np.ndarray | None = None,
-                 polisher: ReducedPolisher | None = None, polish_after: int = 0, **settings) -> None:
+                 polisher: ReducedPolisher | None = None, polish_after: int = 0, direct_iter: int = 2,
+                 **settings) -> None:
         self.name = name
         self.polisher = polisher
+        self.direct_iter = direct_iter
+        self._pending: dict = {}            # data updates not yet given to OSQP (a direct polish needs none)
+        self._pending_ws: tuple[np.ndarray, np.ndarray | None] | None = None
+        self._direct_pause = 0
+        self._direct_fails = 0              # failed direct tries in a row
         self.polish_after = polish_after if polisher is not None else 0
         self._P_full = sp.csr_matrix(P)
         P = sp.triu(sp.csc_matrix(P), format="csc")
@@ -132,7 +146,20 @@ class CheckedQP:
             kw["Ax"] = Ax * self._a_scale
             self.A.data[:] = Ax
         if kw:
+            self._pending.update(kw)      # every entry is a whole vector: the latest one is the data
+
+    def _flush(self) -> None:
+        """Give OSQP the data updates and the warm start that were held back (data first, so the warm
+        start is scaled as the solve that uses it)."""
+        if self._pending:
+            kw, self._pending = self._pending, {}
             self.solver.update(**kw)
+        if self._pending_ws is not None:
+            (x, y), self._pending_ws = self._pending_ws, None
+            if y is None:
+                self.solver.warm_start(x=x)
+            else:
+                self.solver.warm_start(x=x, y=y)
 
     def warm_start(self, x: np.ndarray, y: np.ndarray | None = None) -> None:
         x = np.asarray(x, dtype=float)
@@ -142,10 +169,7 @@ class CheckedQP:
             y = np.asarray(y, dtype=float)
             if y.shape != (self.m,) or not np.all(np.isfinite(y)):
                 y = None
-        if y is None:
-            self.solver.warm_start(x=x / self.c)
-        else:
-            self.solver.warm_start(x=x / self.c, y=y)
+        self._pending_ws = (x / self.c, y)
 
     def set_time_limit(self, seconds: float) -> None:
         """Bound the next solves (0: no limit)."""
@@ -155,6 +179,7 @@ class CheckedQP:
 
     def _run(self):
         """One OSQP solve, then our polish of its iterate unless OSQP solved and polished it itself."""
+        self._flush()
         res = self.solver.solve(raise_error=False)
         x = np.asarray(res.x, dtype=float) * self.c
         y = np.asarray(res.y, dtype=float)
@@ -176,6 +201,9 @@ class CheckedQP:
         time limit. ADMM's tail is slow on these problems; the polish is not.
         """
         t = time.perf_counter()
+        direct = self._direct(t)
+        if direct is not None:
+            return direct
         res, solved, x, y, source = self._run()
         if (self.polish_after and not solved and source == "admm"
                 and res.info.status_val == osqp.SolverStatus.OSQP_MAX_ITER_REACHED
@@ -205,16 +233,42 @@ class CheckedQP:
         except SolverError:
             # a failed solve leaves a garbage iterate; never warm-start the next problem from it
             if self.last is not None:
-                self.solver.warm_start(x=self.last.x / self.c, y=self.last.y)
+                self._pending_ws = (self.last.x / self.c, self.last.y)
             else:
-                self.solver.warm_start(x=np.zeros(self.n), y=np.zeros(self.m))
+                self._pending_ws = (np.zeros(self.n), np.zeros(self.m))
             raise
         obj = float(res.info.obj_val) if source != "active-set" else float(
             0.5 * x @ (self._P_full @ x) + self.q @ x)
         out = QPResult(x, y, obj, int(res.info.iter), ms, viol, source)
         self.last = out
         if source == "active-set":                     # the next solve starts from the exact optimum
-            self.solver.warm_start(x=x / self.c, y=y)
+            self._pending_ws = (x / self.c, y)
+        return out
+
+    def _direct(self, t: float) -> QPResult | None:
+        """The polish from the last certified optimum, when it certifies this problem's optimum."""
+        last = self.last
+        if self.polisher is None or self.direct_iter <= 0 or last is None or last.polished != "active-set":
+            return None
+        if self._direct_pause > 0:
+            self._direct_pause -= 1
+            return None
+        done = self.polisher.polish(self._P_full, self.q, self.A, self.l, self.u, last.x, last.y,
+                                    max_iter=self.direct_iter)
+        viol = np.inf
+        if done is not None:
+            Ax = self.A @ done.x
+            viol = float(np.max(np.maximum(0.0, np.maximum(self.l - Ax, Ax - self.u)), initial=0.0))
+        if not (viol <= self.residual_tolerance):
+            self._direct_fails += 1
+            self._direct_pause = min(2 ** self._direct_fails, self.DIRECT_PAUSE_MAX)
+            return None
+        self._direct_fails = 0
+        x, y = done.x, done.y
+        obj = float(0.5 * x @ (self._P_full @ x) + self.q @ x)
+        out = QPResult(x, y, obj, 0, (time.perf_counter() - t) * 1e3, viol, "active-set")
+        self.last = out
+        self._pending_ws = (x / self.c, y)
         return out
 
 

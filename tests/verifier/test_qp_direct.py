@@ -1,0 +1,88 @@
+"""CheckedQP's direct polish (verifier/qp.py): a solve that starts from the last certified optimum and
+skips OSQP must give the same optimum as a fresh solve, and the data it held back must reach OSQP when a
+later solve needs it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.verifier.test_polish import N, mpc
+from verifier.polish import ReducedPolisher
+from verifier.qp import CheckedQP
+
+
+def checked(P, q, A, l, u, polish_after: int = 20) -> CheckedQP:
+    return CheckedQP(P, q, A, l, u, name="test QP", polisher=ReducedPolisher(A, np.arange(2 * N), np.arange(2 * N)),
+                     polish_after=polish_after, eps_abs=1e-5, eps_rel=1e-5, max_iter=20000, polishing=False)
+
+
+def fresh(P, q, A, l, u):
+    return checked(P, q, A, l, u).solve()
+
+
+def test_direct_solve_skips_osqp_and_equals_a_fresh_solve():
+    P, q, A, l, u = mpc(np.random.default_rng(11))
+    qp = checked(P, q, A, l, u)
+    first = qp.solve()
+    assert first.polished == "active-set" and first.iterations > 0
+    q2 = q * 1.01                                         # a nearby problem: the same active set
+    qp.update(q=q2)
+    second = qp.solve()
+    assert second.polished == "active-set" and second.iterations == 0     # no ADMM iteration ran
+    ref = fresh(P, q2, A, l, u)
+    assert np.max(np.abs(second.x - ref.x)) < 1e-6
+    assert second.objective == pytest.approx(ref.objective, rel=1e-9, abs=1e-9)
+
+
+def test_held_back_updates_reach_osqp_when_the_direct_try_fails(monkeypatch):
+    P, q, A, l, u = mpc(np.random.default_rng(12))
+    qp = checked(P, q, A, l, u, polish_after=0)          # OSQP runs to convergence when the polish fails
+    qp.solve()
+    q2 = q * 1.2
+    qp.update(q=q2)
+    assert qp.solve().iterations == 0                    # direct: q2 not yet given to OSQP
+    l3, u3 = l.copy(), u.copy()
+    u3[2 * N: 4 * N: 2] = np.minimum(u[2 * N: 4 * N: 2], 0.5 * u[2 * N])   # a nearer wall: other active rows
+    qp.update(l=l3, u=u3)
+    tries = []
+
+    def polish(self, *a, max_iter=None):
+        # every polish fails (the direct try and the one after ADMM): the answer is OSQP's alone, so it
+        # shows which data OSQP had
+        tries.append(max_iter)
+        return None
+
+    ref = fresh(P, q2, A, l3, u3)
+    stale = fresh(P, q, A, l3, u3)
+    monkeypatch.setattr(ReducedPolisher, "polish", polish)
+    third = qp.solve()
+    assert tries[0] is not None and third.polished != "active-set" and third.iterations > 0
+    err = np.max(np.abs(third.x - ref.x))
+    assert err < 1e-2 and np.max(np.abs(stale.x - ref.x)) > 10 * err     # OSQP solved q2 and the new bounds
+    # after a failed try the next solve goes to OSQP first (no direct try)
+    n = len(tries)
+    qp.update(q=q2 * 1.001)
+    qp.solve()
+    assert tries[n:] and all(t is None for t in tries[n:])   # only the polish after ADMM
+
+
+def test_failed_direct_tries_back_off(monkeypatch):
+    """Where the active set keeps changing, direct tries become rarer (2, 4, ... solves apart)."""
+    P, q, A, l, u = mpc(np.random.default_rng(13))
+    qp = checked(P, q, A, l, u)
+    qp.solve()
+    real = ReducedPolisher.polish
+    direct = []
+
+    def polish(self, *a, max_iter=None):
+        if max_iter is not None:                          # every direct try fails; the usual polish works
+            direct.append(max_iter)
+            return None
+        return real(self, *a)
+
+    monkeypatch.setattr(ReducedPolisher, "polish", polish)
+    for k in range(10):
+        qp.update(q=q * (1.0 + 0.01 * (k + 1)))
+        assert qp.solve().polished == "active-set"
+    assert direct.count(qp.direct_iter) == 3             # solves 1, 4 and 9 of the 10 try

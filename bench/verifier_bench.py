@@ -8,7 +8,8 @@ ego in the middle lane behind one of them with a car-following (IDM) planner; ho
 "mixed" (traffic beside and behind the ego: mostly not verifiable, as such traffic may legally overtake and
 cut in) and "behind" (the ego at the tail of the traffic: verifiable, the whole search with both QPs runs).
 Each episode is run online-style: the scene advances 0.1 s per cycle (every actor at constant speed) and
-is verified again, as the gateway does, so warm starts carry from cycle to cycle.
+is verified again, as the gateway does, so warm starts carry from cycle to cycle. The eight rows (family x
+obstacle count) take turns, one 20-cycle episode each, so a slow phase of the machine falls on all rows.
 QP references (on the QP problems recorded during the same run): (i) CVXPY + ECOS rebuilt per call (the
 paper's tool chain), (ii) CVXPY with parameters (DPP), built once, solved with Clarabel.
 Times are medians / p99 / max of one run on this machine (noisy: compare ratios within a run). A stall
@@ -197,37 +198,42 @@ def main(argv=None) -> int:
     windows: list[list[tuple[float, float]]] = []   # per scene row: each verification's (start, end)
     print(f"set-up (frames, lane tables, QPs) {setup_ms:.0f} ms")
     probe = None if args.no_probe else StallProbe().start()
-    for family in ("mixed", "behind"):
-        print(f"\nscene family {family!r}")
-        print(f"{'obstacles':>9} {'median ms':>10} {'p99 ms':>8} {'max ms':>8} {'verified':>9} {'full':>6} "
-              f"{'fallback':>9}  stage medians (ms)")
-        for n_obs in (1, 8, 32, 64):
-            times, stages, wins = [], {}, []
-            verified = full = fallback = 0
-            per_episode = 20
-            for _ in range(max(1, args.cycles // per_episode)):
-                for sc in episode(road, n_obs, rng, per_episode, family):
-                    w0 = time.monotonic()
-                    v = verifier.verify(sc)
-                    wins.append((w0, time.monotonic()))
-                    times.append(v.timings_ms["total"])
-                    for key, val in v.timings_ms.items():
-                        stages.setdefault(key, []).append(val)
-                    verified += v.verified
-                    full += v.verified and v.failsafe_start_index == len(sc.intended) - 1
-                    fallback += v.verified and not v.failsafe.qp_optimal
-            s = stats(times)
-            stage_txt = " ".join(f"{k}={np.median(x):.2f}" for k, x in stages.items() if k != "total")
-            print(f"{n_obs:>9} {s['median']:>10.2f} {s['p99']:>8.2f} {s['max']:>8.2f} {verified:>9} {full:>6} "
-                  f"{fallback:>9}  {stage_txt}")
-            scenes_out.append({"family": family, "obstacles": n_obs, "median_ms": s["median"], "p99_ms": s["p99"],
-                               "max_ms": s["max"], "runs": len(times), "verified": verified,
-                               "verified_in_full": full, "fallback_profiles": fallback,
-                               "stage_median_ms": {k: float(np.median(x)) for k, x in stages.items()},
-                               "_times": times})
-            windows.append(wins)
-        fam = [x for x in scenes_out if x["family"] == family]
-        print(f"median time 64 vs 1 obstacle: x{fam[-1]['median_ms'] / fam[0]['median_ms']:.2f}")
+    rows = [(family, n_obs) for family in ("mixed", "behind") for n_obs in (1, 8, 32, 64)]
+    per_episode = 20
+    acc = {row: {"times": [], "stages": {}, "wins": [], "verified": 0, "full": 0, "fallback": 0} for row in rows}
+    # the rows take turns, an episode each, so that a slow phase of this machine hits them all alike
+    for _ in range(max(1, args.cycles // per_episode)):
+        for family, n_obs in rows:
+            r = acc[(family, n_obs)]
+            for sc in episode(road, n_obs, rng, per_episode, family):
+                w0 = time.monotonic()
+                v = verifier.verify(sc)
+                r["wins"].append((w0, time.monotonic()))
+                r["times"].append(v.timings_ms["total"])
+                for key, val in v.timings_ms.items():
+                    r["stages"].setdefault(key, []).append(val)
+                r["verified"] += v.verified
+                r["full"] += v.verified and v.failsafe_start_index == len(sc.intended) - 1
+                r["fallback"] += v.verified and not v.failsafe.qp_optimal
+    for family, n_obs in rows:
+        r = acc[(family, n_obs)]
+        if n_obs == rows[0][1]:
+            print(f"\nscene family {family!r}")
+            print(f"{'obstacles':>9} {'median ms':>10} {'p99 ms':>8} {'max ms':>8} {'verified':>9} {'full':>6} "
+                  f"{'fallback':>9}  stage medians (ms)")
+        s = stats(r["times"])
+        stage_txt = " ".join(f"{k}={np.median(x):.2f}" for k, x in r["stages"].items() if k != "total")
+        print(f"{n_obs:>9} {s['median']:>10.2f} {s['p99']:>8.2f} {s['max']:>8.2f} {r['verified']:>9} {r['full']:>6} "
+              f"{r['fallback']:>9}  {stage_txt}")
+        scenes_out.append({"family": family, "obstacles": n_obs, "median_ms": s["median"], "p99_ms": s["p99"],
+                           "max_ms": s["max"], "runs": len(r["times"]), "verified": r["verified"],
+                           "verified_in_full": r["full"], "fallback_profiles": r["fallback"],
+                           "stage_median_ms": {k: float(np.median(x)) for k, x in r["stages"].items()},
+                           "_times": r["times"]})
+        windows.append(r["wins"])
+        if n_obs == rows[-1][1]:
+            fam = [x for x in scenes_out if x["family"] == family]
+            print(f"median time 64 vs 1 obstacle: x{fam[-1]['median_ms'] / fam[0]['median_ms']:.2f}")
     if probe is not None:
         _stall_report(probe.stop(), scenes_out, windows)
     for row in scenes_out:

@@ -86,6 +86,7 @@ class FailSafePlanner:
         self.lat = LateralQP(params)
         self.N = params.failsafe.steps
         self._last: dict = {}
+        self._lon_fails: dict = {}        # (manoeuvre, lane) -> solves left with the short time limit
         self._profiles: dict = {}       # min_position_profile results: the search asks for each several times
         self._t = params.failsafe.dt * np.arange(1, self.N + 1)      # times of states 1..N
         self._t.setflags(write=False)
@@ -463,13 +464,18 @@ class FailSafePlanner:
                         t_eva = evasive_time(abs(lane.center - ego.center), self.p.failsafe.a_lat_evasive,
                                              self.p.failsafe.delta_steer)
                         eva_rhs = evasive_rhs(lead_t, t_eva) - vp.center_offset - vp.front_reach
+                    key = (man, lane.lane_id)
+                    short = self._lon_fails.get(key, 0)
+                    limit = self.p.failsafe.osqp_time_limit_after_fail if short else self.p.failsafe.osqp_time_limit
                     try:
                         self._warm(man, lane, ctx, x0)
                         lon = self.lon.solve(np.array([x0.s, x0.v, x0.a, x0.j]), s_min_t, s_max_t, -a_brake,
                                              s1_rhs=rhs_t, eva_rhs=eva_rhs,
-                                             time_limit=qp_time_limit(ctx.budget, self.p.failsafe.osqp_time_limit))
+                                             time_limit=qp_time_limit(ctx.budget, limit))
                         self._remember(man, lane, ctx, x0, lon)
+                        self._lon_fails.pop(key, None)
                     except SolverError as exc:
+                        self._lon_fails[key] = short - 1 if short else self.p.failsafe.lon_fail_memory
                         # not converged within the budget: a closed-form profile that meets every hard
                         # constraint (keep speed to pass, or brake within the friction share)
                         lon = None

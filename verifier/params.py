@@ -144,6 +144,10 @@ class FailSafeParams:
                                     # ADMM goes on to osqp_max_iter only if that polish is not certified
     osqp_time_limit: float = 0.005  # seconds per solve: bounds the tail; a failed solve is "no trajectory"
     osqp_time_limit_brake: float = 0.002  # braking has a closed-form fallback: spend less on its QP
+    osqp_time_limit_after_fail: float = 0.001  # an evasive manoeuvre whose longitudinal QP just failed gets
+    lon_fail_memory: int = 10            # this limit for its next lon_fail_memory solves (a problem that did not
+                                         # converge in 5 ms rarely does one step later; its closed-form profile
+                                         # stays the fallback); a success restores the full limit
     brake_qp_min_clearance: float = 2.0   # [m] below this clearance of the full-braking profile (the width of
                                     # the braking QP's feasible set), the comfort QP is skipped and the
                                     # full-braking profile is the fail-safe: ADMM needed > 5000 iterations on
@@ -166,7 +170,9 @@ class FailSafeParams:
 
     def validate(self) -> None:
         _positive(self, "dt", "horizon", "max_intended_duration", "delta_brake", "delta_steer",
-                  "a_brake_obstacle", "a_lat_evasive", "osqp_time_limit")
+                  "a_brake_obstacle", "a_lat_evasive", "osqp_time_limit", "osqp_time_limit_after_fail")
+        if self.lon_fail_memory < 0:
+            raise ParameterError("failsafe.lon_fail_memory must be >= 0 (0: always the full time limit)")
         if self.min_time_to_react < 0:
             raise ParameterError("failsafe.min_time_to_react must be >= 0")
         if self.max_evasive_probes < 0 or self.max_step_back < 1:

@@ -1,0 +1,54 @@
+"""The longitudinal QP's failure memory (failsafe.osqp_time_limit_after_fail, lon_fail_memory): after an
+evasive manoeuvre's QP failed, its next solves get the short time limit, a success restores the full one,
+and the verdicts stay safe (the closed-form profile is the fallback either way)."""
+
+from __future__ import annotations
+
+from verifier import Verifier
+from verifier.errors import SolverError
+from verifier.examples import cut_in_scene
+
+from .independent import collisions
+
+
+def evasive_limits(v: Verifier, fail: bool) -> tuple[list[float], object]:
+    """Verify once; the time limits of the evasive longitudinal QPs (those with an evasive terminal rhs),
+    every one of them made to fail when ``fail``."""
+    lon = v.planner.lon
+    real = type(lon).solve
+    limits = []
+
+    def solve(*a, **k):
+        if "eva_rhs" in k:
+            limits.append(k["time_limit"])
+            if fail:
+                raise SolverError("longitudinal QP: made to fail (test)")
+        return real(lon, *a, **k)
+
+    lon.solve = solve
+    try:
+        return limits, v.verify(cut_in_scene()[1])
+    finally:
+        del lon.solve
+
+
+def test_a_failed_evasive_qp_gets_the_short_limit_until_memory_runs_out_or_it_succeeds():
+    road, scene = cut_in_scene()
+    v = Verifier(road)
+    fp = v.params.failsafe
+    full, short = fp.osqp_time_limit, fp.osqp_time_limit_after_fail
+    seen = []
+    for _ in range(fp.lon_fail_memory + 2):
+        limits, verdict = evasive_limits(v, fail=True)
+        seen += limits
+        if verdict.verified:                            # a closed-form profile saved it: still safe
+            occ = v.full_occupancy()
+            assert collisions(verdict.trajectory, occ, v.last_route.frame, v.params.vehicle, occ.t0, occ.dt) == []
+    # the scene has one evasive manoeuvre (to the shoulder): a failure at the full limit buys
+    # lon_fail_memory solves at the short one, then the full limit is tried again
+    assert seen == [full] + [short] * fp.lon_fail_memory + [full]
+    # a success restores the full limit at once
+    ok, verdict = evasive_limits(v, fail=False)
+    assert verdict.verified
+    after, _ = evasive_limits(v, fail=False)
+    assert after and all(lim == full for lim in after)

@@ -38,6 +38,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench import write_json  # noqa: E402
+from bench.stall_probe import StallProbe  # noqa: E402
 
 import can  # noqa: E402
 
@@ -89,6 +90,7 @@ def main(argv=None) -> int:
         sim_cpu[0] = time.thread_time() - c0
 
     st = threading.Thread(target=simulate, daemon=True)
+    probe = StallProbe().start()
     cpu0 = time.process_time()
     st.start()
     th.start()
@@ -96,11 +98,12 @@ def main(argv=None) -> int:
     stop.set()
     th.join(2)
     cpu = time.process_time() - cpu0 - sim_cpu[0]
+    stalls = probe.stop()
     gw.close()
     gw_bus.shutdown()
     sim_bus.shutdown()
     return report(args, cfg, gw, sim.lat, sim.arrivals, sim.modes, cpu,
-                  "simulator thread in the same process (virtual bus)", sim.age)
+                  "simulator thread in the same process (virtual bus)", sim.age, stalls)
 
 
 class Sim:
@@ -225,6 +228,7 @@ def gateway_side(args) -> int:
                             "--objects", str(args.objects)], env=dict(os.environ))
     stop = threading.Event()
     th = threading.Thread(target=gw.run, args=(stop,), daemon=True)
+    probe = StallProbe().start()
     cpu0 = time.process_time()
     th.start()
     while sim.poll() is None:
@@ -232,15 +236,16 @@ def gateway_side(args) -> int:
     stop.set()
     th.join(2)
     cpu = time.process_time() - cpu0
+    stalls = probe.stop()
     gw.close()
     bus.shutdown()
     d = json.loads(out.read_text())
     out.unlink()
     return report(args, cfg, gw, d["lat"], d["arrivals"], d["modes"], cpu,
-                  "simulator in its own process (udp_multicast)", d["age"])
+                  "simulator in its own process (udp_multicast)", d["age"], stalls)
 
 
-def report(args, cfg, gw, lat, arrivals, modes, cpu, how: str, age=()) -> int:
+def report(args, cfg, gw, lat, arrivals, modes, cpu, how: str, age=(), stalls=None) -> int:
     n = len(arrivals)
     lat_ms = np.array(lat) * 1e3
     age_ms = np.array(age) * 1e3 if len(age) else np.zeros(1)
@@ -260,7 +265,14 @@ def report(args, cfg, gw, lat, arrivals, modes, cpu, how: str, age=()) -> int:
            "deadline_misses": gw.stats.deadline_misses, "budget_exhausted": gw.stats.budget_exhausted,
            "cpu_ms_per_cycle": cpu * 1e3 / max(gw.stats.cycles, 1),
            "verified_cycles": gw.stats.verified, "verifications": gw.stats.verifications,
-           "modes": {"STANDSTILL": modes.count(0), "NOMINAL": modes.count(1), "FAILSAFE": modes.count(2)}}
+           "modes": {"STANDSTILL": modes.count(0), "NOMINAL": modes.count(1), "FAILSAFE": modes.count(2)},
+           # the discarded late verifications: wall time against the CPU time their thread got
+           "late_verifications": [{"cycle": lv.cycle, "wall_ms": round(lv.wall_ms, 1),
+                                   "thread_cpu_ms": round(lv.thread_cpu_ms, 1)} for lv in gw.late]}
+    if stalls is not None:       # the machine's own stalls meanwhile (bench/stall_probe.py), for the tail
+        ms = np.array([d for _, d in stalls]) * 1e3
+        res["host_stalls"] = {"count": len(ms), "over_20ms": int(np.sum(ms > 20)),
+                              "max_ms": round(float(ms.max()), 1) if len(ms) else 0.0}
     print(f"cycles {n} with {args.objects} objects (20 Hz, budget {cfg.budget_s * 1e3:.0f} ms), {how}")
     print(f"latency last input -> GatewayCommand: median {res['latency_ms']['median']:.2f} ms, "
           f"p99 {res['latency_ms']['p99']:.2f} ms, max {res['latency_ms']['max']:.2f} ms")
@@ -273,6 +285,10 @@ def report(args, cfg, gw, lat, arrivals, modes, cpu, how: str, age=()) -> int:
     print(f"deadline misses {res['deadline_misses']} (searches stopped early on the budget, on time: "
           f"{res['budget_exhausted']}), CPU per cycle {res['cpu_ms_per_cycle']:.2f} ms, "
           f"verified {res['verified_cycles']}/{res['verifications']}, modes {res['modes']}")
+    if stalls is not None:
+        hs = res["host_stalls"]
+        print(f"stall probe (another process): {hs['count']} wake-ups > 5 ms late, {hs['over_20ms']} > 20 ms, "
+              f"max {hs['max_ms']} ms")
     if args.json:
         write_json(args.json, res)
     return 0

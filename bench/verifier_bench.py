@@ -167,7 +167,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--json", type=Path, help="write the results as JSON")
     ap.add_argument("--cycles", type=int, default=200, help="verifications per obstacle count")
-    ap.add_argument("--ref-calls", type=int, default=60, help="QP problems re-solved with each reference")
+    ap.add_argument("--ref-calls", type=int, default=150,
+                    help="QP problems re-solved with each reference (p99 of 60 would be nearly their max)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--no-probe", action="store_true", help="do not run the stall probe beside the scenes")
     args = ap.parse_args(argv)

@@ -86,7 +86,8 @@ class FailSafePlanner:
         self.lat = LateralQP(params)
         self.N = params.failsafe.steps
         self._last: dict = {}
-        self._lon_fails: dict = {}        # (manoeuvre, lane) -> solves left with the short time limit
+        # (manoeuvre, lane) -> [solves left with the short time limit, failed full-limit tries in a row]
+        self._lon_fails: dict = {}
         self._profiles: dict = {}       # min_position_profile results: the search asks for each several times
         self._t = params.failsafe.dt * np.arange(1, self.N + 1)      # times of states 1..N
         self._t.setflags(write=False)
@@ -465,7 +466,8 @@ class FailSafePlanner:
                                              self.p.failsafe.delta_steer)
                         eva_rhs = evasive_rhs(lead_t, t_eva) - vp.center_offset - vp.front_reach
                     key = (man, lane.lane_id)
-                    short = self._lon_fails.get(key, 0)
+                    fails = self._lon_fails.get(key)
+                    short = fails is not None and fails[0] > 0
                     limit = self.p.failsafe.osqp_time_limit_after_fail if short else self.p.failsafe.osqp_time_limit
                     try:
                         self._warm(man, lane, ctx, x0)
@@ -475,7 +477,11 @@ class FailSafePlanner:
                         self._remember(man, lane, ctx, x0, lon)
                         self._lon_fails.pop(key, None)
                     except SolverError as exc:
-                        self._lon_fails[key] = short - 1 if short else self.p.failsafe.lon_fail_memory
+                        if short:
+                            fails[0] -= 1
+                        else:          # failed at the full limit: 1, 2, 4, 8 x lon_fail_memory short ones
+                            level = 0 if fails is None else min(fails[1] + 1, 3)
+                            self._lon_fails[key] = [self.p.failsafe.lon_fail_memory << level, level]
                         # not converged within the budget: a closed-form profile that meets every hard
                         # constraint (keep speed to pass, or brake within the friction share)
                         lon = None

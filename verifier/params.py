@@ -147,7 +147,8 @@ class FailSafeParams:
     osqp_time_limit_after_fail: float = 0.001  # an evasive manoeuvre whose longitudinal QP just failed gets
     lon_fail_memory: int = 10            # this limit for its next lon_fail_memory solves (a problem that did not
                                          # converge in 5 ms rarely does one step later; its closed-form profile
-                                         # stays the fallback); a success restores the full limit
+                                         # stays the fallback), 2, 4, 8 times as many after further failures
+                                         # at the full limit; a success restores the full limit
     brake_qp_min_clearance: float = 2.0   # [m] below this clearance of the full-braking profile (the width of
                                     # the braking QP's feasible set), the comfort QP is skipped and the
                                     # full-braking profile is the fail-safe: ADMM needed > 5000 iterations on

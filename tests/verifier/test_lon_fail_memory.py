@@ -13,7 +13,8 @@ from .independent import collisions
 
 def evasive_limits(v: Verifier, fail: bool) -> tuple[list[float], object]:
     """Verify once; the time limits of the evasive longitudinal QPs (those with an evasive terminal rhs),
-    every one of them made to fail when ``fail``."""
+    every one of them made to fail when ``fail``, else given all the time it needs (so that it succeeds
+    on any machine)."""
     lon = v.planner.lon
     real = type(lon).solve
     limits = []
@@ -23,6 +24,7 @@ def evasive_limits(v: Verifier, fail: bool) -> tuple[list[float], object]:
             limits.append(k["time_limit"])
             if fail:
                 raise SolverError("longitudinal QP: made to fail (test)")
+            k = dict(k, time_limit=10.0)
         return real(lon, *a, **k)
 
     lon.solve = solve
@@ -38,15 +40,17 @@ def test_a_failed_evasive_qp_gets_the_short_limit_until_memory_runs_out_or_it_su
     fp = v.params.failsafe
     full, short = fp.osqp_time_limit, fp.osqp_time_limit_after_fail
     seen = []
-    for _ in range(fp.lon_fail_memory + 2):
+    for _ in range(3 * fp.lon_fail_memory + 3):
         limits, verdict = evasive_limits(v, fail=True)
         seen += limits
         if verdict.verified:                            # a closed-form profile saved it: still safe
             occ = v.full_occupancy()
             assert collisions(verdict.trajectory, occ, v.last_route.frame, v.params.vehicle, occ.t0, occ.dt) == []
     # the scene has one evasive manoeuvre (to the shoulder): a failure at the full limit buys
-    # lon_fail_memory solves at the short one, then the full limit is tried again
-    assert seen == [full] + [short] * fp.lon_fail_memory + [full]
+    # lon_fail_memory solves at the short one, then the full limit is tried again; each further failure
+    # there doubles the short stretch
+    m = fp.lon_fail_memory
+    assert seen == [full] + [short] * m + [full] + [short] * (2 * m) + [full]
     # a success restores the full limit at once
     ok, verdict = evasive_limits(v, fail=False)
     assert verdict.verified

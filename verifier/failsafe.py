@@ -469,7 +469,13 @@ class FailSafePlanner:
                     fails = self._lon_fails.get(key)
                     short = fails is not None and fails[0] > 0
                     limit = self.p.failsafe.osqp_time_limit_after_fail if short else self.p.failsafe.osqp_time_limit
+                    # a sliver of a feasible set (evasive_qp_min_clearance): ADMM crawls there, and the
+                    # closed-form profile is the answer
+                    clearance = self.brake_clearance(x0, -a_brake, s_max_t, rhs_t)
+                    skip = clearance < self.p.failsafe.evasive_qp_min_clearance
                     try:
+                        if skip:
+                            raise SolverError(f"clearance {clearance:.1f} m: comfort QP skipped")
                         self._warm(man, lane, ctx, x0)
                         lon = self.lon.solve(np.array([x0.s, x0.v, x0.a, x0.j]), s_min_t, s_max_t, -a_brake,
                                              s1_rhs=rhs_t, eva_rhs=eva_rhs,
@@ -477,7 +483,9 @@ class FailSafePlanner:
                         self._remember(man, lane, ctx, x0, lon)
                         self._lon_fails.pop(key, None)
                     except SolverError as exc:
-                        if short:
+                        if skip:
+                            pass
+                        elif short:
                             fails[0] -= 1
                         else:          # failed at the full limit: 1, 2, 4, 8 x lon_fail_memory short ones
                             level = 0 if fails is None else min(fails[1] + 1, 3)

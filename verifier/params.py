@@ -144,6 +144,10 @@ class FailSafeParams:
                                     # ADMM goes on to osqp_max_iter only if that polish is not certified
     osqp_time_limit: float = 0.005  # seconds per solve: bounds the tail; a failed solve is "no trajectory"
     osqp_time_limit_brake: float = 0.002  # braking has a closed-form fallback: spend less on its QP
+    evasive_qp_min_clearance: float = 6.0  # [m] the same for the evasive manoeuvres' longitudinal QP (their
+                                         # closed-form profiles are the fallback): of 234 recorded feasible
+                                         # bench problems, 43 of the 71 that ADMM did not solve in 5 ms lay below
+                                         # 6 m, none of the 163 it solved
     osqp_time_limit_after_fail: float = 0.001  # an evasive manoeuvre whose longitudinal QP just failed gets
     lon_fail_memory: int = 10            # this limit for its next lon_fail_memory solves (a problem that did not
                                          # converge in 5 ms rarely does one step later; its closed-form profile
@@ -180,8 +184,8 @@ class FailSafeParams:
             raise ParameterError("failsafe.max_evasive_probes must be >= 0 and failsafe.max_step_back >= 1")
         if self.secant_count < 1:
             raise ParameterError("failsafe.secant_count must be >= 1")
-        if self.brake_qp_min_clearance < 0:
-            raise ParameterError("failsafe.brake_qp_min_clearance must be >= 0")
+        if self.brake_qp_min_clearance < 0 or self.evasive_qp_min_clearance < 0:
+            raise ParameterError("failsafe.brake_qp_min_clearance and evasive_qp_min_clearance must be >= 0")
         if self.osqp_max_iter < 1 or self.polish_after < 0:
             raise ParameterError("failsafe.osqp_max_iter must be >= 1 and failsafe.polish_after >= 0 "
                                  "(0: no active-set polish)")

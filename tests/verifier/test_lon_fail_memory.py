@@ -56,3 +56,24 @@ def test_a_failed_evasive_qp_gets_the_short_limit_until_memory_runs_out_or_it_su
     assert verdict.verified
     after, _ = evasive_limits(v, fail=False)
     assert after and all(lim == full for lim in after)
+
+
+def test_evasive_qp_skipped_on_a_sliver_and_the_closed_form_profile_used():
+    """Below failsafe.evasive_qp_min_clearance (the full-braking profile's room to its bounds) the evasive
+    longitudinal QP is not run; a closed-form profile is the fail-safe's, and it is still safe."""
+    import dataclasses
+
+    from verifier import Params
+
+    road, scene = cut_in_scene()
+    base = Params()
+    for clearance, expect_qp in ((0.0, True), (1e9, False)):
+        p = dataclasses.replace(base, failsafe=dataclasses.replace(base.failsafe, evasive_qp_min_clearance=clearance))
+        v = Verifier(road, p)
+        limits, verdict = evasive_limits(v, fail=False)
+        assert bool(limits) == expect_qp
+        if not expect_qp:
+            assert verdict.verified, verdict.reason           # coasting / braking profile, checked
+            assert not verdict.failsafe.qp_optimal
+            occ = v.full_occupancy()
+            assert collisions(verdict.trajectory, occ, v.last_route.frame, v.params.vehicle, occ.t0, occ.dt) == []

@@ -257,26 +257,34 @@ def main(argv=None) -> int:
     print(f"\nQP problems recorded: {len(lon_calls)} longitudinal, {len(lat_calls)} lateral; "
           f"re-solving {len(lon_sample)} + {len(lat_sample)} with each solver")
 
+    qwins: list[list[tuple[float, float]]] = []      # per solver row: each call's (start, end), monotonic
+
     def ours(qp_cls, calls):
         qp = qp_cls(p)
-        ms, obj = [], []
+        ms, obj, wins = [], [], []
         for a, k in calls:
-            t = time.perf_counter()
+            w0, t = time.monotonic(), time.perf_counter()
             try:
                 r = qp.solve(*a, **k)
                 obj.append(r.objective)
             except SolverError:
                 obj.append(float("nan"))
             ms.append((time.perf_counter() - t) * 1e3)
+            wins.append((w0, time.monotonic()))
+        qwins.append(wins)
         return ms, obj
 
     def timed(fn, calls):
-        ms, obj = [], []
+        ms, obj, wins = [], [], []
         for c in calls:
-            t = time.perf_counter()
+            w0, t = time.monotonic(), time.perf_counter()
             obj.append(fn(c))
             ms.append((time.perf_counter() - t) * 1e3)
+            wins.append((w0, time.monotonic()))
+        qwins.append(wins)
         return ms, obj
+
+    qprobe = None if args.no_probe else StallProbe().start()
 
     lon_ms, lon_obj = ours(LongitudinalQP, lon_sample)
     lat_ms, lat_obj = ours(LateralQP, lat_sample)
@@ -288,6 +296,7 @@ def main(argv=None) -> int:
     da.solve(lat_sample[0])
     dl_ms, dl_obj = timed(dl.solve, lon_sample)
     da_ms, da_obj = timed(da.solve, lat_sample)
+    qstalls = qprobe.stop() if qprobe is not None else None
 
     def rel(a, b):
         a, b = np.asarray(a), np.asarray(b)
@@ -298,12 +307,23 @@ def main(argv=None) -> int:
     d2, n2 = rel(lat_obj, da_obj)
     fail_lon = int(np.sum(~np.isfinite(lon_obj) & np.isfinite(dl_obj)))
     fail_lat = int(np.sum(~np.isfinite(lat_obj) & np.isfinite(da_obj)))
+    ran = ["ours OSQP lon", "ours OSQP lat", "(i) CVXPY+ECOS rebuilt lon", "(i) CVXPY+ECOS rebuilt lat",
+           "(ii) CVXPY DPP+Clarabel lon", "(ii) CVXPY DPP+Clarabel lat"]       # the order of qwins
+    win_of = dict(zip(ran, qwins))
     rows = [("ours OSQP lon", lon_ms), ("(i) CVXPY+ECOS rebuilt lon", rl_ms), ("(ii) CVXPY DPP+Clarabel lon", dl_ms),
             ("ours OSQP lat", lat_ms), ("(i) CVXPY+ECOS rebuilt lat", ra_ms), ("(ii) CVXPY DPP+Clarabel lat", da_ms)]
-    print(f"\n{'solver':<30} {'median ms':>10} {'p99 ms':>8} {'max ms':>8}")
+    clean_p99 = {}
+    print(f"\n{'solver':<30} {'median ms':>10} {'p99 ms':>8} {'max ms':>8}"
+          + ("  p99 outside stalls (calls in one)" if qstalls is not None else ""))
     for name, ms in rows:
+        wins = win_of[name]
         s = stats(ms)
-        print(f"{name:<30} {s['median']:>10.3f} {s['p99']:>8.3f} {s['max']:>8.3f}")
+        extra = ""
+        if qstalls is not None:
+            hit = np.array(overlaps(qstalls, wins), dtype=bool)
+            clean_p99[name] = stats(np.asarray(ms)[~hit])["p99"]
+            extra = f"  {clean_p99[name]:>8.3f} ({int(hit.sum())})"
+        print(f"{name:<30} {s['median']:>10.3f} {s['p99']:>8.3f} {s['max']:>8.3f}{extra}")
     lon_speed = float(np.median(rl_ms) / np.median(lon_ms))
     lat_speed = float(np.median(ra_ms) / np.median(lat_ms))
     max_rel = float(max(d1.max(initial=0.0), d2.max(initial=0.0)))
@@ -323,6 +343,7 @@ def main(argv=None) -> int:
             "dpp_lat_ms": {k: v for k, v in stats(da_ms).items() if k != "max"},
             "problems": {"lon": len(lon_sample), "lat": len(lat_sample)},
             "osqp_not_converged": {"lon": fail_lon, "lat": fail_lat},
+            "p99_ms_outside_stalls": clean_p99,
         },
     }
     if args.json:

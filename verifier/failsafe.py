@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .backoff import Backoff
 from .budget import UNLIMITED, BudgetExhausted, ComputeBudget, qp_time_limit
 from .errors import SolverError
 from .frame import CurvilinearFrame
@@ -86,8 +87,7 @@ class FailSafePlanner:
         self.lat = LateralQP(params)
         self.N = params.failsafe.steps
         self._last: dict = {}
-        # (manoeuvre, lane) -> [solves left with the short time limit, failed full-limit tries in a row]
-        self._lon_fails: dict = {}
+        self._lon_backoff: dict = {}      # (manoeuvre, lane) -> Backoff of its full QP time limit
         self._profiles: dict = {}       # min_position_profile results: the search asks for each several times
         self._t = params.failsafe.dt * np.arange(1, self.N + 1)      # times of states 1..N
         self._t.setflags(write=False)
@@ -465,14 +465,16 @@ class FailSafePlanner:
                         t_eva = evasive_time(abs(lane.center - ego.center), self.p.failsafe.a_lat_evasive,
                                              self.p.failsafe.delta_steer)
                         eva_rhs = evasive_rhs(lead_t, t_eva) - vp.center_offset - vp.front_reach
-                    key = (man, lane.lane_id)
-                    fails = self._lon_fails.get(key)
-                    short = fails is not None and fails[0] > 0
-                    limit = self.p.failsafe.osqp_time_limit_after_fail if short else self.p.failsafe.osqp_time_limit
                     # a sliver of a feasible set (evasive_qp_min_clearance): ADMM crawls there, and the
                     # closed-form profile is the answer
                     clearance = self.brake_clearance(x0, -a_brake, s_max_t, rhs_t)
                     skip = clearance < self.p.failsafe.evasive_qp_min_clearance
+                    backoff = self._lon_backoff.get((man, lane.lane_id))
+                    if backoff is None:          # after a failure at the full limit: the short one for a while
+                        backoff = self._lon_backoff[(man, lane.lane_id)] = Backoff(
+                            self.p.failsafe.lon_fail_memory, 3)
+                    full = not skip and backoff.ready()
+                    limit = self.p.failsafe.osqp_time_limit if full else self.p.failsafe.osqp_time_limit_after_fail
                     try:
                         if skip:
                             raise SolverError(f"clearance {clearance:.1f} m: comfort QP skipped")
@@ -481,15 +483,10 @@ class FailSafePlanner:
                                              s1_rhs=rhs_t, eva_rhs=eva_rhs,
                                              time_limit=qp_time_limit(ctx.budget, limit))
                         self._remember(man, lane, ctx, x0, lon)
-                        self._lon_fails.pop(key, None)
+                        backoff.succeeded()
                     except SolverError as exc:
-                        if skip:
-                            pass
-                        elif short:
-                            fails[0] -= 1
-                        else:          # failed at the full limit: 1, 2, 4, 8 x lon_fail_memory short ones
-                            level = 0 if fails is None else min(fails[1] + 1, 3)
-                            self._lon_fails[key] = [self.p.failsafe.lon_fail_memory << level, level]
+                        if full:                 # 1, 2, 4, 8 x lon_fail_memory solves at the short limit
+                            backoff.failed()
                         # not converged within the budget: a closed-form profile that meets every hard
                         # constraint (keep speed to pass, or brake within the friction share)
                         lon = None

@@ -15,6 +15,7 @@ import osqp
 import scipy.sparse as sp
 
 from .errors import SolverError
+from .backoff import Backoff
 from .polish import ReducedPolisher
 
 INF = 1e20
@@ -44,11 +45,9 @@ class CheckedQP:
     With a ``polisher``, a solve first tries the polish from the last certified optimum (the previous
     problem's active set, ``direct_iter`` working-set updates): when that is certified, OSQP is not run
     at all, and the data updates wait until a solve needs OSQP (``_flush``). A failed try costs one
-    polish; the next solves then go to OSQP first, 2, 4, ... up to ``DIRECT_PAUSE_MAX`` of them after
-    failures in a row (where the active set keeps changing, the try rarely pays).
+    polish; the next solves then go to OSQP first, 2, 4, ... up to 32 of them after failures in a row
+    (``Backoff``: where the active set keeps changing, the try rarely pays).
     """
-
-    DIRECT_PAUSE_MAX = 32
 
     def __init__(self, P: sp.spmatrix, q: np.ndarray, A: sp.spmatrix, l: np.ndarray, u: np.ndarray,
                  residual_tolerance: float = 1e-3, name: str = "QP", col_scale: np.ndarray | None = None,
@@ -59,8 +58,7 @@ class CheckedQP:
         self.direct_iter = direct_iter
         self._pending: dict = {}            # data updates not yet given to OSQP (a direct polish needs none)
         self._pending_ws: tuple[np.ndarray, np.ndarray | None] | None = None
-        self._direct_pause = 0
-        self._direct_fails = 0              # failed direct tries in a row
+        self._direct_backoff = Backoff(2, 4)
         self.polish_after = polish_after if polisher is not None else 0
         self._P_full = sp.csr_matrix(P)
         P = sp.triu(sp.csc_matrix(P), format="csc")
@@ -224,8 +222,7 @@ class CheckedQP:
                 raise SolverError(f"{self.name}: OSQP status {status!r} after {res.info.iter} iterations")
             if not np.all(np.isfinite(x)):
                 raise SolverError(f"{self.name}: OSQP returned non-finite x")
-            Ax = self.A @ x
-            viol = float(np.max(np.maximum(0.0, np.maximum(self.l - Ax, Ax - self.u)), initial=0.0))
+            viol = self._violation(x)
             osqp_res = res.info.prim_res if source != "active-set" else 0.0   # ADMM's residual, not ours
             if viol > self.residual_tolerance or osqp_res > self.residual_tolerance:
                 raise SolverError(f"{self.name}: OSQP residual too large (own check {viol:.2e}, "
@@ -237,8 +234,7 @@ class CheckedQP:
             else:
                 self._pending_ws = (np.zeros(self.n), np.zeros(self.m))
             raise
-        obj = float(res.info.obj_val) if source != "active-set" else float(
-            0.5 * x @ (self._P_full @ x) + self.q @ x)
+        obj = float(res.info.obj_val) if source != "active-set" else self._objective(x)
         out = QPResult(x, y, obj, int(res.info.iter), ms, viol, source)
         self.last = out
         if source == "active-set":                     # the next solve starts from the exact optimum
@@ -248,28 +244,29 @@ class CheckedQP:
     def _direct(self, t: float) -> QPResult | None:
         """The polish from the last certified optimum, when it certifies this problem's optimum."""
         last = self.last
-        if self.polisher is None or self.direct_iter <= 0 or last is None or last.polished != "active-set":
-            return None
-        if self._direct_pause > 0:
-            self._direct_pause -= 1
+        if (self.polisher is None or self.direct_iter <= 0 or last is None or last.polished != "active-set"
+                or not self._direct_backoff.ready()):
             return None
         done = self.polisher.polish(self._P_full, self.q, self.A, self.l, self.u, last.x, last.y,
                                     max_iter=self.direct_iter)
-        viol = np.inf
-        if done is not None:
-            Ax = self.A @ done.x
-            viol = float(np.max(np.maximum(0.0, np.maximum(self.l - Ax, Ax - self.u)), initial=0.0))
+        viol = np.inf if done is None else self._violation(done.x)
         if not (viol <= self.residual_tolerance):
-            self._direct_fails += 1
-            self._direct_pause = min(2 ** self._direct_fails, self.DIRECT_PAUSE_MAX)
+            self._direct_backoff.failed()
             return None
-        self._direct_fails = 0
-        x, y = done.x, done.y
-        obj = float(0.5 * x @ (self._P_full @ x) + self.q @ x)
-        out = QPResult(x, y, obj, 0, (time.perf_counter() - t) * 1e3, viol, "active-set")
+        self._direct_backoff.succeeded()
+        out = QPResult(done.x, done.y, self._objective(done.x), 0, (time.perf_counter() - t) * 1e3, viol,
+                       "active-set")
         self.last = out
-        self._pending_ws = (x / self.c, y)
+        self._pending_ws = (done.x / self.c, done.y)
         return out
+
+    def _violation(self, x: np.ndarray) -> float:
+        """Our own primal residual: the largest violation of l <= Ax <= u."""
+        Ax = self.A @ x
+        return float(np.max(np.maximum(0.0, np.maximum(self.l - Ax, Ax - self.u)), initial=0.0))
+
+    def _objective(self, x: np.ndarray) -> float:
+        return float(0.5 * x @ (self._P_full @ x) + self.q @ x)
 
 
 def csc_positions(A: sp.csc_matrix, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:

@@ -2,7 +2,7 @@
 
 A late wake-up while our process was busy on the other core means the machine itself stood still (this
 host's VM is descheduled at times). Benchmarks run it beside what they time, to tell the machine's stalls
-from our code's tail (``bench/soak.py``, ``bench/verifier_bench.py``).
+from our code's tail (``bench/soak.py``, ``bench/verifier_bench.py``, ``bench/gateway_bench.py``).
 """
 
 from __future__ import annotations

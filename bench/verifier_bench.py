@@ -147,20 +147,25 @@ def stats(ms):
     return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)), "max": float(np.max(a))}
 
 
-def _stall_report(stalls: list[tuple[float, float]], rows: list[dict], windows: list) -> None:
-    """Print and store, per scene row, how many verifications overlapped a probe stall and the p99 of
-    the others (the machine's stalls apart from our tail)."""
+def _outside_stalls(stalls: list[tuple[float, float]], wins: list[tuple[float, float]], ms) -> tuple[int, float]:
+    """How many timed calls overlapped a probe stall, and the p99 of the others (the machine's stalls apart
+    from our tail)."""
+    hit = np.array(overlaps(stalls, wins), dtype=bool)
+    return int(hit.sum()), stats(np.asarray(ms, dtype=float)[~hit])["p99"]
+
+
+def _stall_report(stalls: list[tuple[float, float]], rows: list[dict], accs: list[dict]) -> None:
+    """Print and store, per scene row, the verifications that overlapped a probe stall and the p99 of the
+    others."""
     ms = sorted((d * 1e3 for _, d in stalls), reverse=True)
     print(f"\nstall probe (another process): {len(ms)} wake-ups > 5 ms late during the scenes, max "
           f"{ms[0] if ms else 0.0:.1f} ms")
     print(f"{'family':>7} {'obstacles':>9} {'p99 ms':>8} {'overlapping a stall':>20} {'p99 of the others':>18}")
-    for row, wins in zip(rows, windows):
-        hit = np.array(overlaps(stalls, wins), dtype=bool)
-        clean = stats(np.asarray(row["_times"])[~hit])
-        row["stalled_runs"] = int(hit.sum())
-        row["p99_ms_outside_stalls"] = clean["p99"]
-        print(f"{row['family']:>7} {row['obstacles']:>9} {row['p99_ms']:>8.2f} {int(hit.sum()):>20} "
-              f"{clean['p99']:>18.2f}")
+    for row, r in zip(rows, accs):
+        hit, clean = _outside_stalls(stalls, r["wins"], r["stages"]["total"])
+        row["stalled_runs"] = hit
+        row["p99_ms_outside_stalls"] = clean
+        print(f"{row['family']:>7} {row['obstacles']:>9} {row['p99_ms']:>8.2f} {hit:>20} {clean:>18.2f}")
 
 
 def main(argv=None) -> int:
@@ -196,12 +201,12 @@ def main(argv=None) -> int:
         verifier.verify(sc)
     setup_ms = (time.perf_counter() - t) * 1e3
     scenes_out = []
-    windows: list[list[tuple[float, float]]] = []   # per scene row: each verification's (start, end)
     print(f"set-up (frames, lane tables, QPs) {setup_ms:.0f} ms")
     probe = None if args.no_probe else StallProbe().start()
     rows = [(family, n_obs) for family in ("mixed", "behind") for n_obs in (1, 8, 32, 64)]
     per_episode = 20
-    acc = {row: {"times": [], "stages": {}, "wins": [], "verified": 0, "full": 0, "fallback": 0} for row in rows}
+    # per row: stage times (with "total"), each verification's (start, end) [monotonic s], verdict counts
+    acc = {row: {"stages": {}, "wins": [], "verified": 0, "full": 0, "fallback": 0} for row in rows}
     # the rows take turns, an episode each, so that a slow phase of this machine hits them all alike
     for _ in range(max(1, args.cycles // per_episode)):
         for family, n_obs in rows:
@@ -210,7 +215,6 @@ def main(argv=None) -> int:
                 w0 = time.monotonic()
                 v = verifier.verify(sc)
                 r["wins"].append((w0, time.monotonic()))
-                r["times"].append(v.timings_ms["total"])
                 for key, val in v.timings_ms.items():
                     r["stages"].setdefault(key, []).append(val)
                 r["verified"] += v.verified
@@ -222,23 +226,19 @@ def main(argv=None) -> int:
             print(f"\nscene family {family!r}")
             print(f"{'obstacles':>9} {'median ms':>10} {'p99 ms':>8} {'max ms':>8} {'verified':>9} {'full':>6} "
                   f"{'fallback':>9}  stage medians (ms)")
-        s = stats(r["times"])
+        s = stats(r["stages"]["total"])
         stage_txt = " ".join(f"{k}={np.median(x):.2f}" for k, x in r["stages"].items() if k != "total")
         print(f"{n_obs:>9} {s['median']:>10.2f} {s['p99']:>8.2f} {s['max']:>8.2f} {r['verified']:>9} {r['full']:>6} "
               f"{r['fallback']:>9}  {stage_txt}")
         scenes_out.append({"family": family, "obstacles": n_obs, "median_ms": s["median"], "p99_ms": s["p99"],
-                           "max_ms": s["max"], "runs": len(r["times"]), "verified": r["verified"],
+                           "max_ms": s["max"], "runs": len(r["wins"]), "verified": r["verified"],
                            "verified_in_full": r["full"], "fallback_profiles": r["fallback"],
-                           "stage_median_ms": {k: float(np.median(x)) for k, x in r["stages"].items()},
-                           "_times": r["times"]})
-        windows.append(r["wins"])
+                           "stage_median_ms": {k: float(np.median(x)) for k, x in r["stages"].items()}})
         if n_obs == rows[-1][1]:
             fam = [x for x in scenes_out if x["family"] == family]
             print(f"median time 64 vs 1 obstacle: x{fam[-1]['median_ms'] / fam[0]['median_ms']:.2f}")
     if probe is not None:
-        _stall_report(probe.stop(), scenes_out, windows)
-    for row in scenes_out:
-        del row["_times"]
+        _stall_report(probe.stop(), scenes_out, [acc[row] for row in rows])
 
     # ------------------------------------------------------------------ QP references
     from bench.reference_qps import LatDPP, LonDPP, lat_rebuilt, lon_rebuilt
@@ -257,9 +257,9 @@ def main(argv=None) -> int:
     print(f"\nQP problems recorded: {len(lon_calls)} longitudinal, {len(lat_calls)} lateral; "
           f"re-solving {len(lon_sample)} + {len(lat_sample)} with each solver")
 
-    qwins: list[list[tuple[float, float]]] = []      # per solver row: each call's (start, end), monotonic
+    qwins: dict[str, list[tuple[float, float]]] = {}   # per solver row: each call's (start, end), monotonic
 
-    def ours(qp_cls, calls):
+    def ours(name, qp_cls, calls):
         qp = qp_cls(p)
         ms, obj, wins = [], [], []
         for a, k in calls:
@@ -271,31 +271,31 @@ def main(argv=None) -> int:
                 obj.append(float("nan"))
             ms.append((time.perf_counter() - t) * 1e3)
             wins.append((w0, time.monotonic()))
-        qwins.append(wins)
+        qwins[name] = wins
         return ms, obj
 
-    def timed(fn, calls):
+    def timed(name, fn, calls):
         ms, obj, wins = [], [], []
         for c in calls:
             w0, t = time.monotonic(), time.perf_counter()
             obj.append(fn(c))
             ms.append((time.perf_counter() - t) * 1e3)
             wins.append((w0, time.monotonic()))
-        qwins.append(wins)
+        qwins[name] = wins
         return ms, obj
 
     qprobe = None if args.no_probe else StallProbe().start()
 
-    lon_ms, lon_obj = ours(LongitudinalQP, lon_sample)
-    lat_ms, lat_obj = ours(LateralQP, lat_sample)
-    rl_ms, rl_obj = timed(lambda c: lon_rebuilt(p, c), lon_sample)
-    ra_ms, ra_obj = timed(lambda c: lat_rebuilt(p, c), lat_sample)
+    lon_ms, lon_obj = ours("ours OSQP lon", LongitudinalQP, lon_sample)
+    lat_ms, lat_obj = ours("ours OSQP lat", LateralQP, lat_sample)
+    rl_ms, rl_obj = timed("(i) CVXPY+ECOS rebuilt lon", lambda c: lon_rebuilt(p, c), lon_sample)
+    ra_ms, ra_obj = timed("(i) CVXPY+ECOS rebuilt lat", lambda c: lat_rebuilt(p, c), lat_sample)
     dl = LonDPP(p)
     da = LatDPP(p)
     dl.solve(lon_sample[0])
     da.solve(lat_sample[0])
-    dl_ms, dl_obj = timed(dl.solve, lon_sample)
-    da_ms, da_obj = timed(da.solve, lat_sample)
+    dl_ms, dl_obj = timed("(ii) CVXPY DPP+Clarabel lon", dl.solve, lon_sample)
+    da_ms, da_obj = timed("(ii) CVXPY DPP+Clarabel lat", da.solve, lat_sample)
     qstalls = qprobe.stop() if qprobe is not None else None
 
     def rel(a, b):
@@ -307,22 +307,17 @@ def main(argv=None) -> int:
     d2, n2 = rel(lat_obj, da_obj)
     fail_lon = int(np.sum(~np.isfinite(lon_obj) & np.isfinite(dl_obj)))
     fail_lat = int(np.sum(~np.isfinite(lat_obj) & np.isfinite(da_obj)))
-    ran = ["ours OSQP lon", "ours OSQP lat", "(i) CVXPY+ECOS rebuilt lon", "(i) CVXPY+ECOS rebuilt lat",
-           "(ii) CVXPY DPP+Clarabel lon", "(ii) CVXPY DPP+Clarabel lat"]       # the order of qwins
-    win_of = dict(zip(ran, qwins))
     rows = [("ours OSQP lon", lon_ms), ("(i) CVXPY+ECOS rebuilt lon", rl_ms), ("(ii) CVXPY DPP+Clarabel lon", dl_ms),
             ("ours OSQP lat", lat_ms), ("(i) CVXPY+ECOS rebuilt lat", ra_ms), ("(ii) CVXPY DPP+Clarabel lat", da_ms)]
     clean_p99 = {}
     print(f"\n{'solver':<30} {'median ms':>10} {'p99 ms':>8} {'max ms':>8}"
           + ("  p99 outside stalls (calls in one)" if qstalls is not None else ""))
     for name, ms in rows:
-        wins = win_of[name]
         s = stats(ms)
         extra = ""
         if qstalls is not None:
-            hit = np.array(overlaps(qstalls, wins), dtype=bool)
-            clean_p99[name] = stats(np.asarray(ms)[~hit])["p99"]
-            extra = f"  {clean_p99[name]:>8.3f} ({int(hit.sum())})"
+            hit, clean_p99[name] = _outside_stalls(qstalls, qwins[name], ms)
+            extra = f"  {clean_p99[name]:>8.3f} ({hit})"
         print(f"{name:<30} {s['median']:>10.3f} {s['p99']:>8.3f} {s['max']:>8.3f}{extra}")
     lon_speed = float(np.median(rl_ms) / np.median(lon_ms))
     lat_speed = float(np.median(ra_ms) / np.median(lat_ms))

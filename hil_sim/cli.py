@@ -78,6 +78,11 @@ def _expectations(sc, r) -> list[str]:
         bad.append(f"collision {r.collision}")
     if "final_lane" in e and r.final.get("lane") != e["final_lane"]:
         bad.append(f"final lane {r.final.get('lane')} (expected {e['final_lane']})")
+    if "failsafe_lane" in e:                  # where the (last) fail-safe manoeuvre took the ego
+        last = r.failsafe_lanes[-1] if r.failsafe_lanes else None
+        if last != e["failsafe_lane"]:
+            bad.append(f"last fail-safe manoeuvre ended in {last or 'no fail-safe manoeuvre'} "
+                       f"(expected {e['failsafe_lane']})")
     if "final_mode" in e and e["final_mode"] == "standstill" and r.final["v"] > 0.1:
         bad.append(f"not at standstill (v = {r.final['v']:.2f})")
     if "stop_before_x" in e:

@@ -68,11 +68,17 @@ class RunResult:
     deadline_misses: int
     final: dict
     violations: list
+    failsafe_lanes: list = field(default_factory=list)   # the lane where each fail-safe manoeuvre ended
     trace: dict = field(default_factory=dict, repr=False)
 
     def row(self) -> dict:
         d = {k: v for k, v in self.__dict__.items() if k != "trace"}
         return d
+
+
+def _lane_of(road, veh) -> str:
+    """The lane holding the ego's reference point ("off-road" outside every lane)."""
+    return (road.locate(veh.x, veh.y) or [("off-road",)])[0][0]
 
 
 VEHICLE_CMD_TIMEOUT_S = 0.25    # the simulated vehicle brakes on its own without a GatewayCommand this long
@@ -149,6 +155,7 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
     steps = int(round(sc.duration / SIM_DT))
     gw_every = max(1, int(round(cfg.period_s / SIM_DT)))
     objects = []
+    failsafe_lanes: list[str] = []
     wall0 = time.perf_counter()
     for k in range(steps):
         t = k * SIM_DT
@@ -202,6 +209,8 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
                 c = sample_command(intended_direct, now, (veh.x, veh.y, veh.yaw, veh.v), cfg.hold_accel,
                                    cfg.params.vehicle.a_lon_min)
                 cmd = (int(c.mode), c.accel, c.curvature)
+            if modes and modes[-1] == int(Mode.FAILSAFE) and cmd[0] != int(Mode.FAILSAFE):
+                failsafe_lanes.append(_lane_of(road, veh))
             modes.append(cmd[0])
         veh.step(cmd[1], cmd[2], SIM_DT, substeps=2)
         world.step(SIM_DT)
@@ -216,6 +225,8 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
             lag = (k + 1) * SIM_DT - (time.perf_counter() - wall0)
             if lag > 0:
                 time.sleep(lag)
+    if modes and modes[-1] == int(Mode.FAILSAFE):
+        failsafe_lanes.append(_lane_of(road, veh))            # still in the fail-safe at the end
     m = judge.metrics()
     violations = [f"agent {a.obj_id}: {v}" for a in world.agents for v in a.violations[:1]]
     modes_arr = np.array(modes)
@@ -236,5 +247,5 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
                      float(np.percentile(cycle_ms, 99)) if cycle_ms else None,
                      gw.stats.deadline_misses - base_miss if gw is not None else 0,
                      {"x": veh.x, "y": veh.y, "v": veh.v, "yaw": veh.yaw,
-                      "lane": (road.locate(veh.x, veh.y) or [("off-road",)])[0][0]},
-                     violations, trace)
+                      "lane": _lane_of(road, veh)},
+                     violations, failsafe_lanes, trace)

@@ -46,6 +46,9 @@ class Scenario:
         return load_road_map(sample_map_path(self.map))
 
 
+EXPECT_KEYS = ("collision", "final_lane", "failsafe_lane", "final_mode", "stop_before_x", "min_interventions")
+
+
 def load_scenario(name_or_path: str) -> Scenario:
     p = Path(name_or_path)
     if not p.exists():
@@ -68,6 +71,9 @@ def parse_scenario(d: dict[str, Any], default_name: str = "scenario") -> Scenari
     for i, a in enumerate(agents):
         if a.get("type") not in AGENT_TYPES:
             raise ScenarioError(f"{default_name}: agents[{i}].type must be one of {AGENT_TYPES}")
+    unknown = sorted(set(d.get("expect", {})) - set(EXPECT_KEYS))
+    if unknown:                               # a misspelt expectation would silently check nothing
+        raise ScenarioError(f"{default_name}: unknown expect key(s) {unknown}; known: {', '.join(EXPECT_KEYS)}")
     ego = d["ego"]
     for k in ("lane", "s", "v"):
         if k not in ego:

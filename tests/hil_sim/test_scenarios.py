@@ -24,7 +24,7 @@ def test_paper_outcomes_in_closed_loop():
     front = a.final["x"] + math.cos(a.final["yaw"]) * (4.5 - 0.75)
     assert a.final["v"] < 0.05 and front < 58.0 and a.final["lane"] == "east_in"      # stops before it
     b = run_scenario(load_scenario("cut-in"))
-    assert b.final["lane"] == "shoulder" and b.interventions >= 1                     # swerves to the shoulder
+    assert b.failsafe_lanes[-1] == "shoulder" and b.interventions >= 1                # swerves to the shoulder
     c = run_scenario(load_scenario("pedestrian"))
     assert c.final["lane"] == "left" and c.final["x"] > 70.0                          # swerves left, passes
     assert c.max_lat_acc <= 8.0 + 0.2                                                 # within the friction limit

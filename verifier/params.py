@@ -160,8 +160,15 @@ class FailSafeParams:
     residual_tolerance: float = 0.02  # metres / m/s; below prediction.frame_margin, so still sound
     precheck_margin: float = 0.3    # a fail-safe must clear its bounds by this much under full braking
     constraint_tolerance: float = 2e-3   # accepted violation when re-checking a QP solution
-    start_tolerance_pos: float = 2.0     # intended point 0 vs ego state
-    start_tolerance_speed: float = 2.0
+    # the intended trajectory must start at the measured ego state (Sec. III: it is executed from there);
+    # the verified plan is only as good as the vehicle's ability to follow it from where it really is
+    start_tolerance_pos: float = 0.5     # [m] intended point 0 vs ego position
+    start_tolerance_speed: float = 0.5   # [m/s]
+    start_tolerance_yaw: float = 0.05    # [rad] a heading the vehicle is not on turns into lateral error
+    start_tolerance_brake: float = 2.0   # [m/s^2] intended a[0] at most this far below the ego's measured
+                                         # acceleration: braking that has not started (the actuators lag) makes
+                                         # every stop longer than planned; a planner that brakes from its own
+                                         # state rather than the vehicle's is refused, not trusted
     # work bounds of the time-to-react search (each planning attempt is up to two QP pairs): they bound
     # the verification's tail for a real-time cycle; fewer probes only make t_TTR coarser (earlier), never
     # unsafe

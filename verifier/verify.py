@@ -191,6 +191,27 @@ class Verifier:
             timings["total"] = (time.perf_counter() - t_start) * 1e3
             return Verdict(False, f"internal error: {type(exc).__name__}: {exc}", timings_ms=timings)
 
+    def _check_start(self, intended: Trajectory, ego) -> None:
+        """The intended trajectory starts at the measured ego state (Sec. III), within the start tolerances:
+        position, speed, heading, and no braking the vehicle has not begun (its stops would be longer)."""
+        fp = self.params.failsafe
+        gap = math.hypot(intended.x[0] - ego.x, intended.y[0] - ego.y)
+        dv = float(intended.v[0] - ego.v)
+        dyaw = math.remainder(float(intended.yaw[0] - ego.yaw), 2 * math.pi)
+        da = float(intended.a[0] - ego.a)
+        off = []
+        if gap > fp.start_tolerance_pos:
+            off.append(f"{gap:.2f} m off (tolerance {fp.start_tolerance_pos} m)")
+        if abs(dv) > fp.start_tolerance_speed:
+            off.append(f"speed {dv:+.2f} m/s off (tolerance {fp.start_tolerance_speed} m/s)")
+        if abs(dyaw) > fp.start_tolerance_yaw:
+            off.append(f"heading {dyaw:+.3f} rad off (tolerance {fp.start_tolerance_yaw} rad)")
+        if da < -fp.start_tolerance_brake:
+            off.append(f"acceleration {intended.a[0]:.2f} m/s^2 against the vehicle's {ego.a:.2f} "
+                       f"(braking it has not begun; tolerance {fp.start_tolerance_brake} m/s^2)")
+        if off:
+            raise InputError("intended trajectory does not start at the ego state: " + "; ".join(off))
+
     def _verify(self, scene: Scene, timings: dict[str, float], t_start: float,
                 budget: ComputeBudget) -> Verdict:
         p = self.params
@@ -212,10 +233,7 @@ class Verifier:
         if len(intended) < 2:
             raise InputError("intended trajectory shorter than one time step")
         ego = scene.ego
-        gap = math.hypot(intended.x[0] - ego.x, intended.y[0] - ego.y)
-        if gap > fp.start_tolerance_pos or abs(intended.v[0] - ego.v) > fp.start_tolerance_speed:
-            raise InputError(f"intended trajectory does not start at the ego state ({gap:.2f} m, "
-                             f"{abs(intended.v[0] - ego.v):.2f} m/s off)")
+        self._check_start(intended, ego)
         t = time.perf_counter()
         route, (s, d, ok) = self._choose_route(intended)
         frame = route.frame

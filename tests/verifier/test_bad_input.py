@@ -1,6 +1,7 @@
 """Bad input never raises out of the public API and never yields a verified trajectory."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -76,3 +77,24 @@ def test_good_input_still_verified_after_bad(setup):
         verifier.verify(scene)
     ok = verifier.verify(Scene(ego_from(intended), (), intended))
     assert ok.verified and ok.failsafe_start_index == len(intended) - 1
+
+
+@pytest.mark.parametrize("field, delta, word", [("x", 0.8, "m off"), ("v", -0.8, "speed"),
+                                                ("yaw", 0.08, "heading"), ("a", -3.0, "acceleration")])
+def test_intended_trajectory_must_start_at_the_measured_ego_state(setup, field, delta, word):
+    """Sec. III: the intended trajectory is executed from the ego's real state. Off by more than a start
+    tolerance (position, speed, heading, or braking the vehicle has not begun) it is refused with the reason;
+    within the tolerance, or accelerating harder than the vehicle does now, it is still verified."""
+    _, verifier, intended = setup
+    fp = verifier.params.failsafe
+    tol = {"x": fp.start_tolerance_pos, "v": fp.start_tolerance_speed, "yaw": fp.start_tolerance_yaw,
+           "a": fp.start_tolerance_brake}[field]
+    assert abs(delta) > tol
+    base = ego_from(intended)
+    off = Scene(replace(base, **{field: getattr(base, field) - delta}), (), intended)
+    v = verifier.verify(off)
+    assert not v.verified and "does not start at the ego state" in v.reason and word in v.reason
+    near = Scene(replace(base, **{field: getattr(base, field) - math.copysign(0.8 * tol, delta)}), (), intended)
+    assert verifier.verify(near).verified
+    if field == "a":                          # the vehicle already brakes harder than planned: not refused
+        assert verifier.verify(Scene(replace(base, a=base.a - 3.0), (), intended)).verified

@@ -478,6 +478,8 @@ class FailSafePlanner:
                     try:
                         if skip:
                             raise SolverError(f"clearance {clearance:.1f} m: comfort QP skipped")
+                        if not limit > 0.0:
+                            raise SolverError("comfort QP paused after failing at its full time limit")
                         self._warm(man, lane, ctx, x0)
                         lon = self.lon.solve(np.array([x0.s, x0.v, x0.a, x0.j]), s_min_t, s_max_t, -a_brake,
                                              s1_rhs=rhs_t, eva_rhs=eva_rhs,

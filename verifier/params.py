@@ -148,11 +148,13 @@ class FailSafeParams:
                                          # closed-form profiles are the fallback): of 234 recorded feasible
                                          # bench problems, 43 of the 71 that ADMM did not solve in 5 ms lay below
                                          # 6 m, none of the 163 it solved
-    osqp_time_limit_after_fail: float = 0.001  # an evasive manoeuvre whose longitudinal QP just failed gets
+    osqp_time_limit_after_fail: float = 0.0    # an evasive manoeuvre whose longitudinal QP just failed gets
     lon_fail_memory: int = 10            # this limit for its next lon_fail_memory solves (a problem that did not
                                          # converge in 5 ms rarely does one step later; its closed-form profile
                                          # stays the fallback), 2, 4, 8 times as many after further failures
-                                         # at the full limit; a success restores the full limit
+                                         # at the full limit; a success restores the full limit. 0: no QP in
+                                         # that stretch (bench: at 1 ms, 8 of 75 such solves converged; the
+                                         # same verdicts on 960 scenes without them)
     brake_qp_min_clearance: float = 2.0   # [m] below this clearance of the full-braking profile (the width of
                                     # the braking QP's feasible set), the comfort QP is skipped and the
                                     # full-braking profile is the fail-safe: ADMM needed > 5000 iterations on
@@ -182,7 +184,9 @@ class FailSafeParams:
 
     def validate(self) -> None:
         _positive(self, "dt", "horizon", "max_intended_duration", "delta_brake", "delta_steer",
-                  "a_brake_obstacle", "a_lat_evasive", "osqp_time_limit", "osqp_time_limit_after_fail")
+                  "a_brake_obstacle", "a_lat_evasive", "osqp_time_limit")
+        if not (math.isfinite(self.osqp_time_limit_after_fail) and self.osqp_time_limit_after_fail >= 0):
+            raise ParameterError("failsafe.osqp_time_limit_after_fail must be >= 0 (0: no QP while backing off)")
         if self.lon_fail_memory < 0:
             raise ParameterError("failsafe.lon_fail_memory must be >= 0 (0: always the full time limit)")
         if self.min_time_to_react < 0:

@@ -4,7 +4,11 @@ and the verdicts stay safe (the closed-form profile is the fallback either way).
 
 from __future__ import annotations
 
-from verifier import Verifier
+import dataclasses
+
+import pytest
+
+from verifier import Params, Verifier
 from verifier.errors import SolverError
 from verifier.examples import cut_in_scene
 
@@ -34,28 +38,37 @@ def evasive_limits(v: Verifier, fail: bool) -> tuple[list[float], object]:
         del lon.solve
 
 
-def test_a_failed_evasive_qp_gets_the_short_limit_until_memory_runs_out_or_it_succeeds():
+@pytest.mark.parametrize("short", [0.0, 0.001])
+def test_a_failed_evasive_qp_gets_the_short_limit_until_memory_runs_out_or_it_succeeds(short):
+    """short = 0 (the default): no QP at all while backing off; > 0: that time limit."""
     road, scene = cut_in_scene()
-    v = Verifier(road)
+    base = Params()
+    v = Verifier(road, dataclasses.replace(base, failsafe=dataclasses.replace(base.failsafe,
+                                                                               osqp_time_limit_after_fail=short)))
     fp = v.params.failsafe
-    full, short = fp.osqp_time_limit, fp.osqp_time_limit_after_fail
+    full = fp.osqp_time_limit
     seen = []
     for _ in range(3 * fp.lon_fail_memory + 3):
         limits, verdict = evasive_limits(v, fail=True)
-        seen += limits
+        seen.append(limits)
         if verdict.verified:                            # a closed-form profile saved it: still safe
             occ = v.full_occupancy()
             assert collisions(verdict.trajectory, occ, v.last_route.frame, v.params.vehicle, occ.t0, occ.dt) == []
     # the scene has one evasive manoeuvre (to the shoulder): a failure at the full limit buys
-    # lon_fail_memory solves at the short one, then the full limit is tried again; each further failure
-    # there doubles the short stretch
+    # lon_fail_memory solves at the short one (or none), then the full limit is tried again; each further
+    # failure there doubles the short stretch
     m = fp.lon_fail_memory
-    assert seen == [full] + [short] * m + [full] + [short] * (2 * m) + [full]
+    paused = [[short]] if short > 0 else [[]]
+    assert seen == [[full]] + paused * m + [[full]] + paused * (2 * m) + [[full]]
+    if short == 0:      # no QP, no success to learn from: the pause (4 m after the third failure) runs out
+        for _ in range(4 * m):
+            limits, verdict = evasive_limits(v, fail=False)
+            assert limits == [] and verdict.verified and not verdict.failsafe.qp_optimal
     # a success restores the full limit at once
     ok, verdict = evasive_limits(v, fail=False)
-    assert verdict.verified
+    assert ok == [short if short > 0 else full] and verdict.verified     # in the pause, or after it
     after, _ = evasive_limits(v, fail=False)
-    assert after and all(lim == full for lim in after)
+    assert after == [full]
 
 
 def test_evasive_qp_skipped_on_a_sliver_and_the_closed_form_profile_used():

@@ -271,9 +271,14 @@ def test_error_frames_raise_bus_error(loop):
 
 
 def test_gateway_runs_on_a_given_bus_in_real_time():
-    """The documented entry point: Gateway(bus, config).run(stop) on its own thread."""
+    """The documented entry point: Gateway(bus, config).run(stop) on its own thread. A command gap of a
+    cycle or more passes only where a stall probe (a process that sleeps 1 ms at a time) saw the whole
+    machine stand still: CI failed on a 127 ms gap here."""
     import threading
 
+    from bench.stall_probe import StallProbe, overlaps
+
+    probe_proc = StallProbe().start()
     ch = "fsgw-rt"
     gw_bus = can.Bus(interface="virtual", channel=ch, receive_own_messages=False, ignore_config=True)
     probe = can.Bus(interface="virtual", channel=ch, receive_own_messages=False, ignore_config=True)
@@ -292,9 +297,12 @@ def test_gateway_runs_on_a_given_bus_in_real_time():
     gw.close()
     gw_bus.shutdown()
     probe.shutdown()
-    assert 8 <= len(got) <= 14                       # 20 Hz over 0.6 s
-    gaps = [b - a for a, b in zip(got, got[1:])]
-    assert max(gaps) < 0.1
+    t_end = time.monotonic()
+    stalls = probe_proc.stop()
+    stalled = sum(d for s0, d in stalls if t0 <= s0 <= t_end)
+    assert 8 - stalled / 0.05 <= len(got) <= 14      # 20 Hz over 0.6 s (fewer only for a stalled machine)
+    late = [(a, b) for a, b in zip(got, got[1:]) if b - a >= 0.1]
+    assert all(overlaps(stalls, late)), (late, stalls)
 
 
 class DeadBus(can.BusABC):

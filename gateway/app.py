@@ -418,7 +418,8 @@ class Gateway:
         if self.ego is not None and not self.rx["EgoState"].stale(now):
             e = self.ego.signals
             ego_now = (e["PosX"], e["PosY"], e["Yaw"], e["Speed"])
-        cmd = sample_command(self.active, now, ego_now, self.cfg.hold_accel, self.brake_accel)
+        cmd = sample_command(self.active, now, ego_now, self.cfg.hold_accel, self.brake_accel,
+                             self.cfg.accel_lookahead_s, self.cfg.curvature_lookahead_s)
         if cmd.mode == Mode.FAILSAFE and self.last_mode == Mode.NOMINAL:
             self.stats.interventions += 1
         self.last_mode = cmd.mode

@@ -40,11 +40,13 @@ TRACKING_LIMITS = (5.0, 1.5, 0.6)      # along-track [m], lateral [m], heading [
 
 
 def sample_command(active: ActiveTrajectory | None, now: float, ego=None, hold_accel: float = -3.0,
-                   brake_accel: float = -8.0, lookahead: float = 0.15,
+                   brake_accel: float = -8.0, lookahead: float = 0.15, lookahead_kappa: float | None = None,
                    tracking_limits: tuple[float, float, float] = TRACKING_LIMITS) -> Command:
     """The command at ``now``.
 
-    Feed-forward from the trajectory ``lookahead`` seconds ahead (the actuators' lag), plus, given the
+    Feed-forward from the trajectory ``lookahead`` seconds ahead for the acceleration and
+    ``lookahead_kappa`` (default: the same) for the curvature (the actuators' lags plus half the command
+    period: a command is held until the next cycle's), plus, given the
     measured ``ego`` (x, y, yaw, v), feedback on the speed and along-track error and on the lateral and
     heading error (gains scaled with speed: a critically damped lateral error at ~1 rad/s).
     Past the end of the trajectory: hold if it ended at standstill, otherwise brake at ``brake_accel`` along
@@ -68,7 +70,7 @@ def sample_command(active: ActiveTrajectory | None, now: float, ego=None, hold_a
     ff = tr.sample(now + lookahead)
     mode = Mode.NOMINAL if u < active.failsafe_start else Mode.FAILSAFE
     accel = ff["a"]
-    kappa = ff["kappa"]
+    kappa = ff["kappa"] if lookahead_kappa is None else tr.sample(now + lookahead_kappa)["kappa"]
     if ego is not None and all(math.isfinite(q) for q in ego):
         ex, ey = ego[0] - st["x"], ego[1] - st["y"]
         c, s_ = math.cos(st["yaw"]), math.sin(st["yaw"])

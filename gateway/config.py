@@ -62,6 +62,8 @@ class Config:
     max_delay_s: float = 0.1            # a frame later than this (by its sender timestamp) is rejected
     align_to_objects: bool = True       # phase-lock the cycle start to the object lists (gateway/schedule.py)
     align_offset_s: float = 0.001       # ... this long after a list is complete
+    accel_lookahead_s: float = 0.175    # GatewayCommand feed-forward: the acceleration actuator's lag plus half
+    curvature_lookahead_s: float = 0.125  # the command period (a held command), and the steering's
 
     def road_map(self, trusted_only: bool = True):
         from verifier import load_road_map, sample_map_path
@@ -138,7 +140,7 @@ def parse_config(data: Mapping[str, Any], base: Path | None = None) -> Config:
                         key="align_offset_ms") / 1e3
     to = _table(data, "timeouts", {"ego_state_ms", "object_list_ms", "intended_traj_ms", "sensor_latency_ms",
                                    "max_delay_ms"})
-    cmd = _table(data, "command", {"hold_accel"})
+    cmd = _table(data, "command", {"hold_accel", "accel_lookahead_ms", "curvature_lookahead_ms"})
     zt = _table(data, "zenoh", {"enabled", "listen", "connect", "queue_size", "allow_remote", "tls"})
     listen = tuple(_list(zt, "zenoh.listen", ["tcp/127.0.0.1:7447"], key="listen"))
     connect = tuple(_list(zt, "zenoh.connect", [], key="connect"))
@@ -175,7 +177,9 @@ def parse_config(data: Mapping[str, Any], base: Path | None = None) -> Config:
                   _num(to, "timeouts.intended_traj_ms", 300, 1, 10000, key="intended_traj_ms") / 1e3,
                   _num(to, "timeouts.sensor_latency_ms", 50, 0, 5000, key="sensor_latency_ms") / 1e3,
                   _num(cmd, "command.hold_accel", -3.0, -10.0, 0.0, key="hold_accel"), zen, params, status,
-                  _num(to, "timeouts.max_delay_ms", 100, 1, 10000, key="max_delay_ms") / 1e3, align, align_offset)
+                  _num(to, "timeouts.max_delay_ms", 100, 1, 10000, key="max_delay_ms") / 1e3, align, align_offset,
+                  _num(cmd, "command.accel_lookahead_ms", 175, 0, 1000, key="accel_lookahead_ms") / 1e3,
+                  _num(cmd, "command.curvature_lookahead_ms", 125, 0, 1000, key="curvature_lookahead_ms") / 1e3)
 
 
 def is_loopback_endpoint(ep: str) -> bool:

@@ -207,7 +207,7 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
                     on_cycle(gw, now, cmd)
             else:
                 c = sample_command(intended_direct, now, (veh.x, veh.y, veh.yaw, veh.v), cfg.hold_accel,
-                                   cfg.params.vehicle.a_lon_min)
+                                   cfg.params.vehicle.a_lon_min, cfg.accel_lookahead_s, cfg.curvature_lookahead_s)
                 cmd = (int(c.mode), c.accel, c.curvature)
             if modes and modes[-1] == int(Mode.FAILSAFE) and cmd[0] != int(Mode.FAILSAFE):
                 failsafe_lanes.append(_lane_of(road, veh))

@@ -34,6 +34,7 @@ ROOT = Path(__file__).resolve().parents[2]
     ({"verifier": {"vehicle": {"length": -4}}}, "length"),
     ({"verifier": {"vehicle": {"lenght": 4}}}, "lenght"),
     ({"colour": 1}, "unknown key"),
+    ({"command": {"accel_lookahead_ms": -5}}, "command.accel_lookahead_ms"),
 ])
 def test_config_errors_name_the_key(doc, key):
     with pytest.raises(ConfigError, match=key):
@@ -57,6 +58,29 @@ def test_config_file_and_check_config(tmp_path):
     out = subprocess.run([sys.executable, "-m", "gateway.cli", "check-config", str(bad)], capture_output=True,
                          text=True, cwd=ROOT)
     assert out.returncode == 2 and "cycle.budget_ms" in out.stderr
+
+
+def test_command_lookaheads_from_the_config_reach_the_command():
+    """command.accel_lookahead_ms / curvature_lookahead_ms: the feed-forward samples the trajectory that far
+    ahead (an acceleration step 0.16 s ahead is commanded with 175 ms, not with 150 ms)."""
+    import numpy as np
+
+    from gateway.command import ActiveTrajectory, sample_command
+    from verifier import Trajectory
+
+    cfg = parse_config({"command": {"accel_lookahead_ms": 175, "curvature_lookahead_ms": 100}})
+    assert (cfg.accel_lookahead_s, cfg.curvature_lookahead_s) == (0.175, 0.1)
+    assert (Config().accel_lookahead_s, Config().curvature_lookahead_s) == (0.175, 0.125)
+    n = 50
+    t = 0.01 * np.arange(n)
+    a = np.where(t >= 0.16, -6.0, 0.0)
+    k = np.where(t >= 0.11, 0.02, 0.0)
+    act = ActiveTrajectory(Trajectory(0.0, 0.01, 10.0 * t, np.zeros(n), np.zeros(n), np.full(n, 10.0), a, k), n, 1,
+                           0.0)
+    c = sample_command(act, 0.0, None, -3.0, -8.0, cfg.accel_lookahead_s, cfg.curvature_lookahead_s)
+    assert c.accel == pytest.approx(-6.0) and c.curvature == pytest.approx(0.0)
+    c = sample_command(act, 0.0, None, -3.0, -8.0, 0.15, 0.125)
+    assert c.accel == pytest.approx(0.0) and c.curvature == pytest.approx(0.02)
 
 
 def test_example_config_is_valid_apart_from_its_map():

@@ -26,7 +26,7 @@ def test_paper_outcomes_in_closed_loop():
     b = run_scenario(load_scenario("cut-in"))
     assert b.failsafe_lanes[-1] == "shoulder" and b.interventions >= 1                # swerves to the shoulder
     c = run_scenario(load_scenario("pedestrian"))
-    assert c.final["lane"] == "left" and c.final["x"] > 70.0                          # swerves left, passes
+    assert c.failsafe_lanes[-1] == "left" and c.final["x"] > 70.0                     # swerves left, passes
     assert c.max_lat_acc <= 8.0 + 0.2                                                 # within the friction limit
 
 

@@ -38,7 +38,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench import write_json  # noqa: E402
-from bench.stall_probe import StallProbe  # noqa: E402
+from bench.stall_probe import StallProbe, stall_counts  # noqa: E402
 
 import can  # noqa: E402
 
@@ -270,9 +270,7 @@ def report(args, cfg, gw, lat, arrivals, modes, cpu, how: str, age=(), stalls=No
            "late_verifications": [{"cycle": lv.cycle, "wall_ms": round(lv.wall_ms, 1),
                                    "thread_cpu_ms": round(lv.thread_cpu_ms, 1)} for lv in gw.late]}
     if stalls is not None:       # the machine's own stalls meanwhile (bench/stall_probe.py), for the tail
-        ms = np.array([d for _, d in stalls]) * 1e3
-        res["host_stalls"] = {"count": len(ms), "over_20ms": int(np.sum(ms > 20)),
-                              "max_ms": round(float(ms.max()), 1) if len(ms) else 0.0}
+        res["host_stalls"] = stall_counts(stalls)
     print(f"cycles {n} with {args.objects} objects (20 Hz, budget {cfg.budget_s * 1e3:.0f} ms), {how}")
     print(f"latency last input -> GatewayCommand: median {res['latency_ms']['median']:.2f} ms, "
           f"p99 {res['latency_ms']['p99']:.2f} ms, max {res['latency_ms']['max']:.2f} ms")

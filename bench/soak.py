@@ -34,7 +34,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench import write_json  # noqa: E402
-from bench.stall_probe import StallProbe  # noqa: E402
+from bench.stall_probe import StallProbe, stall_counts  # noqa: E402
 
 from gateway.app import Gateway, realtime_tuning  # noqa: E402
 from gateway.config import Config, ZenohConfig  # noqa: E402
@@ -141,12 +141,9 @@ def _stall_summary(stalls: list[tuple[float, float]], misses: list[tuple[float, 
     """The probe's stalls, how many deadline misses overlap one (and the longest stall each overlaps), and
     the chance that a window as long as a miss's cycle overlaps a stall at random (their union's share
     of the run: the baseline to compare "misses overlapping a stall" with)."""
-    ms = np.array([d for _, d in stalls]) * 1e3
     longest = [max((d for s0, d in stalls if s0 < m1 and s0 + d > m0), default=0.0) for m0, m1 in misses]
-    out = {"count": len(stalls), "over_10ms": int(np.sum(ms > 10)), "over_20ms": int(np.sum(ms > 20)),
-           "max_ms": round(float(ms.max()), 1) if len(ms) else 0.0,
-           "misses_overlapping_a_stall": int(sum(d > 0 for d in longest)), "miss_count": len(misses),
-           "longest_stall_per_miss_ms": [round(d * 1e3, 1) for d in longest]}
+    out = dict(stall_counts(stalls), misses_overlapping_a_stall=int(sum(d > 0 for d in longest)),
+               miss_count=len(misses), longest_stall_per_miss_ms=[round(d * 1e3, 1) for d in longest])
     if wall_s and misses:
         w = float(np.mean([m1 - m0 for m0, m1 in misses]))
         out["chance_overlap"] = round(min(1.0, sum(d + w for _, d in stalls) / wall_s), 4)

@@ -59,3 +59,10 @@ class StallProbe:
 def overlaps(stalls: list[tuple[float, float]], windows: list[tuple[float, float]]) -> list[bool]:
     """For each (start, end) window [monotonic s]: whether a probe stall overlaps it."""
     return [any(s0 < w1 and s0 + d > w0 for s0, d in stalls) for w0, w1 in windows]
+
+
+def stall_counts(stalls: list[tuple[float, float]]) -> dict:
+    """How many stalls, how many over 10 and 20 ms, and the longest [ms] (the summary every bench reports)."""
+    ms = [d * 1e3 for _, d in stalls]
+    return {"count": len(ms), "over_10ms": sum(m > 10 for m in ms), "over_20ms": sum(m > 20 for m in ms),
+            "max_ms": round(max(ms), 1) if ms else 0.0}

@@ -70,7 +70,7 @@ def sample_command(active: ActiveTrajectory | None, now: float, ego=None, hold_a
     ff = tr.sample(now + lookahead)
     mode = Mode.NOMINAL if u < active.failsafe_start else Mode.FAILSAFE
     accel = ff["a"]
-    kappa = ff["kappa"] if lookahead_kappa is None else tr.sample(now + lookahead_kappa)["kappa"]
+    kappa = ff["kappa"] if lookahead_kappa is None else tr.value_at("kappa", now + lookahead_kappa)
     if ego is not None and all(math.isfinite(q) for q in ego):
         ex, ey = ego[0] - st["x"], ego[1] - st["y"]
         c, s_ = math.cos(st["yaw"]), math.sin(st["yaw"])

@@ -470,7 +470,8 @@ class FailSafePlanner:
                     clearance = self.brake_clearance(x0, -a_brake, s_max_t, rhs_t)
                     skip = clearance < self.p.failsafe.evasive_qp_min_clearance
                     backoff = self._lon_backoff.get((man, lane.lane_id))
-                    if backoff is None:          # after a failure at the full limit: the short one for a while
+                    if backoff is None:          # after a failure at the full limit: the short one (or no
+                                                 # QP) for a while
                         backoff = self._lon_backoff[(man, lane.lane_id)] = Backoff(
                             self.p.failsafe.lon_fail_memory, 3)
                     full = not skip and backoff.ready()
@@ -488,6 +489,7 @@ class FailSafePlanner:
                         backoff.succeeded()
                     except SolverError as exc:
                         if full:                 # 1, 2, 4, 8 x lon_fail_memory solves at the short limit
+                                                 # (none at all when it is 0)
                             backoff.failed()
                         # not converged within the budget: a closed-form profile that meets every hard
                         # constraint (keep speed to pass, or brake within the friction share)

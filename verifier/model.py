@@ -119,11 +119,21 @@ class Trajectory:
         if np.any(self.v < -0.5):
             raise InputError(f"{name}: negative speed (backward driving is not verified)")
 
-    def sample(self, t: float) -> dict[str, float]:
-        """State at time t by linear interpolation (clamped to the ends)."""
+    def _segment(self, t: float) -> tuple[int, float]:
+        """Sample index i and weight w in [0, 1] of time t between samples i and i + 1 (clamped)."""
         u = (t - self.t0) / self.dt
         i = min(max(math.floor(u), 0), len(self) - 2)
-        w = min(max(u - i, 0.0), 1.0)
+        return i, min(max(u - i, 0.0), 1.0)
+
+    def value_at(self, key: str, t: float) -> float:
+        """One of x, y, v, a, kappa at time t, as ``sample`` interpolates it (without the other fields)."""
+        i, w = self._segment(t)
+        arr = getattr(self, key)
+        return float(arr[i] + w * (arr[i + 1] - arr[i]))
+
+    def sample(self, t: float) -> dict[str, float]:
+        """State at time t by linear interpolation (clamped to the ends)."""
+        i, w = self._segment(t)
         out = {}
         for key in ("x", "y", "v", "a", "kappa"):
             arr = getattr(self, key)

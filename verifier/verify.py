@@ -18,7 +18,7 @@ from .budget import QP_MIN_S, UNLIMITED, BudgetExhausted, ComputeBudget
 from .errors import FrameError, InputError, VerifierError
 from .failsafe import FailSafePlanner, FailSafeStart, LaneCorridor, PlanningContext
 from .frame import CurvilinearFrame
-from .model import FailSafeTrajectory, Scene, Trajectory, Verdict
+from .model import EgoState, FailSafeTrajectory, Scene, Trajectory, Verdict
 from .params import Params
 from .prediction import OccupancySet, Predictor
 from .road import RoadMap
@@ -191,7 +191,7 @@ class Verifier:
             timings["total"] = (time.perf_counter() - t_start) * 1e3
             return Verdict(False, f"internal error: {type(exc).__name__}: {exc}", timings_ms=timings)
 
-    def _check_start(self, intended: Trajectory, ego) -> None:
+    def _check_start(self, intended: Trajectory, ego: EgoState) -> None:
         """The intended trajectory starts at the measured ego state (Sec. III), within the start tolerances:
         position, speed, heading, and no braking the vehicle has not begun (its stops would be longer)."""
         fp = self.params.failsafe

@@ -13,7 +13,7 @@ from .backoff import Backoff
 from .budget import UNLIMITED, BudgetExhausted, ComputeBudget, qp_time_limit
 from .errors import SolverError
 from .frame import CurvilinearFrame
-from .lateral import LateralQP
+from .lateral import LateralQP, LatSolution
 from .longitudinal import LongitudinalQP, LonSolution
 from .model import FailSafeTrajectory, Maneuver, Trajectory
 from .params import Params
@@ -78,6 +78,9 @@ class FailSafeStart:
     kappa_dot: float
 
 
+LAT_MEMORY = 4        # lateral optima kept per manoeuvre (the search's starts of the last cycle or two)
+
+
 class FailSafePlanner:
     """Holds the two QPs (set up once) and runs Fig. 7 for a given start state."""
 
@@ -87,6 +90,7 @@ class FailSafePlanner:
         self.lat = LateralQP(params)
         self.N = params.failsafe.steps
         self._last: dict = {}
+        self._lat_last: dict = {}         # (manoeuvre, lane) -> [(start time, lateral optimum)], newest last
         self._lon_backoff: dict = {}      # (manoeuvre, lane) -> Backoff of its full QP time limit
         self._profiles: dict = {}       # min_position_profile results: the search asks for each several times
         self._t = params.failsafe.dt * np.arange(1, self.N + 1)      # times of states 1..N
@@ -538,6 +542,24 @@ class FailSafePlanner:
         if 0 <= shift < self.N:
             self.lon.warm_start(sol, shift)
 
+    def _lat_start(self, man: Maneuver, lane: LaneCorridor, t_start: float, dt: float):
+        """The lateral optimum of the same manoeuvre whose start lies the fewest steps (>= 0) before
+        ``t_start``, as LateralQP.solve's start_from: the search tries a few starts per cycle, and each is
+        the last cycle's neighbour shifted by a step, while the QP's own last answer may be another's."""
+        best = None
+        for t_prev, opt in self._lat_last.get((man, lane.lane_id), ()):
+            shift = int(round((t_start - t_prev) / dt))
+            if 0 <= shift < self.N and (best is None or shift < best[2]):
+                best = (*opt, shift)
+        return best
+
+    def _lat_remember(self, man: Maneuver, lane: LaneCorridor, t_start: float, lat: LatSolution) -> None:
+        if lat.optimum is None:
+            return
+        mem = [e for e in self._lat_last.get((man, lane.lane_id), ()) if abs(e[0] - t_start) > 1e-9]
+        mem.append((t_start, lat.optimum))
+        self._lat_last[(man, lane.lane_id)] = mem[-LAT_MEMORY:]
+
     def _remember(self, man, lane, ctx, x0, lon: LonSolution) -> None:
         self._last[(man, lane.lane_id)] = (ctx.t0 + x0.k0 * ctx.dt, lon)
 
@@ -587,9 +609,12 @@ class FailSafePlanner:
         terminal = (lane.d_lo + 0.5 * vp.width, lane.d_hi - 0.5 * vp.width) if moving else None
         if terminal is not None and terminal[0] > terminal[1]:
             terminal = (lane.center, lane.center)
+        t_start = ctx.t0 + x0.k0 * ctx.dt
         lat = self.lat.solve(np.array([x0.d, x0.psi, x0.kappa, x0.kappa_dot]), lon.v, lon.a, kref,
                              lane.center, dmin, dmax, terminal,
-                             time_limit=qp_time_limit(ctx.budget, self.p.failsafe.osqp_time_limit))
+                             time_limit=qp_time_limit(ctx.budget, self.p.failsafe.osqp_time_limit),
+                             start_from=self._lat_start(man, lane, t_start, ctx.dt))
+        self._lat_remember(man, lane, t_start, lat)
         x, y = ctx.ref.to_cartesian(lon.s, lat.d)
         yaw = ctx.ref.heading_at(lon.s) + lat.psi
         traj = Trajectory(ctx.t0 + x0.k0 * ctx.dt, ctx.dt, x, y, yaw, lon.v, lon.a, lat.kappa)

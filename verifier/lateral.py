@@ -48,6 +48,7 @@ class LatSolution:
     objective: float
     solve_ms: float
     iterations: int
+    optimum: tuple[np.ndarray, np.ndarray] | None = None   # the QP's (x, y): start_from of a later solve
 
 
 class LateralQP:
@@ -148,10 +149,12 @@ class LateralQP:
 
     def solve(self, x0: np.ndarray, v: np.ndarray, a: np.ndarray, kappa_ref: np.ndarray, d_target: float,
               d_min: np.ndarray, d_max: np.ndarray, terminal: tuple[float, float] | None = None,
-              time_limit: float | None = None) -> LatSolution:
+              time_limit: float | None = None,
+              start_from: tuple[np.ndarray, np.ndarray, int] | None = None) -> LatSolution:
         """x0 = (d, ψ, κ, κ̇); v, a, kappa_ref of steps 0..N (N+1 values); circle bounds (N, 3) for steps
         1..N; ``terminal`` = (lo, hi) for every circle at step N (inside the target lane); ``time_limit``
-        [s] for OSQP (None: the configured one)."""
+        [s] for OSQP (None: the configured one); ``start_from`` = (x, y, shift): the optimum of an earlier
+        solve (LatSolution.optimum) whose start lies ``shift`` steps before this one, to start from."""
         fp, vp = self.params.failsafe, self.params.vehicle
         N, dt = self.N, self.dt
         x0 = np.asarray(x0, dtype=float)
@@ -203,9 +206,22 @@ class LateralQP:
         q[self._ix_kappa] = -2 * fp.w_kappa * kref[1:]
         self.qp.update(q=q, l=l, u=u, Ax=Ax)
         self.qp.set_time_limit(fp.osqp_time_limit if time_limit is None else time_limit)
+        if start_from is not None:
+            self.qp.guess(*self.shifted(*start_from))
         res = self.qp.solve()
         X = res.x[:4 * N].reshape(N, 4)
         const = fp.w_d * d_target ** 2 * N + fp.w_kappa * float(np.sum(kref[1:] ** 2))
         Xf = np.concatenate((x0[None, :], X))
         return LatSolution(Xf[:, 0], Xf[:, 1], Xf[:, 2], Xf[:, 3], res.x[4 * N:], res.objective + const, res.solve_ms,
-                           res.iterations)
+                           res.iterations, (res.x, res.y))
+
+    def shifted(self, x: np.ndarray, y: np.ndarray, shift: int) -> tuple[np.ndarray, np.ndarray]:
+        """A solution (x, y) of this QP moved ``shift`` steps earlier, its last step repeated: every block
+        of variables and of constraint rows is step-major, so each is re-indexed per step."""
+        N = self.N
+        idx = np.minimum(np.arange(N) + max(int(shift), 0), N - 1)
+        xs = np.concatenate((x[:4 * N].reshape(N, 4)[idx].ravel(), x[4 * N:][idx]))
+        ys = np.concatenate((y[:self.r_circ].reshape(N, 4)[idx].ravel(),
+                             y[self.r_circ:self.r_state].reshape(N, 3)[idx].ravel(),
+                             y[self.r_state:self.r_u].reshape(N, 3)[idx].ravel(), y[self.r_u:][idx]))
+        return xs, ys

@@ -23,6 +23,7 @@ import scipy.sparse as sp
 PRIMAL_TOL = 1e-7      # accepted constraint violation of the certificate (each row in its own units)
 DUAL_TOL = 1e-7        # accepted wrong-signed multiplier, relative to the largest one
 REG = 1e-11            # regularisation of the working-set block (redundant active rows)
+GUESS_TOL = 1e-6       # a row of a dual guess counts as active beyond this share of the largest multiplier
 
 
 @dataclass(frozen=True, eq=False)
@@ -111,12 +112,15 @@ class ReducedPolisher:
         return self._p_diag
 
     def polish(self, P: sp.spmatrix, q: np.ndarray, A: sp.spmatrix, l: np.ndarray, u: np.ndarray,
-               x: np.ndarray, y: np.ndarray, max_iter: int | None = None) -> Polished | None:
+               x: np.ndarray, y: np.ndarray, max_iter: int | None = None,
+               duals_only: bool = False) -> Polished | None:
         """The exact solution near (x, y) of min 0.5 z'Pz + q'z s.t. l <= Az <= u, or None.
 
         ``P``: the full symmetric matrix; ``y`` in OSQP's sign convention (y < 0 at an active lower
         bound, y > 0 at an active upper bound). ``max_iter``: working-set updates tried (default: the
-        polisher's own bound).
+        polisher's own bound). ``duals_only``: the first working set is the rows where y is nonzero, x
+        is not used (for y taken from another problem: there x, replayed from this problem's initial
+        state, can miss the bounds by metres, while the multipliers' pattern still fits).
         """
         E, I, dep, ind = self.eq_rows, self.ineq, self.dep, self.ind
         lE = l[E]
@@ -157,11 +161,15 @@ class ReducedPolisher:
         G = AI @ M
         h = AI @ c
         lo, hi = l[I] - h, u[I] - h
-        # OSQP's guess of the active set
-        zI = G @ x[ind]
         yI = y[I]
-        lower = zI - lo < -yI
-        upper = ~lower & (hi - zI < yI)
+        if duals_only:
+            tol = GUESS_TOL * max(float(np.abs(yI).max(initial=0.0)), 1e-12)
+            lower = yI < -tol
+            upper = yI > tol
+        else:                          # OSQP's guess of the active set
+            zI = G @ x[ind]
+            lower = zI - lo < -yI
+            upper = ~lower & (hi - zI < yI)
         for it in range(1, (self.max_iter if max_iter is None else max_iter) + 1):
             act = lower | upper
             W = np.flatnonzero(act)

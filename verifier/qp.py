@@ -58,6 +58,7 @@ class CheckedQP:
         self.direct_iter = direct_iter
         self._pending: dict = {}            # data updates not yet given to OSQP (a direct polish needs none)
         self._pending_ws: tuple[np.ndarray, np.ndarray | None] | None = None
+        self._guess: tuple[np.ndarray, np.ndarray] | None = None    # see guess()
         self._direct_backoff = Backoff(2, 4)
         self.polish_after = polish_after if polisher is not None else 0
         self._P_full = sp.csr_matrix(P)
@@ -169,6 +170,17 @@ class CheckedQP:
                 y = None
         self._pending_ws = (x / self.c, y)
 
+    def guess(self, x: np.ndarray, y: np.ndarray) -> None:
+        """The optimum (x, y) of a neighbouring problem, e.g. the same manoeuvre a cycle earlier shifted to
+        this start: the next solve tries the direct polish from it (instead of from the last problem
+        solved, which may be another start's) and warm-starts OSQP with it. Ignored unless well-formed."""
+        x = np.asarray(x, dtype=float)
+        y = np.asarray(y, dtype=float)
+        if x.shape != (self.n,) or y.shape != (self.m,) or not (np.isfinite(x).all() and np.isfinite(y).all()):
+            return
+        self._guess = (x, y)
+        self._pending_ws = (x / self.c, y)
+
     def set_time_limit(self, seconds: float) -> None:
         """Bound the next solves (0: no limit)."""
         if seconds != self._time_limit:
@@ -242,18 +254,29 @@ class CheckedQP:
         return out
 
     def _direct(self, t: float) -> QPResult | None:
-        """The polish from the last certified optimum, when it certifies this problem's optimum."""
+        """The polish from a guess (guess()) or else from the last certified optimum, when it certifies
+        this problem's optimum."""
+        guess, self._guess = self._guess, None
         last = self.last
-        if (self.polisher is None or self.direct_iter <= 0 or last is None or last.polished != "active-set"
-                or not self._direct_backoff.ready()):
+        if self.polisher is None or self.direct_iter <= 0:
             return None
-        done = self.polisher.polish(self._P_full, self.q, self.A, self.l, self.u, last.x, last.y,
-                                    max_iter=self.direct_iter)
+        backoff = None
+        if guess is None:             # the last problem's active set: backed off where it keeps failing
+            backoff = self._direct_backoff
+            if last is None or last.polished != "active-set" or not backoff.ready():
+                return None
+            done = self.polisher.polish(self._P_full, self.q, self.A, self.l, self.u, last.x, last.y,
+                                        max_iter=self.direct_iter)
+        else:                         # the multipliers' pattern of the neighbouring problem
+            done = self.polisher.polish(self._P_full, self.q, self.A, self.l, self.u, guess[0], guess[1],
+                                        duals_only=True)
         viol = np.inf if done is None else self._violation(done.x)
         if not (viol <= self.residual_tolerance):
-            self._direct_backoff.failed()
+            if backoff is not None:
+                backoff.failed()
             return None
-        self._direct_backoff.succeeded()
+        if backoff is not None:
+            backoff.succeeded()
         out = QPResult(done.x, done.y, self._objective(done.x), 0, (time.perf_counter() - t) * 1e3, viol,
                        "active-set")
         self.last = out

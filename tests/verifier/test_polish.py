@@ -147,3 +147,28 @@ def test_no_polish_from_a_guess_with_more_active_rows_than_inputs(monkeypatch):
     monkeypatch.setattr(np.linalg, "solve", counting_solve)
     assert ReducedPolisher(A, np.arange(2 * N), np.arange(2 * N)).polish(P, q, A, l, u, x, y) is None
     assert all(s <= 2 * N for s in sizes)              # N inputs: no system beyond 2N unknowns
+
+
+def test_lateral_solve_from_a_shifted_optimum_of_another_start():
+    """start_from: the optimum of the same manoeuvre planned one step earlier, shifted (LateralQP.shifted),
+    certifies the optimum from a start that left that plan (the intended trajectory's κ̇, not the
+    fail-safe's: replaying the old inputs from there misses the corridor by metres), with no ADMM
+    iteration, and equals a cold solve."""
+    base = Params()
+    args, kw = lateral_problem(base)
+    qp = LateralQP(base)
+    first = qp.solve(*args, **kw)
+    x0, v, a, kref, target, dmin, dmax = args
+    x1 = np.array([first.d[1], first.psi[1], first.kappa[1], first.kappa_dot[1] - 0.2])
+    args1 = (x1, np.r_[v[1:], v[-1]], np.r_[a[1:], a[-1]], kref, target, dmin, dmax)
+    qp.solve(*args, **{**kw, "terminal": None})                  # the QP's last answer: another problem
+    got = qp.solve(*args1, **kw, start_from=(*first.optimum, 1))
+    assert qp.qp.last.polished == "active-set" and got.iterations == 0
+    ref = LateralQP(base).solve(*args1, **kw)
+    assert got.objective == pytest.approx(ref.objective, rel=1e-6)
+    assert np.max(np.abs(got.d - ref.d)) < 1e-4
+    xs, ys = qp.shifted(*first.optimum, 0)
+    assert np.array_equal(xs, first.optimum[0]) and np.array_equal(ys, first.optimum[1])
+    xs, ys = qp.shifted(*first.optimum, 1)
+    assert np.array_equal(xs[:4 * (qp.N - 1)], first.optimum[0][4:4 * qp.N])      # states one step on
+    assert np.array_equal(ys[qp.r_u:qp.r_u + qp.N - 1], first.optimum[1][qp.r_u + 1:])

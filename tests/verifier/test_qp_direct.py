@@ -86,3 +86,46 @@ def test_failed_direct_tries_back_off(monkeypatch):
         qp.update(q=q * (1.0 + 0.01 * (k + 1)))
         assert qp.solve().polished == "active-set"
     assert direct.count(qp.direct_iter) == 3             # solves 1, 4 and 9 of the 10 try
+
+
+def test_guess_from_a_neighbouring_problem_skips_osqp():
+    """A guess (the optimum of the same QP from another initial state, as one cycle earlier) certifies
+    this problem's optimum from its multipliers' pattern alone, with no ADMM iteration."""
+    P, q, A, l, u = mpc(np.random.default_rng(25))
+    qp = checked(P, q, A, l, u)
+    first = qp.solve()
+    assert np.count_nonzero(np.abs(first.y[2 * N:]) > 1e-9) >= 4     # several bounds are active
+    l2, u2 = l.copy(), u.copy()
+    l2[:2] *= 1.02                                                   # another initial speed
+    u2[:2] = l2[:2]
+    far = u2.copy()
+    far[2 * N:4 * N] = 1e3                                           # the last problem solved: no wall,
+    other = checked(P, q, A, l2, far)                                # no active bound (another start's)
+    other.solve()
+    other.update(l=l2, u=u2)
+    other.guess(first.x, first.y)
+    second = other.solve()
+    assert second.polished == "active-set" and second.iterations == 0
+    ref = fresh(P, q, A, l2, u2)
+    assert np.max(np.abs(second.x - ref.x)) < 1e-6
+    assert second.objective == pytest.approx(ref.objective, rel=1e-9, abs=1e-9)
+
+
+@pytest.mark.parametrize("bad", ["signs", "shape", "nan"])
+def test_a_wrong_guess_still_gives_the_optimum(bad):
+    """The guess only picks a starting active set: a wrong one costs a polish, never a wrong answer."""
+    P, q, A, l, u = mpc(np.random.default_rng(22))
+    qp = checked(P, q, A, l, u)
+    qp.update(q=q * 1.5)
+    qp.solve()
+    qp.update(q=q)
+    rng = np.random.default_rng(0)
+    x, y = rng.normal(size=qp.n), rng.normal(size=qp.m) * 10.0
+    if bad == "shape":
+        y = y[:-1]
+    elif bad == "nan":
+        x[3] = np.nan
+    qp.guess(x, y)
+    got = qp.solve()
+    ref = fresh(P, q, A, l, u)
+    assert np.max(np.abs(got.x - ref.x)) < 1e-4

@@ -1,0 +1,63 @@
+"""The lateral QP starts from the same manoeuvre's optimum of the last cycle, shifted to its start
+(FailSafePlanner._lat_start): the same verdicts and trajectories as without, with no ADMM iteration on
+most solves of consecutive cycles."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bench.verifier_bench import episode
+from verifier import Verifier
+from verifier.examples import road
+
+
+class Forgetful(Verifier):
+    """The same verifier with no lateral memory (the QP starts from whatever it solved last)."""
+
+    def __init__(self, *a, **kw) -> None:
+        super().__init__(*a, **kw)
+        self.planner._lat_start = lambda *args: None
+
+
+def counting(v: Verifier) -> list[int]:
+    iters: list[int] = []
+    solve = v.planner.lat.solve
+
+    def wrapped(*a, **kw):
+        out = solve(*a, **kw)
+        iters.append(out.iterations)
+        return out
+
+    v.planner.lat.solve = wrapped
+    return iters
+
+
+def mixed_scenes(m):
+    """An episode where the search solves the lateral QP at two starts per cycle (the evasive manoeuvre at
+    the time-to-react and two steps later): there the QP's own last answer is the other start's."""
+    rng = np.random.default_rng(1)
+    for n, c in ((4, 3), (1, 20), (8, 20)):       # the bench's first mixed-32 episode (seed 1)
+        episode(m, n, rng, c)
+    return episode(m, 32, rng, 12, "mixed")
+
+
+@pytest.mark.parametrize("family", ["behind", "mixed"])
+def test_same_verdicts_fewer_iterations(family):
+    m = road("curved_3lane")
+    scenes = mixed_scenes(m) if family == "mixed" else episode(m, 32, np.random.default_rng(3), 12, "behind")
+    a, b = Verifier(m), Forgetful(m)
+    ia, ib = counting(a), counting(b)
+    lat_runs = 0
+    for sc in scenes:
+        ra, rb = a.verify(sc), b.verify(sc)
+        assert (ra.verified, ra.reason) == (rb.verified, rb.reason)
+        if ra.verified:
+            assert ra.failsafe_start_index == rb.failsafe_start_index
+            ta, tb = ra.trajectory, rb.trajectory
+            assert np.max(np.hypot(ta.x - tb.x, ta.y - tb.y)) < 1e-3
+            lat_runs += 1
+    assert lat_runs >= 6 and len(ia) >= 6                   # the scenes exercise the lateral QP
+    assert sum(i == 0 for i in ia) >= len(ia) // 2          # most start from the shifted optimum
+    if family == "mixed":                                  # without the memory: ADMM on every solve
+        assert sum(i == 0 for i in ia) > len(ia) // 2 > sum(i == 0 for i in ib)

@@ -3,18 +3,30 @@
 Each also runs the independent polygon check of the verified trajectory against the occupancies.
 """
 
+import dataclasses
+
 import numpy as np
 import pytest
 
-from verifier import Maneuver, Verifier
+from verifier import Maneuver, Params, Verifier
 
 from .verifier.independent import collisions
 from verifier.examples import cut_in_scene, pedestrian_scene, static_obstacle_scene
 
 
+def unhurried() -> Params:
+    """The default parameters with QP time limits far above any solve here: the method's outcome must not
+    depend on this machine's load (under load a 5 ms limit can cut a QP that converges in 1 ms at rest, and
+    the search then returns another safe fail-safe: 3 in 60 runs of (b) braked, two CPU hogs beside).
+    Timing is bench/verifier_bench.py's and the gateway tests' business."""
+    p = Params()
+    return dataclasses.replace(p, failsafe=dataclasses.replace(
+        p.failsafe, osqp_time_limit=0.25, osqp_time_limit_brake=0.25))
+
+
 def run(scene_fn):
     road, scene = scene_fn()
-    v = Verifier(road)
+    v = Verifier(road, unhurried())
     verdict = v.verify(scene)
     return v, scene, verdict
 
@@ -86,7 +98,7 @@ def test_c_pedestrian_swerve_to_the_left_lane():
 def test_experiments_are_repeatable(scene_fn):
     """Same scene twice on one verifier (warm QPs): same decision."""
     road, scene = scene_fn()
-    v = Verifier(road)
+    v = Verifier(road, unhurried())
     a, b = v.verify(scene), v.verify(scene)
     assert a.verified and b.verified
     assert a.failsafe.maneuver == b.failsafe.maneuver

@@ -94,7 +94,12 @@ class PredictionParams:
     others_use_shoulder: bool = False   # legal behaviour: others do not change onto the shoulder
     heading_tolerance: float = 0.5 * math.pi  # |yaw - lane heading| beyond this: not following that lane
     frame_margin: float = 0.05          # added to every curvilinear box (polyline/linearisation error)
-    tracking_margin: float = 0.0        # enlarges every occupancy for ego tracking errors (Sec. III)
+    # every occupancy grows by these along s and across d for the ego's tracking error (Sec. III: the
+    # vehicle follows the verified trajectory up to a bounded error). 0 = exact tracking, as the paper's
+    # experiments assume; set them per vehicle (systemd/fsgw.toml: 0.4 / 0.2 for the simulated vehicle's
+    # measured error, README "Tracking margins")
+    tracking_margin_lon: float = 0.0
+    tracking_margin_lat: float = 0.0
 
     def validate(self) -> None:
         for name in ("vehicle", "bicycle", "unknown"):
@@ -102,8 +107,10 @@ class PredictionParams:
             if not (lim.a_max > 0 and lim.v_switch > 0 and lim.speeding_factor >= 0 and lim.v_max_absolute > 0):
                 raise ParameterError(f"prediction.{name}: limits must be positive")
         _positive(self, "pedestrian_a_max", "pedestrian_v_max", "pedestrian_radius")
-        if self.frame_margin < 0 or self.tracking_margin < 0:
-            raise ParameterError("prediction.frame_margin and tracking_margin must be >= 0")
+        for name in ("frame_margin", "tracking_margin_lon", "tracking_margin_lat"):
+            val = getattr(self, name)
+            if not (math.isfinite(val) and val >= 0):
+                raise ParameterError(f"prediction.{name} must be a finite number >= 0")
 
 
 @dataclass(frozen=True)

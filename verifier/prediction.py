@@ -334,7 +334,7 @@ class Predictor:
         left out (the caller's bound on where the ego can be; verify.py). None: every box.
         """
         p = self.p
-        margin = p.frame_margin + p.tracking_margin
+        margin = (p.frame_margin + p.tracking_margin_lon, p.frame_margin + p.tracking_margin_lat)   # (s, d)
         k = np.arange(steps)
         parts: list[tuple[np.ndarray, ...]] = []
         n = len(obstacles)
@@ -476,7 +476,7 @@ class Predictor:
         step = np.tile(k, P)
         if relevant is not None:
             # M1 only raises s_lo: a box dropped here would stay beyond relevant[k] after the clipping
-            idx = np.flatnonzero(s_lo - margin <= relevant[step])
+            idx = np.flatnonzero(s_lo - margin[0] <= relevant[step])
             s_lo, s_hi, d_lo, d_hi, pair, step = s_lo[idx], s_hi[idx], d_lo[idx], d_hi[idx], pair[idx], step[idx]
         # earliest stop position of the max-braking behaviour, through the slab table
         stop_sig = np.clip(sig0[:, 0] + stop_o[row], 0.0, clen[:, 0] - 1e-9)
@@ -503,8 +503,8 @@ class Predictor:
         ab = a[obs_row, 0]
         keep = (s_lo <= s_hi) & (d_lo <= d_hi) & np.isfinite(s_lo) & np.isfinite(d_lo)
         # unfiltered columns and their mask: _assemble selects and sorts the rows in one gather
-        return (step, ob, s_lo - margin, s_hi + margin, d_lo - margin, d_hi + margin, s_stop - margin, ab, sameK,
-                keep)
+        ms, md = margin
+        return (step, ob, s_lo - ms, s_hi + ms, d_lo - md, d_hi + md, s_stop - ms, ab, sameK, keep)
 
     def _disc_boxes(self, obs: list[Obstacle], ta: np.ndarray, tb: np.ndarray, a_max: np.ndarray,
                     limit_width: float, body: np.ndarray | None = None, need: np.ndarray | None = None,
@@ -614,11 +614,13 @@ class Predictor:
         return self._rows(i, k, b, margin, 0.0)
 
     def _rows(self, i, k, b, margin, a_brake):
+        """Rows of one obstacle's boxes, grown by ``margin`` = (along s, along d)."""
         s_lo, s_hi, d_lo, d_hi = b
+        ms, md = margin
         keep = np.isfinite(s_lo) & np.isfinite(s_hi) & np.isfinite(d_lo) & np.isfinite(d_hi) & (s_lo <= s_hi)
         n = int(np.sum(keep))
-        return (k[keep], np.full(n, i), s_lo[keep] - margin, s_hi[keep] + margin, d_lo[keep] - margin,
-                d_hi[keep] + margin, s_lo[keep] - margin, np.full(n, a_brake), np.zeros(n, dtype=bool))
+        return (k[keep], np.full(n, i), s_lo[keep] - ms, s_hi[keep] + ms, d_lo[keep] - md,
+                d_hi[keep] + md, s_lo[keep] - ms, np.full(n, a_brake), np.zeros(n, dtype=bool))
 
 
 

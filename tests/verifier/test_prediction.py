@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from verifier import CurvilinearFrame, ObjClass, Obstacle, PredictionParams
-from verifier.errors import InputError
+from verifier.errors import InputError, ParameterError
 from verifier.prediction import Predictor
 
 from verifier.examples import road
@@ -72,6 +72,30 @@ def test_static_obstacle_is_its_footprint(straight):
     for k in (0, 9):
         b = boxes_of(occ, k, 0)[0]
         assert b == pytest.approx([48.0 - M, 52.0 + M, -0.5 - M, 1.5 + M], abs=1e-6)
+
+
+@pytest.mark.parametrize("lon,lat", [(0.4, 0.2), (0.0, 0.3)])
+def test_tracking_margins_grow_every_box_along_s_and_d(straight, lon, lat):
+    """prediction.tracking_margin_lon / _lat: each box grows by exactly these along s and across d."""
+    m, _ = straight
+    ref = CurvilinearFrame(m.lanes["right"].centerline, band=25.0)
+    P = Predictor(m, ref, PredictionParams(tracking_margin_lon=lon, tracking_margin_lat=lat))
+    base = Predictor(m, ref, PredictionParams())
+    obs = (Obstacle(3, ObjClass.STATIC, 0.0, 50.0, 0.5, 0.0, 0.0, 4.0, 2.0),
+           Obstacle(4, ObjClass.PEDESTRIAN, 0.0, 60.0, -3.0, math.pi / 2, 1.5, 0.5, 0.5),
+           Obstacle(5, ObjClass.CAR, 0.0, 20.0, 0.0, 0.0, 10.0, 4.5, 2.0))
+    a, b = P.predict(obs, 0.0, 0.1, 20), base.predict(obs, 0.0, 0.1, 20)
+    assert a.s_lo.shape == b.s_lo.shape and len(set(a.obs.tolist())) == 3
+    assert np.allclose(b.s_lo - a.s_lo, lon) and np.allclose(a.s_hi - b.s_hi, lon)
+    assert np.allclose(b.d_lo - a.d_lo, lat) and np.allclose(a.d_hi - b.d_hi, lat)
+    assert np.allclose(b.s_stop - a.s_stop, lon)
+
+
+@pytest.mark.parametrize("bad", [-0.1, math.nan, math.inf])
+def test_tracking_margins_are_validated(bad):
+    for name in ("tracking_margin_lon", "tracking_margin_lat"):
+        with pytest.raises(ParameterError):
+            PredictionParams(**{name: bad}).validate()
 
 
 def test_pedestrian_disc_hand_bounds(straight):

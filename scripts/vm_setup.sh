@@ -14,7 +14,8 @@ if [ ${#need[@]} -gt 0 ]; then
     apt-get install -y -qq "${need[@]}" >/dev/null
 fi
 PY=${VENV_PY:-.venv/bin/python}
-"$PY" -m pip install --quiet --disable-pip-version-check virtme-ng
+# pinned: the version the VM tests were written against (its CLI, exit codes and --rwdir behaviour)
+"$PY" -m pip install --quiet --disable-pip-version-check "virtme-ng==1.42"
 K=.cache/fsgw-kernel
 if ! ls "$K"/boot/vmlinuz-* >/dev/null 2>&1; then
     mkdir -p "$K" .cache/deb

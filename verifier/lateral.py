@@ -206,7 +206,7 @@ class LateralQP:
         q[self._ix_kappa] = -2 * fp.w_kappa * kref[1:]
         self.qp.update(q=q, l=l, u=u, Ax=Ax)
         self.qp.set_time_limit(fp.osqp_time_limit if time_limit is None else time_limit)
-        if start_from is not None:
+        if start_from is not None and start_from[0].shape == (self.n,) and start_from[1].shape == (self.m,):
             self.qp.guess(*self.shifted(*start_from))
         res = self.qp.solve()
         X = res.x[:4 * N].reshape(N, 4)

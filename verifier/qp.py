@@ -42,11 +42,13 @@ class CheckedQP:
     ``col_scale`` c: OSQP works on z = c * w (variables of similar magnitude), which matters when
     states differ by orders of magnitude (d ~ 1 m, κ ~ 0.01 1/m); all inputs and outputs stay in z.
 
-    With a ``polisher``, a solve first tries the polish from the last certified optimum (the previous
-    problem's active set, ``direct_iter`` working-set updates): when that is certified, OSQP is not run
-    at all, and the data updates wait until a solve needs OSQP (``_flush``). A failed try costs one
-    polish; the next solves then go to OSQP first, 2, 4, ... up to 32 of them after failures in a row
-    (``Backoff``: where the active set keeps changing, the try rarely pays).
+    With a ``polisher``, a solve first tries the polish from a guess given for it (``guess``: a
+    neighbouring problem's optimum, e.g. the same manoeuvre a cycle earlier; its multipliers' pattern is
+    the first working set) or else from the last certified optimum (the previous problem's active set,
+    ``direct_iter`` working-set updates): when that is certified, OSQP is not run at all, and the data
+    updates wait until a solve needs OSQP (``_flush``). A failed try costs one polish; after a failed try
+    from the last optimum the next solves go to OSQP first, 2, 4, ... up to 32 of them after failures in a
+    row (``Backoff``: where the active set keeps changing, the try rarely pays).
     """
 
     def __init__(self, P: sp.spmatrix, q: np.ndarray, A: sp.spmatrix, l: np.ndarray, u: np.ndarray,

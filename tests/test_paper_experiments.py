@@ -3,25 +3,14 @@
 Each also runs the independent polygon check of the verified trajectory against the occupancies.
 """
 
-import dataclasses
-
 import numpy as np
 import pytest
 
-from verifier import Maneuver, Params, Verifier
+from verifier import Maneuver, Verifier
 
+from .timing import unhurried
 from .verifier.independent import collisions
 from verifier.examples import cut_in_scene, pedestrian_scene, static_obstacle_scene
-
-
-def unhurried() -> Params:
-    """The default parameters with QP time limits far above any solve here: the method's outcome must not
-    depend on this machine's load (under load a 5 ms limit can cut a QP that converges in 1 ms at rest, and
-    the search then returns another safe fail-safe: 3 in 60 runs of (b) braked, two CPU hogs beside).
-    Timing is bench/verifier_bench.py's and the gateway tests' business."""
-    p = Params()
-    return dataclasses.replace(p, failsafe=dataclasses.replace(
-        p.failsafe, osqp_time_limit=0.25, osqp_time_limit_brake=0.25))
 
 
 def run(scene_fn):

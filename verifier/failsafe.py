@@ -90,7 +90,7 @@ class FailSafePlanner:
         self.lat = LateralQP(params)
         self.N = params.failsafe.steps
         self._last: dict = {}
-        self._lat_last: dict = {}         # (manoeuvre, lane) -> [(start time, lateral optimum)], newest last
+        self._lat_last: dict = {}         # (manoeuvre, lane, closed-form lon) -> [(start, lateral optimum)]
         self._lon_backoff: dict = {}      # (manoeuvre, lane) -> Backoff of its full QP time limit
         self._profiles: dict = {}       # min_position_profile results: the search asks for each several times
         self._t = params.failsafe.dt * np.arange(1, self.N + 1)      # times of states 1..N
@@ -542,23 +542,31 @@ class FailSafePlanner:
         if 0 <= shift < self.N:
             self.lon.warm_start(sol, shift)
 
-    def _lat_start(self, man: Maneuver, lane: LaneCorridor, t_start: float, dt: float):
+    @staticmethod
+    def _lat_key(man: Maneuver, lane: LaneCorridor, lon: LonSolution) -> tuple:
+        """Lateral problems alike enough to start from each other's optimum: the same manoeuvre and lane,
+        and the same kind of speed profile (a QP optimum or a closed-form profile, which differ by metres)."""
+        return man, lane.lane_id, not math.isfinite(lon.objective)
+
+    def _lat_start(self, man: Maneuver, lane: LaneCorridor, lon: LonSolution, t_start: float, dt: float):
         """The lateral optimum of the same manoeuvre whose start lies the fewest steps (>= 0) before
         ``t_start``, as LateralQP.solve's start_from: the search tries a few starts per cycle, and each is
         the last cycle's neighbour shifted by a step, while the QP's own last answer may be another's."""
         best = None
-        for t_prev, opt in self._lat_last.get((man, lane.lane_id), ()):
+        for t_prev, opt in self._lat_last.get(self._lat_key(man, lane, lon), ()):
             shift = int(round((t_start - t_prev) / dt))
             if 0 <= shift < self.N and (best is None or shift < best[2]):
                 best = (*opt, shift)
         return best
 
-    def _lat_remember(self, man: Maneuver, lane: LaneCorridor, t_start: float, lat: LatSolution) -> None:
+    def _lat_remember(self, man: Maneuver, lane: LaneCorridor, lon: LonSolution, t_start: float,
+                      lat: LatSolution) -> None:
         if lat.optimum is None:
             return
-        mem = [e for e in self._lat_last.get((man, lane.lane_id), ()) if abs(e[0] - t_start) > 1e-9]
+        key = self._lat_key(man, lane, lon)
+        mem = [e for e in self._lat_last.get(key, ()) if abs(e[0] - t_start) > 1e-9]
         mem.append((t_start, lat.optimum))
-        self._lat_last[(man, lane.lane_id)] = mem[-LAT_MEMORY:]
+        self._lat_last[key] = mem[-LAT_MEMORY:]
 
     def _remember(self, man, lane, ctx, x0, lon: LonSolution) -> None:
         self._last[(man, lane.lane_id)] = (ctx.t0 + x0.k0 * ctx.dt, lon)
@@ -613,8 +621,8 @@ class FailSafePlanner:
         lat = self.lat.solve(np.array([x0.d, x0.psi, x0.kappa, x0.kappa_dot]), lon.v, lon.a, kref,
                              lane.center, dmin, dmax, terminal,
                              time_limit=qp_time_limit(ctx.budget, self.p.failsafe.osqp_time_limit),
-                             start_from=self._lat_start(man, lane, t_start, ctx.dt))
-        self._lat_remember(man, lane, t_start, lat)
+                             start_from=self._lat_start(man, lane, lon, t_start, ctx.dt))
+        self._lat_remember(man, lane, lon, t_start, lat)
         x, y = ctx.ref.to_cartesian(lon.s, lat.d)
         yaw = ctx.ref.heading_at(lon.s) + lat.psi
         traj = Trajectory(ctx.t0 + x0.k0 * ctx.dt, ctx.dt, x, y, yaw, lon.v, lon.a, lat.kappa)

@@ -11,6 +11,8 @@ from bench.verifier_bench import episode
 from verifier import Verifier
 from verifier.examples import road
 
+from tests.timing import unhurried
+
 
 class Forgetful(Verifier):
     """The same verifier with no lateral memory (the QP starts from whatever it solved last)."""
@@ -46,7 +48,7 @@ def mixed_scenes(m):
 def test_same_verdicts_fewer_iterations(family):
     m = road("curved_3lane")
     scenes = mixed_scenes(m) if family == "mixed" else episode(m, 32, np.random.default_rng(3), 12, "behind")
-    a, b = Verifier(m), Forgetful(m)
+    a, b = Verifier(m, unhurried()), Forgetful(m, unhurried())     # the same QPs converge in both
     ia, ib = counting(a), counting(b)
     lat_runs = 0
     for sc in scenes:

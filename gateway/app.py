@@ -117,6 +117,7 @@ class Stats:
     verified: int = 0
     rejected: Counter = field(default_factory=Counter)
     frames: int = 0
+    cycle_errors: int = 0          # cycles that raised (Gateway.run with keep_going: logged, loop goes on)
 
 
 GC_FULL_EVERY = 600       # cycles between the full collections a cycle runs after its work (30 s at 20 Hz)
@@ -557,14 +558,27 @@ class Gateway:
                                                "LonAccel": float(np.clip(tr.a[i], -20, 20)),
                                                "Curvature": float(np.clip(tr.kappa[i], -0.3, 0.3))})
 
-    def run(self, stop: threading.Event, max_cycles: int | None = None) -> None:
-        """The fixed-period loop on the monotonic clock until ``stop`` is set (with the receiver thread;
-        the phase follows the object lists, gateway/schedule.py)."""
+    def run(self, stop: threading.Event, max_cycles: int | None = None, keep_going: bool = False,
+            after_cycle: Callable[[float], None] | None = None) -> None:
+        """The fixed-period loop on the gateway's clock until ``stop`` is set (with the receiver thread;
+        the phase follows the object lists, gateway/schedule.py). ``keep_going``: a cycle that raises is
+        logged and counted (``stats.cycle_errors``) and the loop goes on, as the service runs (that cycle
+        sends nothing: the vehicle side's own timeout then applies); otherwise the exception ends the
+        loop. ``after_cycle(t)`` after every cycle, t its start."""
         self.start_receiver()
         self.scheduler.next_t = self.clock()
         n = 0
         while not stop.is_set():
-            self.step(self.clock())
+            now = self.clock()
+            try:
+                self.step(now)
+            except Exception:  # noqa: BLE001 - the service logs and goes on
+                if not keep_going:
+                    raise
+                log.exception("cycle failed")
+                self.stats.cycle_errors += 1
+            if after_cycle is not None:
+                after_cycle(now)
             n += 1
             if max_cycles is not None and n >= max_cycles:
                 break

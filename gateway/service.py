@@ -61,25 +61,19 @@ def run_service(cfg: Config, stop: threading.Event | None = None, bus: can.BusAB
     log.info("fsgw running: vehicle %s, %s:%s, period %.0f ms, budget %.0f ms", cfg.vehicle_id, cfg.can.interface,
              cfg.can.channel, cfg.period_s * 1e3, cfg.budget_s * 1e3)
     status_t = [0.0]
-    errors = 0
+
+    def status(now: float) -> None:
+        if now - status_t[0] >= 5.0:
+            status_t[0] = now
+            s = gw.stats
+            notifier.status(f"cycles {s.cycles}, verified {s.verified}/{s.verifications}, "
+                            f"deadline misses {s.deadline_misses}, interventions {s.interventions}, "
+                            f"cycle errors {s.cycle_errors}")
+
     try:
-        gw.scheduler.next_t = time.monotonic()
-        while not stop.is_set():
-            now = time.monotonic()
-            try:
-                gw.step(now)
-            except Exception:  # noqa: BLE001 - log and go on; no WATCHDOG=1 this cycle, so a persistent
-                log.exception("cycle failed")   # failure lets systemd's watchdog restart the service
-                errors += 1
-            if now - status_t[0] >= 5.0:
-                status_t[0] = now
-                s = gw.stats
-                notifier.status(f"cycles {s.cycles}, verified {s.verified}/{s.verifications}, "
-                                f"deadline misses {s.deadline_misses}, interventions {s.interventions}, "
-                                f"cycle errors {errors}")
-            with gw.lock:
-                next_t = gw.scheduler.advance(time.monotonic())
-            stop.wait(max(0.0, next_t - time.monotonic()))
+        # a cycle that raises is logged and the loop goes on; it sends no WATCHDOG=1, so a persistent
+        # failure lets systemd's watchdog restart the service
+        gw.run(stop, keep_going=True, after_cycle=status)
     finally:
         notifier.stopping()
         gw.close()

@@ -150,6 +150,44 @@ def test_sd_notify_ready_watchdog_and_stall(tmp_path, monkeypatch):
     assert any("STOPPING=1" in m for _, m in _collect(sock, 0.3))
 
 
+def test_a_cycle_that_raises_is_logged_and_the_service_goes_on(tmp_path, monkeypatch, caplog):
+    """A cycle that raises ends neither the service nor its pings for good: it is logged, counted in
+    the status line, sends no WATCHDOG=1 of its own, and the next cycles run."""
+    from gateway import service
+
+    sock, path = _notify_socket(tmp_path)
+    monkeypatch.setenv("NOTIFY_SOCKET", path)
+    monkeypatch.setenv("WATCHDOG_USEC", "400000")
+    real_step = Gateway.step
+    calls = []
+
+    def step(self, now=None):
+        calls.append(now)
+        if len(calls) in (3, 4):
+            raise RuntimeError("injected cycle failure")
+        return real_step(self, now)
+
+    monkeypatch.setattr(Gateway, "step", step)
+    stop = threading.Event()
+    cfg = Config(zenoh=ZenohConfig(enabled=False), can=__import__("gateway.config", fromlist=["x"]).CanConfig(
+        "virtual", "fsgw-errors"))
+    th = threading.Thread(target=service.run_service, args=(cfg, stop), daemon=True)
+    with caplog.at_level("ERROR", logger="fsgw"):
+        th.start()
+        msgs = []
+        end = time.monotonic() + 20.0
+        while time.monotonic() < end and len(calls) < 130:      # past the first 5 s status line
+            msgs += _collect(sock, 0.1)
+        stop.set()
+        th.join(2)
+    assert len(calls) >= 130 and not th.is_alive()
+    failed = [r for r in caplog.records if r.getMessage() == "cycle failed"]
+    assert len(failed) == 2 and "injected cycle failure" in (failed[0].exc_text or "")
+    status = [m for _, m in msgs if "STATUS=" in m and "cycle errors" in m]
+    assert status and "cycle errors 2" in status[-1]
+    assert any(m == "WATCHDOG=1" for _, m in msgs)
+
+
 def test_sigterm_stops_the_service_within_a_second(tmp_path):
     sock, path = _notify_socket(tmp_path)
     cfg = tmp_path / "c.toml"

@@ -135,8 +135,12 @@ class LateralQP:
         u = np.full(self.m, 1e3)
         l[:4 * N] = u[:4 * N] = 0.0
         col = np.r_[np.tile([1.0, 0.1, 0.01, 0.01], N), np.full(N, 0.1)]
+        # accepted violation per row in its units: dynamics (d, ψ, κ, κ̇), circles (d), states (ψ, κ, κ̇), κ̈
+        tm, th, tk = fp.residual_tolerance, fp.residual_tolerance_heading, fp.residual_tolerance_curvature
+        tol = np.concatenate((np.tile([tm, th, tk, tk], N), np.full(3 * N, tm), np.tile([th, tk, tk], N),
+                              np.full(N, tk)))
         self.qp = CheckedQP(sp.diags(pdiag, format="csc"), np.zeros(self.n), A, l, u, col_scale=col, rho=1.0,
-                            residual_tolerance=fp.residual_tolerance, name='lateral QP', eps_abs=fp.osqp_eps_abs,
+                            residual_tolerance=tol, name='lateral QP', eps_abs=fp.osqp_eps_abs,
                             eps_rel=fp.osqp_eps_rel, max_iter=fp.osqp_max_iter, time_limit=fp.osqp_time_limit,
                             adaptive_rho=True, adaptive_rho_interval=25,
                             scaling=1,     # each call updates A (v-dependent dynamics): OSQP re-equilibrates it on

@@ -166,9 +166,14 @@ class FailSafeParams:
                                     # the braking QP's feasible set), the comfort QP is skipped and the
                                     # full-braking profile is the fail-safe: ADMM needed > 5000 iterations on
                                     # 140 of the 147 bench problems below 2 m, a few hundred above
-    residual_tolerance: float = 0.02  # metres / m/s; below prediction.frame_margin, so still sound
+    # largest violation of a QP row accepted in a solution, in the row's own units: positions and speeds
+    # (below prediction.frame_margin, so still sound), and in the lateral QP headings and curvatures
+    # (1e-3 1/m is 0.4 m/s^2 of lateral acceleration at 20 m/s; its answers are active-set polished to
+    # ~1e-8 anyway)
+    residual_tolerance: float = 0.02            # [m], [m/s], [m/s^2]
+    residual_tolerance_heading: float = 2e-3    # [rad]
+    residual_tolerance_curvature: float = 1e-3  # [1/m], [1/m/s], [1/m/s^2]
     precheck_margin: float = 0.3    # a fail-safe must clear its bounds by this much under full braking
-    constraint_tolerance: float = 2e-3   # accepted violation when re-checking a QP solution
     # the intended trajectory must start at the measured ego state (Sec. III: it is executed from there);
     # the verified plan is only as good as the vehicle's ability to follow it from where it really is
     start_tolerance_pos: float = 0.5     # [m] intended point 0 vs ego position
@@ -191,7 +196,8 @@ class FailSafeParams:
 
     def validate(self) -> None:
         _positive(self, "dt", "horizon", "max_intended_duration", "delta_brake", "delta_steer",
-                  "a_brake_obstacle", "a_lat_evasive", "osqp_time_limit")
+                  "a_brake_obstacle", "a_lat_evasive", "osqp_time_limit", "residual_tolerance",
+                  "residual_tolerance_heading", "residual_tolerance_curvature")
         if not (math.isfinite(self.osqp_time_limit_after_fail) and self.osqp_time_limit_after_fail >= 0):
             raise ParameterError("failsafe.osqp_time_limit_after_fail must be >= 0 (0: no QP while backing off)")
         if self.lon_fail_memory < 0:

@@ -52,7 +52,8 @@ class CheckedQP:
     """
 
     def __init__(self, P: sp.spmatrix, q: np.ndarray, A: sp.spmatrix, l: np.ndarray, u: np.ndarray,
-                 residual_tolerance: float = 1e-3, name: str = "QP", col_scale: np.ndarray | None = None,
+                 residual_tolerance: float | np.ndarray = 1e-3, name: str = "QP",
+                 col_scale: np.ndarray | None = None,
                  polisher: ReducedPolisher | None = None, polish_after: int = 0, direct_iter: int = 2,
                  **settings) -> None:
         self.name = name
@@ -78,7 +79,11 @@ class CheckedQP:
         self.l = np.array(l, dtype=float)
         self.u = np.array(u, dtype=float)
         self._check_vec(q=self.q, l=self.l, u=self.u)
-        self.residual_tolerance = residual_tolerance
+        tol = np.asarray(residual_tolerance, dtype=float)
+        if tol.shape not in ((), (self.m,)) or not np.all(tol > 0):
+            raise SolverError(f"residual_tolerance: one positive number or {self.m} (one per row)")
+        self._row_tol = np.broadcast_to(tol, (self.m,))     # per row, in the row's units
+        self.residual_tolerance = float(tol.max())           # the loosest (for OSQP's own max-norm residual)
         self.settings = dict(verbose=False, warm_starting=True, polishing=False)
         self.settings.update(settings)
         c = np.ones(self.n) if col_scale is None else np.asarray(col_scale, dtype=float)
@@ -236,9 +241,9 @@ class CheckedQP:
                 raise SolverError(f"{self.name}: OSQP status {status!r} after {res.info.iter} iterations")
             if not np.all(np.isfinite(x)):
                 raise SolverError(f"{self.name}: OSQP returned non-finite x")
-            viol = self._violation(x)
+            viol, within = self._violation(x)
             osqp_res = res.info.prim_res if source != "active-set" else 0.0   # ADMM's residual, not ours
-            if viol > self.residual_tolerance or osqp_res > self.residual_tolerance:
+            if not within or osqp_res > self.residual_tolerance:
                 raise SolverError(f"{self.name}: OSQP residual too large (own check {viol:.2e}, "
                                   f"osqp {osqp_res:.2e})")
         except SolverError:
@@ -272,8 +277,8 @@ class CheckedQP:
         else:                         # the multipliers' pattern of the neighbouring problem
             done = self.polisher.polish(self._P_full, self.q, self.A, self.l, self.u, guess[0], guess[1],
                                         duals_only=True)
-        viol = np.inf if done is None else self._violation(done.x)
-        if not (viol <= self.residual_tolerance):
+        viol, within = (np.inf, False) if done is None else self._violation(done.x)
+        if not within:
             if backoff is not None:
                 backoff.failed()
             return None
@@ -285,10 +290,12 @@ class CheckedQP:
         self._pending_ws = (done.x / self.c, done.y)
         return out
 
-    def _violation(self, x: np.ndarray) -> float:
-        """Our own primal residual: the largest violation of l <= Ax <= u."""
+    def _violation(self, x: np.ndarray) -> tuple[float, bool]:
+        """Our own primal residual: the largest violation of l <= Ax <= u, and whether every row's is
+        within that row's tolerance."""
         Ax = self.A @ x
-        return float(np.max(np.maximum(0.0, np.maximum(self.l - Ax, Ax - self.u)), initial=0.0))
+        v = np.maximum(0.0, np.maximum(self.l - Ax, Ax - self.u))
+        return float(np.max(v, initial=0.0)), bool(np.all(v <= self._row_tol))
 
     def _objective(self, x: np.ndarray) -> float:
         return float(0.5 * x @ (self._P_full @ x) + self.q @ x)

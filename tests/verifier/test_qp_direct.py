@@ -9,6 +9,7 @@ import pytest
 
 from tests.verifier.test_polish import N, mpc
 from verifier.polish import ReducedPolisher
+from verifier.errors import SolverError
 from verifier.qp import CheckedQP
 
 
@@ -129,3 +130,40 @@ def test_a_wrong_guess_still_gives_the_optimum(bad):
     got = qp.solve()
     ref = fresh(P, q, A, l, u)
     assert np.max(np.abs(got.x - ref.x)) < 1e-4
+
+
+def test_residual_tolerance_per_row():
+    """A solution is accepted only when every row's violation is within that row's tolerance (rows have
+    their own units: a curvature row must not get the metres' tolerance)."""
+    P, q, A, l, u = mpc(np.random.default_rng(25))
+    kw = dict(name="loose QP", eps_abs=1e-2, eps_rel=1e-2, max_iter=20000, polishing=False)
+    loose = CheckedQP(P, q, A, l, u, residual_tolerance=0.05, **kw).solve()   # ADMM's answer, no polish
+    Ax = A @ loose.x
+    viol = np.maximum(0.0, np.maximum(l - Ax, Ax - u))
+    worst = int(np.argmax(viol))
+    assert 1e-6 < viol[worst] < 0.05 and loose.polished != "active-set"
+    tol = np.full(A.shape[0], 0.05)
+    tol[worst] = 0.5 * viol[worst]                   # that row's unit is finer
+    with pytest.raises(SolverError, match="residual"):
+        CheckedQP(P, q, A, l, u, residual_tolerance=tol, **kw).solve()
+    tol[worst] = 2 * viol[worst]
+    assert CheckedQP(P, q, A, l, u, residual_tolerance=tol, **kw).solve().polished != "active-set"
+    with pytest.raises(SolverError):
+        CheckedQP(P, q, A, l, u, residual_tolerance=tol[:-1], **kw)
+    with pytest.raises(SolverError):
+        CheckedQP(P, q, A, l, u, residual_tolerance=0.0, **kw)
+
+
+def test_lateral_rows_get_their_units_tolerance():
+    from verifier import Params
+    from verifier.lateral import LateralQP
+
+    p = Params()
+    fp = p.failsafe
+    lat = LateralQP(p)
+    tol = lat.qp._row_tol
+    state = tol[lat.r_state:lat.r_u].reshape(lat.N, 3)          # ψ, κ, κ̇ bounds
+    assert np.all(state[:, 0] == fp.residual_tolerance_heading)
+    assert np.all(state[:, 1:] == fp.residual_tolerance_curvature)
+    assert np.all(tol[lat.r_circ:lat.r_state] == fp.residual_tolerance)        # circles: metres
+    assert np.all(tol[lat.r_u:] == fp.residual_tolerance_curvature)             # κ̈

@@ -1,7 +1,8 @@
 """The compute budget (verifier/budget.py): the time-to-react search stops when the caller's budget runs
 out and returns the latest fail-safe start found so far, which must still be safe; or "not verified".
 
-The budgets here count calls instead of reading a clock, so the tests are deterministic.
+The budgets here count calls instead of reading a clock, and the QP time limits are far above any solve
+(tests/timing.py), so the tests are deterministic.
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ import pytest
 
 from verifier import Verifier
 from verifier.examples import cut_in_scene, pedestrian_scene, static_obstacle_scene
+
+from tests.timing import unhurried
 
 from .independent import collisions
 
@@ -38,7 +41,7 @@ def independently_safe(v: Verifier, verdict) -> bool:
 
 def test_no_budget_is_not_verified_and_never_raises():
     road, scene = cut_in_scene()
-    verdict = Verifier(road).verify(scene, budget=CallBudget(0))
+    verdict = Verifier(road, unhurried()).verify(scene, budget=CallBudget(0))
     assert not verdict.verified
     assert verdict.budget_exhausted
     assert "budget" in verdict.reason
@@ -47,8 +50,8 @@ def test_no_budget_is_not_verified_and_never_raises():
 @pytest.mark.parametrize("scene_fn", SCENES)
 def test_unlimited_budget_is_the_full_search(scene_fn):
     road, scene = scene_fn()
-    a = Verifier(road).verify(scene)
-    b = Verifier(road).verify(scene, budget=CallBudget(10 ** 6))
+    a = Verifier(road, unhurried()).verify(scene)
+    b = Verifier(road, unhurried()).verify(scene, budget=CallBudget(10 ** 6))
     assert a.verified and b.verified
     assert not a.budget_exhausted and not b.budget_exhausted
     assert a.failsafe_start_index == b.failsafe_start_index
@@ -60,11 +63,11 @@ def test_every_truncation_is_safe_and_no_later_than_the_full_search(scene_fn):
     trajectory that the independent polygon check finds collision-free, with t_TTR no later than the
     full search's; and some truncation does stop the search early."""
     road, scene = scene_fn()
-    full = Verifier(road).verify(scene)
+    full = Verifier(road, unhurried()).verify(scene)
     assert full.verified
     early = 0
     for calls in range(0, 40):
-        v = Verifier(road)
+        v = Verifier(road, unhurried())
         verdict = v.verify(scene, budget=CallBudget(calls))
         early += verdict.budget_exhausted
         if verdict.verified:
@@ -104,7 +107,7 @@ def test_budget_out_after_a_success_keeps_that_fail_safe_start():
     from verifier import Params
 
     road, scene = cut_in_scene()
-    params = Params(failsafe=replace(Params().failsafe, max_evasive_probes=5))
+    params = unhurried(Params(failsafe=replace(Params().failsafe, max_evasive_probes=5)))
     v = Verifier(road, params)
     found = []
     plan = v.planner.plan

@@ -84,6 +84,14 @@ def run_external(sc, transport: str, channel: str | None = None, log_dir: Path |
     return _run_pair(sc, [], cfg, transport, channel, env, tmp, log_dir, kill_at, restart_after)
 
 
+def _started_at(path: Path) -> float:
+    """The simulator's start time from its ``started`` file (written atomically), or now if it has none."""
+    try:
+        return float(path.read_text())
+    except (OSError, ValueError):
+        return time.monotonic()
+
+
 def _run_pair(sc, prefix, cfg, transport, channel, env, tmp, log_dir, kill_at=None, restart_after=1.0):
     from .runner import RunResult
 
@@ -102,7 +110,7 @@ def _run_pair(sc, prefix, cfg, transport, channel, env, tmp, log_dir, kill_at=No
             deadline = time.monotonic() + 90
             while not started.exists() and sim.poll() is None and time.monotonic() < deadline:
                 time.sleep(0.01)
-            t0 = float(started.read_text()) if started.exists() else time.monotonic()
+            t0 = _started_at(started)
             time.sleep(max(0.0, t0 + kill_at - time.monotonic()))
             gw.kill()                                        # SIGKILL: no clean shutdown of any kind
             gw.wait()
@@ -144,7 +152,9 @@ def simulate_on_bus(scenario_name: str, transport: str, channel: str, out: Path)
             break
     else:
         raise TransportError("no GatewayStatus from the gateway process within 60 s")
-    (out.parent / "started").write_text(repr(time.monotonic()))   # CLOCK_MONOTONIC is system-wide
+    tmp_started = out.parent / "started.tmp"                        # atomic: the reader polls for the file
+    tmp_started.write_text(repr(time.monotonic()))                  # CLOCK_MONOTONIC is system-wide
+    os.replace(tmp_started, out.parent / "started")
     r = run_scenario(sc, gateway=True, realtime=True, bus_pair=(None, bus), external_gateway=True, record=True)
     bus.shutdown()
     row = r.row()

@@ -20,3 +20,18 @@ def test_udp_multicast_in_a_network_namespace():
     assert r.interventions >= 1
     after = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
     assert after == before                                  # the namespace was removed
+
+
+def test_started_file_read_while_being_written(tmp_path):
+    """The restart test's reader polls for the simulator's ``started`` file; one seen between its creation
+    and its content (CI once read '') must not crash the harness (the writer now renames it into place)."""
+    import time
+
+    from hil_sim.transports import _started_at
+
+    f = tmp_path / "started"
+    f.write_text("")
+    assert abs(_started_at(f) - time.monotonic()) < 1.0
+    f.write_text(repr(123.5))
+    assert _started_at(f) == 123.5
+    assert abs(_started_at(tmp_path / "missing") - time.monotonic()) < 1.0

@@ -13,8 +13,9 @@ from .backoff import Backoff
 from .budget import UNLIMITED, BudgetExhausted, ComputeBudget, qp_time_limit
 from .errors import SolverError
 from .frame import CurvilinearFrame
-from .lateral import LateralQP, LatSolution
+from .lateral import LateralQP
 from .longitudinal import LongitudinalQP, LonSolution
+from .memory import StartMemory
 from .model import FailSafeTrajectory, Maneuver, Trajectory
 from .params import Params
 from .prediction import OccupancySet
@@ -78,9 +79,6 @@ class FailSafeStart:
     kappa_dot: float
 
 
-LAT_MEMORY = 4        # lateral optima kept per manoeuvre (the search's starts of the last cycle or two)
-
-
 class FailSafePlanner:
     """Holds the two QPs (set up once) and runs Fig. 7 for a given start state."""
 
@@ -89,8 +87,9 @@ class FailSafePlanner:
         self.lon = LongitudinalQP(params)
         self.lat = LateralQP(params)
         self.N = params.failsafe.steps
-        self._last: dict = {}
-        self._lat_last: dict = {}         # (manoeuvre, lane, closed-form lon) -> [(start, lateral optimum)]
+        self._lon_last = StartMemory(1, self.N)   # (manoeuvre, lane) -> its last longitudinal solution
+        # (manoeuvre, lane, closed-form lon) -> lateral optima of the search's starts of the last cycle or two
+        self._lat_last = StartMemory(4, self.N)
         self._lon_backoff: dict = {}      # (manoeuvre, lane) -> Backoff of its full QP time limit
         self._profiles: dict = {}       # min_position_profile results: the search asks for each several times
         self._t = params.failsafe.dt * np.arange(1, self.N + 1)      # times of states 1..N
@@ -534,13 +533,9 @@ class FailSafePlanner:
     def _warm(self, man: Maneuver, lane: LaneCorridor, ctx: PlanningContext, x0: FailSafeStart) -> None:
         """Warm-start the longitudinal QP from the last solution of the same manoeuvre, shifted to this start
         time (consecutive cycles and neighbouring time-to-react candidates differ by a few steps)."""
-        prev = self._last.get((man, lane.lane_id))
-        if prev is None:
-            return
-        t_prev, sol = prev
-        shift = int(round((ctx.t0 + x0.k0 * ctx.dt - t_prev) / ctx.dt))
-        if 0 <= shift < self.N:
-            self.lon.warm_start(sol, shift)
+        prev = self._lon_last.recall((man, lane.lane_id), ctx.t0 + x0.k0 * ctx.dt, ctx.dt)
+        if prev is not None:
+            self.lon.warm_start(*prev)
 
     @staticmethod
     def _lat_key(man: Maneuver, lane: LaneCorridor, lon: LonSolution) -> tuple:
@@ -552,24 +547,11 @@ class FailSafePlanner:
         """The lateral optimum of the same manoeuvre whose start lies the fewest steps (>= 0) before
         ``t_start``, as LateralQP.solve's start_from: the search tries a few starts per cycle, and each is
         the last cycle's neighbour shifted by a step, while the QP's own last answer may be another's."""
-        best = None
-        for t_prev, opt in self._lat_last.get(self._lat_key(man, lane, lon), ()):
-            shift = int(round((t_start - t_prev) / dt))
-            if 0 <= shift < self.N and (best is None or shift < best[2]):
-                best = (*opt, shift)
-        return best
-
-    def _lat_remember(self, man: Maneuver, lane: LaneCorridor, lon: LonSolution, t_start: float,
-                      lat: LatSolution) -> None:
-        if lat.optimum is None:
-            return
-        key = self._lat_key(man, lane, lon)
-        mem = [e for e in self._lat_last.get(key, ()) if abs(e[0] - t_start) > 1e-9]
-        mem.append((t_start, lat.optimum))
-        self._lat_last[key] = mem[-LAT_MEMORY:]
+        prev = self._lat_last.recall(self._lat_key(man, lane, lon), t_start, dt)
+        return None if prev is None else (*prev[0], prev[1])
 
     def _remember(self, man, lane, ctx, x0, lon: LonSolution) -> None:
-        self._last[(man, lane.lane_id)] = (ctx.t0 + x0.k0 * ctx.dt, lon)
+        self._lon_last.remember((man, lane.lane_id), ctx.t0 + x0.k0 * ctx.dt, lon)
 
     def _lateral_precheck(self, x0: FailSafeStart, lon: LonSolution, dmin, dmax) -> str:
         d_b, psi_b = self.lateral_reach(x0, lon.v, lon.a)
@@ -622,8 +604,9 @@ class FailSafePlanner:
                              lane.center, dmin, dmax, terminal,
                              time_limit=qp_time_limit(ctx.budget, self.p.failsafe.osqp_time_limit),
                              start_from=self._lat_start(man, lane, lon, t_start, ctx.dt))
-        self._lat_remember(man, lane, lon, t_start, lat)
+        if lat.optimum is not None:
+            self._lat_last.remember(self._lat_key(man, lane, lon), t_start, lat.optimum)
         x, y = ctx.ref.to_cartesian(lon.s, lat.d)
         yaw = ctx.ref.heading_at(lon.s) + lat.psi
-        traj = Trajectory(ctx.t0 + x0.k0 * ctx.dt, ctx.dt, x, y, yaw, lon.v, lon.a, lat.kappa)
+        traj = Trajectory(t_start, ctx.dt, x, y, yaw, lon.v, lon.a, lat.kappa)
         return traj, lat.d, lat.objective

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from gateway.app import Gateway
-from gateway.config import Config, ConfigError, ZenohConfig, load_config, parse_config
+from gateway.config import CanConfig, Config, ConfigError, ZenohConfig, load_config, parse_config
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -108,25 +108,30 @@ def _collect(sock, seconds):
     return out
 
 
-def test_sd_notify_ready_watchdog_and_stall(tmp_path, monkeypatch):
+def _service_thread(tmp_path, monkeypatch, channel: str, step):
+    """run_service on a virtual bus in a thread (not started), its sd_notify socket (watchdog every
+    0.2 s) and its stop event; every cycle goes through ``step(real_step, gateway, now)``."""
     from gateway import service
 
     sock, path = _notify_socket(tmp_path)
     monkeypatch.setenv("NOTIFY_SOCKET", path)
     monkeypatch.setenv("WATCHDOG_USEC", "400000")            # ping every 0.2 s
-    stall = threading.Event()
     real_step = Gateway.step
+    monkeypatch.setattr(Gateway, "step", lambda self, now=None: step(real_step, self, now))
+    stop = threading.Event()
+    cfg = Config(zenoh=ZenohConfig(enabled=False), can=CanConfig("virtual", channel))
+    return sock, stop, threading.Thread(target=service.run_service, args=(cfg, stop), daemon=True)
 
-    def step(self, now=None):
+
+def test_sd_notify_ready_watchdog_and_stall(tmp_path, monkeypatch):
+    stall = threading.Event()
+
+    def step(real_step, gw, now):
         while stall.is_set():
             time.sleep(0.01)
-        return real_step(self, now)
+        return real_step(gw, now)
 
-    monkeypatch.setattr(Gateway, "step", step)
-    stop = threading.Event()
-    cfg = Config(zenoh=ZenohConfig(enabled=False), can=__import__("gateway.config", fromlist=["x"]).CanConfig(
-        "virtual", "fsgw-notify"))
-    th = threading.Thread(target=service.run_service, args=(cfg, stop), daemon=True)
+    sock, stop, th = _service_thread(tmp_path, monkeypatch, "fsgw-notify", step)
     th.start()
     msgs = []
     end = time.monotonic() + 20.0                             # start-up (map, routes) until READY=1
@@ -153,25 +158,15 @@ def test_sd_notify_ready_watchdog_and_stall(tmp_path, monkeypatch):
 def test_a_cycle_that_raises_is_logged_and_the_service_goes_on(tmp_path, monkeypatch, caplog):
     """A cycle that raises ends neither the service nor its pings for good: it is logged, counted in
     the status line, sends no WATCHDOG=1 of its own, and the next cycles run."""
-    from gateway import service
-
-    sock, path = _notify_socket(tmp_path)
-    monkeypatch.setenv("NOTIFY_SOCKET", path)
-    monkeypatch.setenv("WATCHDOG_USEC", "400000")
-    real_step = Gateway.step
     calls = []
 
-    def step(self, now=None):
+    def step(real_step, gw, now):
         calls.append(now)
         if len(calls) in (3, 4):
             raise RuntimeError("injected cycle failure")
-        return real_step(self, now)
+        return real_step(gw, now)
 
-    monkeypatch.setattr(Gateway, "step", step)
-    stop = threading.Event()
-    cfg = Config(zenoh=ZenohConfig(enabled=False), can=__import__("gateway.config", fromlist=["x"]).CanConfig(
-        "virtual", "fsgw-errors"))
-    th = threading.Thread(target=service.run_service, args=(cfg, stop), daemon=True)
+    sock, stop, th = _service_thread(tmp_path, monkeypatch, "fsgw-errors", step)
     with caplog.at_level("ERROR", logger="fsgw"):
         th.start()
         msgs = []

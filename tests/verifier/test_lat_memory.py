@@ -63,3 +63,19 @@ def test_same_verdicts_fewer_iterations(family):
     assert sum(i == 0 for i in ia) >= len(ia) // 2          # most start from the shifted optimum
     if family == "mixed":                                  # without the memory: ADMM on every solve
         assert sum(i == 0 for i in ia) > len(ia) // 2 > sum(i == 0 for i in ib)
+
+
+def test_start_memory_recalls_the_nearest_earlier_start():
+    from verifier.memory import StartMemory
+
+    mem = StartMemory(capacity=2, horizon=5)
+    assert mem.recall("k", 1.0, 0.1) is None
+    mem.remember("k", 0.5, "a")
+    mem.remember("k", 0.7, "b")
+    assert mem.recall("k", 0.8, 0.1) == ("b", 1)          # fewest steps before
+    assert mem.recall("k", 0.6, 0.1) == ("a", 1)          # a later start never serves an earlier one
+    assert mem.recall("k", 1.3, 0.1) is None              # 6 steps: beyond the horizon
+    assert mem.recall("other", 0.8, 0.1) is None
+    mem.remember("k", 0.7, "b2")                          # same start: replaced
+    mem.remember("k", 0.9, "c")                           # capacity 2: "a" goes
+    assert mem.recall("k", 0.7, 0.1) == ("b2", 0) and mem.recall("k", 0.6, 0.1) is None

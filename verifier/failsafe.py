@@ -463,7 +463,7 @@ class FailSafePlanner:
                     if why:
                         reasons.append(f"{man.value}: {why}")
                         continue
-                    eva_rhs = np.inf
+                    eva_rhs, t_eva = np.inf, 1.0
                     if self.p.failsafe.terminal_evasive:
                         t_eva = evasive_time(abs(lane.center - ego.center), self.p.failsafe.a_lat_evasive,
                                              self.p.failsafe.delta_steer)
@@ -486,7 +486,7 @@ class FailSafePlanner:
                             raise SolverError("comfort QP paused after failing at its full time limit")
                         self._warm(man, lane, ctx, x0)
                         lon = self.lon.solve(np.array([x0.s, x0.v, x0.a, x0.j]), s_min_t, s_max_t, -a_brake,
-                                             s1_rhs=rhs_t, eva_rhs=eva_rhs,
+                                             s1_rhs=rhs_t, eva_rhs=eva_rhs, t_eva=t_eva,
                                              time_limit=qp_time_limit(ctx.budget, limit))
                         self._remember(man, lane, ctx, x0, lon)
                         backoff.succeeded()

@@ -90,3 +90,35 @@ def test_evasive_qp_skipped_on_a_sliver_and_the_closed_form_profile_used():
             assert not verdict.failsafe.qp_optimal
             occ = v.full_occupancy()
             assert collisions(verdict.trajectory, occ, v.last_route.frame, v.params.vehicle, occ.t0, occ.dt) == []
+
+
+
+def test_terminal_evasive_row_gets_the_evasive_time_of_its_rhs():
+    """With failsafe.terminal_evasive, the evasive QP's terminal row s_N + t_eva v_N <= rhs (eq. 24) gets the
+    t_eva (eq. 5) of the swerve, the one its rhs is computed with: it once got the default 1 s while the rhs
+    used the real t_eva, a weaker row for t_eva > 1 s (here the 3.5 m swerve to the shoulder: 1.38 s)."""
+    from verifier.safe_distance import evasive_time
+
+    from ..timing import unhurried
+
+    p = unhurried()
+    p = dataclasses.replace(p, failsafe=dataclasses.replace(p.failsafe, terminal_evasive=True))
+    road, scene = cut_in_scene()
+    v = Verifier(road, p)
+    lon = v.planner.lon
+    real = type(lon).solve
+    got = []
+
+    def solve(*a, **k):
+        if "eva_rhs" in k:
+            got.append(k.get("t_eva"))
+        return real(lon, *a, **k)
+
+    lon.solve = solve
+    verdict = v.verify(scene)
+    assert verdict.verified and verdict.failsafe.target_lane == "shoulder", verdict.reason
+    want = evasive_time(3.5, p.failsafe.a_lat_evasive, p.failsafe.delta_steer)
+    assert want > 1.0
+    assert got and all(t == pytest.approx(want) for t in got)
+    occ = v.full_occupancy()
+    assert collisions(verdict.trajectory, occ, v.last_route.frame, p.vehicle, occ.t0, occ.dt) == []

@@ -28,7 +28,7 @@ def _solve(prob: cp.Problem, solver) -> float:
 
 
 # ------------------------------------------------------------------------------------- longitudinal
-def _lon_problem(p: Params, x0, s_min, s_max, a_min, s1_rhs, alpha, beta):
+def _lon_problem(p: Params, x0, s_min, s_max, a_min, s1_rhs, alpha, beta, eva_rhs, t_eva):
     fp, vp = p.failsafe, p.vehicle
     N = fp.steps
     A, B = discretisation(fp.dt)
@@ -41,7 +41,8 @@ def _lon_problem(p: Params, x0, s_min, s_max, a_min, s1_rhs, alpha, beta):
     cons += [X[:, 0] >= s_min, X[:, 0] <= s_max, X[:, 1] >= 0, X[:, 1] <= vp.v_max,
              X[:, 2] >= a_min, X[:, 2] <= vp.a_lon_max, X[:, 3] >= vp.jerk_min, X[:, 3] <= vp.jerk_max,
              X[:, 2] + S1 >= fp.a_lim1, X[:, 2] + S2 >= fp.a_lim2, S1 >= 0, S2 >= 0, U >= -U_MAX, U <= U_MAX,
-             X[N - 1, 0] + cp.multiply(alpha, X[N - 1, 1]) <= s1_rhs - beta]
+             X[N - 1, 0] + cp.multiply(alpha, X[N - 1, 1]) <= s1_rhs - beta,
+             X[N - 1, 0] + t_eva * X[N - 1, 1] <= eva_rhs]           # eq. 24 (slack when no evasive rhs)
     cost = (fp.w_a * cp.sum_squares(X[:, 2]) + fp.w_j * cp.sum_squares(X[:, 3])
             + (fp.w_v + 5e-7) * cp.sum_squares(X[:, 1]) + 5e-7 * cp.sum_squares(X[:, 0]) + 1e-3 * cp.sum_squares(U)
             + fp.w_slack1 * cp.sum(S1) + fp.w_slack2 * cp.sum_squares(S2))
@@ -60,8 +61,9 @@ def _lon_args(p: Params, call):
     alpha, beta = secants(a_min, fp.delta_brake, vp.v_max, fp.secant_count)
     big = 1e6
     rhs = kw.get("s1_rhs", np.inf) - s0
+    eva = kw.get("eva_rhs", np.inf) - s0
     return (x0, np.maximum(np.asarray(s_min) - s0, -big), np.minimum(np.asarray(s_max) - s0, big), a_min,
-            min(rhs, big), alpha, beta)
+            min(rhs, big), alpha, beta, min(eva, big), float(kw.get("t_eva", 1.0)))
 
 
 def lon_rebuilt(p: Params, call) -> float:
@@ -82,6 +84,8 @@ class LonDPP:
         self.amin = cp.Parameter()
         self.rhs = cp.Parameter(p.failsafe.secant_count)
         self.alpha = cp.Parameter(p.failsafe.secant_count)
+        self.eva = cp.Parameter()
+        self.teva = cp.Parameter(nonneg=True)
         fp, vp = p.failsafe, p.vehicle
         A, B = discretisation(fp.dt)
         X = cp.Variable((N, 4))
@@ -94,7 +98,8 @@ class LonDPP:
         cons += [X[:, 0] >= self.smin, X[:, 0] <= self.smax, X[:, 1] >= 0, X[:, 1] <= vp.v_max,
                  X[:, 2] >= self.amin, X[:, 2] <= vp.a_lon_max, X[:, 3] >= vp.jerk_min, X[:, 3] <= vp.jerk_max,
                  X[:, 2] + S1 >= fp.a_lim1, X[:, 2] + S2 >= fp.a_lim2, S1 >= 0, S2 >= 0, U >= -U_MAX,
-                 U <= U_MAX, X[N - 1, 0] + cp.multiply(self.alpha, X[N - 1, 1]) <= self.rhs]
+                 U <= U_MAX, X[N - 1, 0] + cp.multiply(self.alpha, X[N - 1, 1]) <= self.rhs,
+                 X[N - 1, 0] + self.teva * X[N - 1, 1] <= self.eva]
         cost = (fp.w_a * cp.sum_squares(X[:, 2]) + fp.w_j * cp.sum_squares(X[:, 3])
                 + (fp.w_v + 5e-7) * cp.sum_squares(X[:, 1]) + 5e-7 * cp.sum_squares(X[:, 0])
                 + 1e-3 * cp.sum_squares(U) + fp.w_slack1 * cp.sum(S1) + fp.w_slack2 * cp.sum_squares(S2))
@@ -102,9 +107,10 @@ class LonDPP:
         assert self.prob.is_dpp()
 
     def solve(self, call) -> float:
-        x0, smin, smax, amin, rhs, alpha, beta = _lon_args(self.p, call)
+        x0, smin, smax, amin, rhs, alpha, beta, eva, teva = _lon_args(self.p, call)
         self.x0.value, self.smin.value, self.smax.value = x0, smin, smax
         self.amin.value, self.rhs.value, self.alpha.value = amin, rhs - beta, alpha
+        self.eva.value, self.teva.value = eva, teva
         return _solve(self.prob, cp.CLARABEL)
 
 

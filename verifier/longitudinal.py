@@ -15,9 +15,11 @@ import scipy.sparse as sp
 
 from .errors import SolverError
 from .params import Params
+from .polish import ReducedPolisher
 from .qp import CheckedQP, csc_positions
 from .safe_distance import secants
 
+POLISH_ITER = 16    # working-set updates per active-set polish (PDAS on the hinge slacks needs more than lateral)
 U_MAX = 200.0   # |d^4 s / dt^4| bound: only conditions the problem, never binding for a real vehicle
 
 
@@ -128,11 +130,18 @@ class LongitudinalQP:
         self.q0[5 * N:6 * N] = fp.w_slack1
         l, u = self._bounds(np.zeros(4), np.full(N, -1e3), np.full(N, 1e3), vp.a_lon_min, np.inf, np.inf,
                             alpha, 1.0)
+        # each comfort slack (eq. 11) with its own bound row and its coupling row a_k + s_k >= a_lim
+        ks = np.arange(N)
+        hinges = np.r_[np.c_[5 * N + ks, self.r_pos + ks, self.r_slack + ks],
+                       np.c_[6 * N + ks, self.r_pos + N + ks, self.r_slack + N + ks]]
         self.qp = CheckedQP(sp.diags(pdiag, format="csc"), self.q0, A, l, u,
                             residual_tolerance=fp.residual_tolerance, name='longitudinal QP', eps_abs=fp.osqp_eps_abs,
                             eps_rel=fp.osqp_eps_rel, max_iter=fp.osqp_max_iter, time_limit=fp.osqp_time_limit,
                             adaptive_rho=True, adaptive_rho_interval=25, scaling=10,
-                            check_termination=10, polishing=True)
+                            check_termination=10, polishing=True,
+                            polisher=ReducedPolisher(A, np.arange(4 * N), np.arange(4 * N), hinges=hinges,
+                                                     max_iter=POLISH_ITER),
+                            polish_after=fp.polish_after)
         self._alpha = alpha
         self._teva = 1.0
 

@@ -147,8 +147,9 @@ class FailSafeParams:
     osqp_eps_abs: float = 1e-4
     osqp_eps_rel: float = 1e-4
     osqp_max_iter: int = 2000
-    polish_after: int = 100         # lateral QP: ADMM iterations before the active-set polish (polish.py);
-                                    # ADMM goes on to osqp_max_iter only if that polish is not certified
+    polish_after: int = 100         # both QPs: ADMM iterations before the active-set polish (polish.py);
+                                    # without a certificate ADMM goes on (2x, 4x, ... as many, a polish
+                                    # after each) up to osqp_max_iter and the time limit
     osqp_time_limit: float = 0.005  # seconds per solve: bounds the tail; a failed solve is "no trajectory"
     osqp_time_limit_brake: float = 0.002  # braking has a closed-form fallback: spend less on its QP
     evasive_qp_min_clearance: float = 6.0  # [m] the same for the evasive manoeuvres' longitudinal QP (their

@@ -7,13 +7,17 @@ working set, add the violated constraints, drop the ones with a wrong-signed mul
 
 The fail-safe QPs are optimal-control problems: equality rows x_k - A_k x_{k-1} - B_k u_k = e_k fix the
 states given the inputs. The KKT systems are solved in the inputs only (states eliminated through the
-unit lower-triangular, banded dynamics: one LAPACK banded solve), so each is a small dense system. A
+unit lower-triangular, banded dynamics: one LAPACK banded solve), so each is a small dense system. Comfort
+slacks (longitudinal.py, eq. 11) are eliminated too: a slack s >= 0 with a coupling row a + s >= a_lim sits
+at whichever of its two rows is active, so the working set fixes it as an affine function of the inputs
+("hinges"; without that, each slack and its active row would add two rows and columns to the system). A
 result comes only with a KKT certificate (primal feasible, multipliers of the right sign, stationary by
 construction): it is the QP's optimum up to rounding, whatever iterate it started from.
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,15 +42,22 @@ class ReducedPolisher:
 
     The block A[eq_rows, dep_cols] must be unit lower-triangular in the given orders (each state row
     depends on earlier states only), as the discretised dynamics of lateral.py and longitudinal.py are.
+    ``hinges``: rows (slack column, its own bound row, its coupling row) of slacks that appear in those two
+    lower-bounded rows only and are eliminated with the states (longitudinal.py's comfort slacks, eq. 11).
     """
 
-    def __init__(self, A: sp.csc_matrix, eq_rows: np.ndarray, dep_cols: np.ndarray, max_iter: int = 8) -> None:
+    def __init__(self, A: sp.csc_matrix, eq_rows: np.ndarray, dep_cols: np.ndarray, max_iter: int = 8,
+                 hinges: np.ndarray | None = None) -> None:
         n, m = A.shape[1], A.shape[0]
         self.eq_rows = np.asarray(eq_rows)
         self.dep = np.asarray(dep_cols)
         if self.eq_rows.size != self.dep.size:
             raise ValueError("one equality row per dependent variable")
-        self.ind = np.setdiff1d(np.arange(n), self.dep)
+        hinges = np.zeros((0, 3), dtype=np.int64) if hinges is None else np.asarray(hinges, dtype=np.int64)
+        if hinges.ndim != 2 or hinges.shape[1] != 3:
+            raise ValueError("hinges: rows of (slack column, its own bound row, its coupling row)")
+        self.slack = hinges[:, 0]
+        self.ind = np.setdiff1d(np.setdiff1d(np.arange(n), self.dep), self.slack)
         self.ineq = np.setdiff1d(np.arange(m), self.eq_rows)
         self.max_iter = max_iter
         # where each entry of A's (fixed) pattern goes: Ex, Eu (dense) or the inequality rows (CSR)
@@ -74,6 +85,7 @@ class ReducedPolisher:
         AI.sort_indices()
         self._ai_pos = AI.data.astype(np.int64) - 1        # A.data index of each AI entry, in CSR order
         self._AI = AI
+        self._hinges(A, hinges, row_i, rows, cols, col_d)
         strict_upper = ex.copy()
         strict_upper[ex] = col_d[cols[ex]] > row_e[rows[ex]]
         self._diag = ex & (col_d[cols] == row_e[rows])
@@ -87,6 +99,7 @@ class ReducedPolisher:
         self._ab = np.zeros((self.bw + 1, nd))
         self._ab_at = (r_ - c_, c_)
         self._tbtrs = sla.get_lapack_funcs("tbtrs", (self._ab,))     # triangular banded solve
+        self._potrf, self._potrs = sla.get_lapack_funcs(("potrf", "potrs"), (self._ab,))
         self._AIT = AI.T                     # built once: it shares AI.data, which is refreshed per call
         self._AIT_shared = bool(np.shares_memory(self._AIT.data, AI.data))
         # right-hand sides [l_E, -Eu] of the state elimination, and the map M: z = M w + c
@@ -96,6 +109,31 @@ class ReducedPolisher:
         self._c = np.zeros(n)
         self._p_obj = None                   # the last P seen, and its diagonal when P is diagonal
         self._p_diag = None
+
+    def _hinges(self, A, hinges, row_i, rows, cols, col_d) -> None:
+        """Check the hinge layout and keep where each slack's two coefficients are in A.data: a slack column
+        has entries in its two inequality rows only, and neither row holds another slack."""
+        H = hinges.shape[0]
+        n = A.shape[1]
+        is_slack = np.zeros(n, dtype=bool)
+        is_slack[self.slack] = True
+        if H and (np.unique(self.slack).size != H or (col_d[self.slack] >= 0).any()
+                  or np.unique(hinges[:, 1:]).size != 2 * H or (row_i[hinges[:, 1:]] < 0).any()):
+            raise ValueError("hinges: distinct slack columns (not states) and distinct inequality rows")
+        self._h_i = row_i[hinges[:, 1:]].T if H else np.zeros((2, 0), dtype=np.int64)   # (2, H): AI rows
+        self._row_slack = np.full(self.ineq.size, -1)      # the slack of each hinge row (-1: none)
+        self._row_slack[self._h_i[0]] = np.arange(H)
+        self._row_slack[self._h_i[1]] = np.arange(H)
+        self._h_pos = np.zeros((2, H), dtype=np.int64)                                   # A.data positions
+        for j, (col, r0, r1) in enumerate(hinges):
+            at = np.arange(A.indptr[col], A.indptr[col + 1])
+            if set(rows[at]) != {r0, r1}:
+                raise ValueError(f"hinges: slack column {col} must have entries in rows {r0} and {r1} only")
+            self._h_pos[0, j] = at[rows[at] == r0][0]
+            self._h_pos[1, j] = at[rows[at] == r1][0]
+            for r in (r0, r1):
+                if np.count_nonzero(is_slack[cols[rows == r]]) != 1:
+                    raise ValueError(f"hinges: row {r} holds more than one slack")
 
     def _diagonal(self, P: sp.spmatrix) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """(diagonal, its dependent part, its independent part) if P is diagonal, else None (checked once
@@ -113,14 +151,15 @@ class ReducedPolisher:
 
     def polish(self, P: sp.spmatrix, q: np.ndarray, A: sp.spmatrix, l: np.ndarray, u: np.ndarray,
                x: np.ndarray, y: np.ndarray, max_iter: int | None = None,
-               duals_only: bool = False) -> Polished | None:
+               duals_only: bool = False, deadline: float | None = None) -> Polished | None:
         """The exact solution near (x, y) of min 0.5 z'Pz + q'z s.t. l <= Az <= u, or None.
 
         ``P``: the full symmetric matrix; ``y`` in OSQP's sign convention (y < 0 at an active lower
         bound, y > 0 at an active upper bound). ``max_iter``: working-set updates tried (default: the
         polisher's own bound). ``duals_only``: the first working set is the rows where y is nonzero, x
         is not used (for y taken from another problem: there x, replayed from this problem's initial
-        state, can miss the bounds by metres, while the multipliers' pattern still fits).
+        state, can miss the bounds by metres, while the multipliers' pattern still fits). ``deadline``
+        (time.perf_counter() seconds): no working-set update starts after it (a real-time solve's budget).
         """
         E, I, dep, ind = self.eq_rows, self.ineq, self.dep, self.ind
         lE = l[E]
@@ -145,32 +184,88 @@ class ReducedPolisher:
         M[dep] = T
         c = self._c
         c[dep] = t
+        S = self.slack
+        nh = S.size
+        if nh:
+            M[S] = 0.0
+            c[S] = 0.0
         diag = self._diagonal(P)
         if diag is not None:           # both fail-safe QPs: H = T' P_dd T + P_ii, g = T'(P_dd t + q_d) + q_i
             pd, pd_dep, pd_ind = diag
-            H = T.T @ (T * pd_dep[:, None])
-            Hd = H.ravel()[::k + 1]    # a view of the diagonal
+            H0 = T.T @ (T * pd_dep[:, None])
+            Hd = H0.ravel()[::k + 1]   # a view of the diagonal
             Hd += pd_ind
-            g = T.T @ (pd_dep * t + q[dep]) + q[ind]
+            g0 = T.T @ (pd_dep * t + q[dep]) + q[ind]
         else:
             pd = None
-            H = M.T @ (P @ M)
-            g = M.T @ (P @ c + q)
+            H0 = M.T @ (P @ M)
+            g0 = M.T @ (P @ c + q)
         AI = self._AI
         AI.data[:] = data[self._ai_pos]
-        G = AI @ M
-        h = AI @ c
-        lo, hi = l[I] - h, u[I] - h
+        G0 = AI @ M                    # the rows' dependence on the inputs with every slack at 0
+        h0 = AI @ c
         yI = y[I]
+        if nh:
+            if not (np.isinf(u[I][self._h_i]).all() and np.isfinite(l[I][self._h_i]).all()):
+                return None            # hinge rows are lower bounds only (s >= 0, a + s >= a_lim)
+            hi_, hpos = self._h_i, self._h_pos
+            coef = data[hpos]          # (2, nh): the slack's coefficient in its own row and its coupling row
+            if not (coef != 0.0).all():
+                return None
+            lh = l[I][hi_] - h0[hi_]   # each hinge row: coef s + G0 w >= lh
+            Gh = G0[hi_]               # (2, nh, k)
+            q_s = q[S]
+            p_s = pd[S] if pd is not None else np.asarray(P[S][:, S].diagonal()).ravel()
+            if pd is None and sp.csr_matrix(P)[S].nnz != np.count_nonzero(p_s):
+                return None            # slacks coupled to other variables in the cost: not eliminated here
+            s_guess = x[S]
         if duals_only:
             tol = GUESS_TOL * max(float(np.abs(yI).max(initial=0.0)), 1e-12)
             lower = yI < -tol
             upper = yI > tol
         else:                          # OSQP's guess of the active set
-            zI = G @ x[ind]
-            lower = zI - lo < -yI
-            upper = ~lower & (hi - zI < yI)
+            zI = G0 @ x[ind]
+            if nh:
+                zI[hi_] += coef * s_guess
+            lower = zI - (l[I] - h0) < -yI
+            upper = ~lower & (u[I] - h0 - zI < yI)
+        if nh:
+            # which row fixes each slack: its coupling row where only that is active, else its own bound
+            # (both active: the coupling row stays an ordinary working row)
+            act0, act1 = lower[hi_[0]], lower[hi_[1]]
+            on1 = act1 & ~act0
+            if not duals_only:
+                # neither active in the guess: the row the iterate is nearer to
+                none = ~act0 & ~act1
+                d0 = coef[0] * s_guess + np.einsum("jk,k->j", Gh[0], x[ind]) - lh[0]
+                d1 = coef[1] * s_guess + np.einsum("jk,k->j", Gh[1], x[ind]) - lh[1]
+                on1 |= none & (d1 < d0)
+            lower[hi_[0]] = False
+            lower[hi_[1]] &= ~on1
+            upper[hi_] = False
+        lo0, hi0 = l[I] - h0, u[I] - h0          # row bounds less the rows' value at w = 0, slacks at 0
+        if nh:
+            row_coef = np.zeros(I.size)                  # each hinge row's slack coefficient
+            row_coef[hi_[0]] = coef[0]
+            row_coef[hi_[1]] = coef[1]
+            row_slack = self._row_slack
+            quad = p_s > 0.0                             # slacks with a quadratic cost (eq. 12's w_slack2)
+            p_q = p_s[quad][:, None]
+        L, fkey = None, None
         for it in range(1, (self.max_iter if max_iter is None else max_iter) + 1):
+            if deadline is not None and it > 1 and time.perf_counter() > deadline:
+                return None
+            if nh:
+                # s = (lh - Gh w) / coef of the fixing row, i.e. s = Ms w + cs; the rows then see coef * s
+                cf = np.where(on1, coef[1], coef[0])
+                Ms = -np.where(on1[:, None], Gh[1], Gh[0]) / cf[:, None]
+                cs = np.where(on1, lh[1], lh[0]) / cf
+                g = g0 + Ms.T @ (p_s * cs + q_s)
+                fixing = np.zeros(I.size, dtype=bool)
+                fixing[np.where(on1, hi_[1], hi_[0])] = True
+            else:
+                g = g0
+            H = H0
             act = lower | upper
             W = np.flatnonzero(act)
             nw = W.size
@@ -178,31 +273,72 @@ class ReducedPolisher:
                 # more active rows than inputs: a degenerate vertex or a guess from a poor iterate; no
                 # certificate is tried (it also bounds each KKT solve to a 2k x 2k system)
                 return None
-            GW = G[W]
-            K = np.empty((k + nw, k + nw))
-            K[:k, :k] = H
-            K[:k, k:] = GW.T
-            K[k:, :k] = GW
-            K[k:, k:] = 0.0
-            K.ravel()[k * (k + nw + 1)::k + nw + 1] = -REG      # the working-set block's diagonal
-            rhs = np.concatenate((-g, np.where(lower[W], lo[W], hi[W])))
-            try:
-                sol = np.linalg.solve(K, rhs)
-            except np.linalg.LinAlgError:
+            GW = G0[W]
+            bW = np.where(lower[W], lo0[W], hi0[W])
+            if nh:
+                js = row_slack[W]
+                on = js >= 0
+                if on.any():
+                    cw = row_coef[W[on]]
+                    GW[on] += cw[:, None] * Ms[js[on]]
+                    bW[on] -= cw * cs[js[on]]
+            # the KKT system [H GW'; GW -REG] [w; yW] = [-g; bW] by its Schur complement: H is positive
+            # definite and changes only with the quadratic slacks' fixing rows, so its factor is reused
+            key = None if not nh else on1[quad].tobytes()
+            if key != fkey or L is None:
+                if nh and (on1 & quad).any():
+                    Mq = Ms[quad]
+                    H = H0 + Mq.T @ (Mq * p_q)
+                L, info = self._potrf(H, lower=1, clean=0)
+                fkey = key
+                if info != 0:
+                    return None
+            Hg, _ = self._potrs(L, g, lower=1)
+            if nw:
+                HG, _ = self._potrs(L, GW.T, lower=1)
+                S_ = GW @ HG
+                S_.ravel()[::nw + 1] += REG
+                try:
+                    yW = -np.linalg.solve(S_, bW + GW @ Hg)
+                except np.linalg.LinAlgError:
+                    return None
+                w = -Hg - HG @ yW
+            else:
+                yW = np.zeros(0)
+                w = -Hg
+            if not (np.isfinite(w).all() and np.isfinite(yW).all()):
                 return None
-            if not np.isfinite(sol).all():
-                return None
-            w, yW = sol[:k], sol[k:]
-            z = G @ w
+            z = G0 @ w
+            if nh:
+                s_val = Ms @ w + cs
+                z[hi_[0]] += coef[0] * s_val
+                z[hi_[1]] += coef[1] * s_val
             yI = np.zeros(I.size)
             yI[W] = yW
             free = ~act
-            viol_lo = free & (z < lo - PRIMAL_TOL)
-            viol_hi = free & (z > hi + PRIMAL_TOL)
+            if nh:
+                free &= ~fixing
+            viol_lo = free & (z < lo0 - PRIMAL_TOL)
+            viol_hi = free & (z > hi0 + PRIMAL_TOL)
             scale = max(1.0, float(np.abs(yW).max())) if nw else 1.0
             bad_lo = lower & (yI > DUAL_TOL * scale)
             bad_hi = upper & (yI < -DUAL_TOL * scale)
-            if not (viol_lo | viol_hi | bad_lo | bad_hi).any():
+            switch = None
+            if nh:
+                # the fixing row's multiplier from the slack's stationarity: p s + q + c0 y0 + c1 y1 = 0
+                other = np.where(on1, hi_[0], hi_[1])
+                c_other = np.where(on1, coef[0], coef[1])
+                y_fix = -(p_s * s_val + q_s + c_other * yI[other]) / cf
+                yI[np.where(on1, hi_[1], hi_[0])] = y_fix
+                scale = max(scale, float(np.abs(y_fix).max()))
+                # a violated other row joins the working set like any row (both rows active: the slack at 0
+                # at a_k = a_lim, the kink of eq. 11's penalty); a fixing row whose multiplier has the wrong
+                # sign (lower bounds) leaves, and the other row fixes the slack instead
+                switch = y_fix > DUAL_TOL * scale
+            if not (viol_lo | viol_hi | bad_lo | bad_hi).any() and (switch is None or not switch.any()):
+                if nh:
+                    M[S] = Ms
+                    c[S] = cs
                 xs = M @ w + c
                 zf = A @ xs
                 if (zf < l - PRIMAL_TOL).any() or (zf > u + PRIMAL_TOL).any():
@@ -219,4 +355,9 @@ class ReducedPolisher:
                 return Polished(xs, ys, it)
             lower = (lower & ~bad_lo) | viol_lo
             upper = (upper & ~bad_hi) | viol_hi
+            if nh and switch.any():
+                new_fix = np.where(on1, hi_[0], hi_[1])[switch]
+                lower[new_fix] = False          # the row that now fixes the slack leaves the working set
+                upper[new_fix] = False
+                on1 = on1 ^ switch
         return None

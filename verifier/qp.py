@@ -23,6 +23,9 @@ INF = 1e20
 # out of iterations or time (library-facts.md: the iterate itself is not a solution)
 POLISHABLE = frozenset(int(s.value) for s in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
                         osqp.SolverStatus.OSQP_MAX_ITER_REACHED, osqp.SolverStatus.OSQP_TIME_LIMIT_REACHED))
+# statuses after which ADMM goes on (warm, from where it stopped) towards the next polish
+_GO_ON = frozenset(int(s.value) for s in (osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
+                                          osqp.SolverStatus.OSQP_MAX_ITER_REACHED))
 
 
 @dataclass(frozen=True, eq=False)
@@ -100,6 +103,7 @@ class CheckedQP:
         self.last: QPResult | None = None
         self._time_limit = self.settings.get("time_limit", 0.0)
         self._max_iter = int(self.settings.get("max_iter", 4000))
+        self._polish_reserve = 5e-4          # [s] see _run
         if self.polish_after:
             self.solver.update_settings(max_iter=min(self.polish_after, self._max_iter))
 
@@ -194,8 +198,9 @@ class CheckedQP:
             self.solver.update_settings(time_limit=seconds)
             self._time_limit = seconds
 
-    def _run(self):
-        """One OSQP solve, then our polish of its iterate unless OSQP solved and polished it itself."""
+    def _run(self, deadline: float | None = None):
+        """One OSQP solve, then our polish of its iterate unless OSQP solved and polished it itself (the
+        polish gives up at ``deadline``, perf_counter seconds)."""
         self._flush()
         res = self.solver.solve(raise_error=False)
         x = np.asarray(res.x, dtype=float) * self.c
@@ -204,7 +209,10 @@ class CheckedQP:
         source = "osqp" if res.info.status_polish == 1 else "admm"
         if (self.polisher is not None and res.info.status_val in POLISHABLE and not (solved and source == "osqp")
                 and np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
-            done = self.polisher.polish(self._P_full, self.q, self.A, self.l, self.u, x, y)
+            t0 = time.perf_counter()
+            done = self.polisher.polish(self._P_full, self.q, self.A, self.l, self.u, x, y, deadline=deadline)
+            # what a polish costs here (decays slowly): the time ADMM leaves for the last one
+            self._polish_reserve = max(time.perf_counter() - t0, 0.95 * self._polish_reserve)
             if done is not None:
                 x, y, source = done.x, done.y, "active-set"
         return res, solved, x, y, source
@@ -214,31 +222,40 @@ class CheckedQP:
         iterate (polish.py), and the primal residual is within tolerance.
 
         With ``polish_after`` = k, ADMM runs k iterations and the iterate is polished; only when that
-        gives no certificate does ADMM go on (warm, from where it stopped) up to ``max_iter`` and the
-        time limit. ADMM's tail is slow on these problems; the polish is not.
+        gives no certificate does ADMM go on (warm, from where it stopped) for 2k, 4k, ... more, with a
+        polish after each, up to ``max_iter`` and the time limit. ADMM's tail is slow on these problems;
+        the polish is not, but it needs an iterate near enough to the optimum's active set.
         """
         t = time.perf_counter()
         direct = self._direct(t)
         if direct is not None:
             return direct
-        res, solved, x, y, source = self._run()
-        if (self.polish_after and not solved and source == "admm"
-                and res.info.status_val == osqp.SolverStatus.OSQP_MAX_ITER_REACHED
-                and self._max_iter > self.polish_after):
-            left = self._time_limit - (time.perf_counter() - t) if self._time_limit > 0 else 0.0
-            if self._time_limit <= 0 or left > 1e-4:
-                self.solver.update_settings(max_iter=self._max_iter - self.polish_after,
-                                            **({"time_limit": left} if self._time_limit > 0 else {}))
-                try:
-                    res, solved, x, y, source = self._run()
-                finally:
-                    self.solver.update_settings(max_iter=self.polish_after,
-                                                **({"time_limit": self._time_limit} if self._time_limit > 0 else {}))
+        deadline = t + self._time_limit if self._time_limit > 0 else None
+        res, solved, x, y, source = self._run(deadline)
+        iters = int(res.info.iter)
+        step = self.polish_after
+        if self.polish_after and not solved and source != "active-set" and res.info.status_val in _GO_ON:
+            try:
+                while iters < self._max_iter:
+                    # ADMM stops early enough for the polish of its iterate to end within the limit
+                    left = (self._time_limit - (time.perf_counter() - t) - self._polish_reserve
+                            if self._time_limit > 0 else 0.0)
+                    if self._time_limit > 0 and left <= 1e-4:
+                        break
+                    step = min(2 * step, self._max_iter - iters)
+                    self.solver.update_settings(max_iter=step, **({"time_limit": left} if self._time_limit > 0 else {}))
+                    res, solved, x, y, source = self._run(deadline)
+                    iters += int(res.info.iter)
+                    if solved or source == "active-set" or res.info.status_val not in _GO_ON:
+                        break
+            finally:
+                self.solver.update_settings(max_iter=self.polish_after,
+                                            **({"time_limit": self._time_limit} if self._time_limit > 0 else {}))
         status = res.info.status
         ms = (time.perf_counter() - t) * 1e3
         try:
             if not solved and source != "active-set":
-                raise SolverError(f"{self.name}: OSQP status {status!r} after {res.info.iter} iterations")
+                raise SolverError(f"{self.name}: OSQP status {status!r} after {iters} iterations")
             if not np.all(np.isfinite(x)):
                 raise SolverError(f"{self.name}: OSQP returned non-finite x")
             viol, within = self._violation(x)
@@ -254,7 +271,7 @@ class CheckedQP:
                 self._pending_ws = (np.zeros(self.n), np.zeros(self.m))
             raise
         obj = float(res.info.obj_val) if source != "active-set" else self._objective(x)
-        out = QPResult(x, y, obj, int(res.info.iter), ms, viol, source)
+        out = QPResult(x, y, obj, iters, ms, viol, source)
         self.last = out
         if source == "active-set":                     # the next solve starts from the exact optimum
             self._pending_ws = (x / self.c, y)

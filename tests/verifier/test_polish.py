@@ -12,6 +12,7 @@ import scipy.sparse as sp
 from verifier import Params
 from verifier.errors import SolverError
 from verifier.lateral import LateralQP
+from verifier.longitudinal import LongitudinalQP
 from verifier.polish import ReducedPolisher
 
 N = 12
@@ -66,7 +67,8 @@ def kkt_violation(P, q, A, l, u, x, y) -> float:
     stat = np.max(np.abs(P @ x + q + A.T @ y))
     prim = np.max(np.maximum(0, np.maximum(l - z, z - u)))
     # complementarity: a negative multiplier only at the lower bound, a positive one only at the upper
-    comp = np.max(np.r_[np.abs(np.minimum(y, 0) * (z - l)), np.abs(np.maximum(y, 0) * (u - z))])
+    gap = np.where(y < 0, z - l, np.where(y > 0, u - z, 0.0))       # inf: a multiplier on an absent bound
+    comp = np.max(np.abs(np.where(y != 0, y * gap, 0.0)))
     return float(max(stat, prim, comp))
 
 
@@ -172,3 +174,58 @@ def test_lateral_solve_from_a_shifted_optimum_of_another_start():
     xs, ys = qp.shifted(*first.optimum, 1)
     assert np.array_equal(xs[:4 * (qp.N - 1)], first.optimum[0][4:4 * qp.N])      # states one step on
     assert np.array_equal(ys[qp.r_u:qp.r_u + qp.N - 1], first.optimum[1][qp.r_u + 1:])
+
+
+def braking_problems(p: Params):
+    """Braking to a stop before a wall at 14-26 m/s, from comfortable to beyond the comfort limits (eq. 11):
+    the comfort slacks are 0 on some steps, positive on others, and at the kink a_k = a_lim1 on some."""
+    N = p.failsafe.steps
+    for v0 in (14.0, 20.0, 26.0):
+        for share in np.linspace(0.7, 1.6, 13):
+            wall = v0 ** 2 / 10.0 * share + 2.0
+            yield (np.array([0.0, v0, 0.0, 0.0]), np.full(N, -1e3), np.full(N, wall), p.vehicle.a_lon_min)
+
+
+def test_longitudinal_polish_eliminates_the_comfort_slacks_exactly():
+    """The hinge elimination (ReducedPolisher hinges): a certified longitudinal answer is the optimum of a
+    tight ADMM solve, its slacks are exactly max(0, a_lim - a) (eq. 11), and it satisfies the QP's KKT
+    conditions as checked here from the QP's own matrices, including answers where a_k sits at the kink
+    a_lim1 (both hinge rows active: the case a plain switch between the two rows cycles on)."""
+    base = Params()
+    fp = base.failsafe
+    tight = dataclasses.replace(base, failsafe=dataclasses.replace(
+        fp, polish_after=0, osqp_eps_abs=1e-9, osqp_eps_rel=1e-9, osqp_max_iter=400000))
+    certified = kinks = 0
+    for args in braking_problems(base):
+        qp = LongitudinalQP(base)
+        try:
+            sol = qp.solve(*args, time_limit=1.0)
+        except SolverError:
+            continue
+        if qp.qp.last.polished != "active-set":
+            continue
+        certified += 1
+        ref = LongitudinalQP(tight).solve(*args, time_limit=10.0)
+        assert sol.objective == pytest.approx(ref.objective, rel=1e-6)
+        assert np.max(np.abs(sol.s - ref.s)) < 1e-3
+        x, y = qp.qp.last.x, qp.qp.last.y
+        N = qp.N
+        a = x[2:4 * N:4]
+        assert np.allclose(x[5 * N:6 * N], np.maximum(0.0, fp.a_lim1 - a), atol=1e-7)
+        assert np.allclose(x[6 * N:7 * N], np.maximum(0.0, fp.a_lim2 - a), atol=1e-7)
+        c = qp.qp
+        assert kkt_violation(sp.csc_matrix(c._P_full), c.q, c.A, c.l, c.u, x, y) < 1e-6
+        kinks += int(np.any(np.abs(a - fp.a_lim1) < 1e-7))
+    # 21 of 39 certified from the first 100 ADMM iterations, 6 at the kink (deterministic: no time limit
+    # is reached); switching a slack between its rows instead of keeping both active certifies 17 and 2
+    assert certified >= 19
+    assert kinks >= 4
+
+
+def test_hinges_must_be_two_rows_of_one_slack():
+    P, q, A, l, u = mpc(np.random.default_rng(7))
+    n_state = 2 * N
+    with pytest.raises(ValueError):        # an input is no slack: it has entries in the dynamics rows too
+        ReducedPolisher(A, np.arange(n_state), np.arange(n_state), hinges=np.array([[n_state, n_state, n_state + 1]]))
+    with pytest.raises(ValueError):
+        ReducedPolisher(A, np.arange(n_state), np.arange(n_state), hinges=np.array([[0, 1]]))

@@ -48,7 +48,7 @@ def test_held_back_updates_reach_osqp_when_the_direct_try_fails(monkeypatch):
     qp.update(l=l3, u=u3)
     tries = []
 
-    def polish(self, *a, max_iter=None):
+    def polish(self, *a, max_iter=None, **kw):
         # every polish fails (the direct try and the one after ADMM): the answer is OSQP's alone, so it
         # shows which data OSQP had
         tries.append(max_iter)
@@ -76,11 +76,11 @@ def test_failed_direct_tries_back_off(monkeypatch):
     real = ReducedPolisher.polish
     direct = []
 
-    def polish(self, *a, max_iter=None):
+    def polish(self, *a, max_iter=None, **kw):
         if max_iter is not None:                          # every direct try fails; the usual polish works
             direct.append(max_iter)
             return None
-        return real(self, *a)
+        return real(self, *a, **kw)
 
     monkeypatch.setattr(ReducedPolisher, "polish", polish)
     for k in range(10):

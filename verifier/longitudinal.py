@@ -40,6 +40,7 @@ class LonSolution:
     objective: float
     solve_ms: float
     iterations: int
+    optimum: tuple[np.ndarray, np.ndarray] | None = None   # the QP's (x, y): the guess of a later solve
 
 
 class LongitudinalQP:
@@ -175,9 +176,14 @@ class LongitudinalQP:
         return l, u
 
     def warm_start(self, prev: LonSolution, shift: int) -> None:
-        """Warm start from a previous solution shifted by ``shift`` steps (its tail repeated)."""
+        """Start the next solve from a previous solution shifted by ``shift`` steps (its tail repeated): from
+        its optimum (x, y) when it has one (the polish tries its multipliers' pattern first, CheckedQP.guess),
+        else OSQP from its states and inputs."""
         N = self.N
         if shift < 0 or shift >= N:
+            return
+        if prev.optimum is not None:
+            self.qp.guess(*self.shifted(*prev.optimum, shift))
             return
         idx = np.minimum(np.arange(1, N + 1) + shift, N)
         s = prev.s[idx] - prev.s[shift]
@@ -186,6 +192,22 @@ class LongitudinalQP:
         a = prev.a[idx]
         fp = self.params.failsafe
         self.qp.warm_start(np.r_[X, u, np.maximum(fp.a_lim1 - a, 0.0), np.maximum(fp.a_lim2 - a, 0.0)])
+
+    def shifted(self, x: np.ndarray, y: np.ndarray, shift: int) -> tuple[np.ndarray, np.ndarray]:
+        """A solution (x, y) of this QP moved ``shift`` steps earlier, its last step repeated, positions
+        re-based to the new start: each step-major block of variables and rows re-indexed per step; the
+        terminal rows keep their multipliers."""
+        N, shift = self.N, max(int(shift), 0)
+        idx = np.minimum(np.arange(N) + shift, N - 1)
+        X = x[:4 * N].reshape(N, 4)[idx].copy()
+        if shift:
+            X[:, 0] -= x[4 * (min(shift, N) - 1)]
+        xs = np.concatenate((X.ravel(), x[4 * N:5 * N][idx], x[5 * N:6 * N][idx], x[6 * N:7 * N][idx]))
+        ys = np.concatenate((y[:self.r_box].reshape(N, 4)[idx].ravel(),
+                             y[self.r_box:self.r_slack].reshape(N, 4)[idx].ravel(),
+                             *(y[r:r + N][idx] for r in range(self.r_slack, self.r_term, N)),
+                             y[self.r_term:]))
+        return xs, ys
 
     def solve(self, x0: np.ndarray, s_min: np.ndarray, s_max: np.ndarray, a_min: float,
               s1_rhs: float = np.inf, eva_rhs: float = np.inf, t_eva: float = 1.0,
@@ -222,4 +244,5 @@ class LongitudinalQP:
         X = res.x[:4 * self.N].reshape(self.N, 4)
         s = np.r_[0.0, X[:, 0]] + s0
         return LonSolution(s, np.r_[rel[1], X[:, 1]], np.r_[rel[2], X[:, 2]], np.r_[rel[3], X[:, 3]],
-                           res.x[4 * self.N:5 * self.N], res.objective, res.solve_ms, res.iterations)
+                           res.x[4 * self.N:5 * self.N], res.objective, res.solve_ms, res.iterations,
+                           (res.x, res.y))

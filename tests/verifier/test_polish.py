@@ -229,3 +229,28 @@ def test_hinges_must_be_two_rows_of_one_slack():
         ReducedPolisher(A, np.arange(n_state), np.arange(n_state), hinges=np.array([[n_state, n_state, n_state + 1]]))
     with pytest.raises(ValueError):
         ReducedPolisher(A, np.arange(n_state), np.arange(n_state), hinges=np.array([[0, 1]]))
+
+
+def test_longitudinal_solve_from_a_shifted_optimum_of_the_step_before():
+    """warm_start from a solution with an optimum: the polish from its multipliers' pattern, shifted one step
+    (LongitudinalQP.shifted), certifies the optimum of the problem one step on without ADMM, and equals a
+    cold solve; a solution without one (a closed-form profile) only warm-starts OSQP."""
+    base = Params()
+    args = list(braking_problems(base))[10]
+    x0, s_min, s_max, a_min = args
+    qp = LongitudinalQP(base)
+    first = qp.solve(*args, time_limit=1.0)
+    assert first.optimum is not None
+    x1 = np.array([first.s[1], first.v[1], first.a[1], first.j[1]])
+    args1 = (x1, np.r_[s_min[1:], s_min[-1]], np.r_[s_max[1:], s_max[-1]], a_min)
+    qp.solve(*list(braking_problems(base))[-1], time_limit=1.0)      # the QP's last answer: another problem
+    qp.warm_start(first, 1)
+    got = qp.solve(*args1, time_limit=1.0)
+    assert qp.qp.last.polished == "active-set" and got.iterations == 0
+    ref = LongitudinalQP(base).solve(*args1, time_limit=1.0)
+    assert got.objective == pytest.approx(ref.objective, rel=1e-6)
+    assert np.max(np.abs(got.s - ref.s)) < 1e-4
+    xs, ys = qp.shifted(*first.optimum, 1)
+    N = qp.N
+    assert np.allclose(xs[4:4 * (N - 1)], first.optimum[0][8:4 * N] - np.tile([first.optimum[0][0], 0, 0, 0], N - 2))
+    assert np.array_equal(ys[qp.r_term:], first.optimum[1][qp.r_term:])

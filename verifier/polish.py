@@ -353,9 +353,10 @@ class ReducedPolisher:
                 ys[I] = yI
                 ys[E] = yE
                 return Polished(xs, ys, it)
-            if not (viol_lo | viol_hi).any() and np.count_nonzero(bad_lo | bad_hi) > 1:
-                # primal feasible: drop only the most wrong-signed row (dropping them all at once can leave
-                # the working set far off, as from a neighbouring problem's optimum at its last steps)
+            if duals_only and not (viol_lo | viol_hi).any() and np.count_nonzero(bad_lo | bad_hi) > 1:
+                # from another problem's multipliers and primal feasible: drop only the most wrong-signed row
+                # (dropping them all at once sent a shifted optimum's working set off at its last steps;
+                # from an ADMM iterate of this problem, dropping all at once certifies more)
                 worst = np.argmax(np.where(bad_lo, yI, 0.0) - np.where(bad_hi, yI, 0.0))
                 bad_lo = bad_lo & (np.arange(I.size) == worst)
                 bad_hi = bad_hi & (np.arange(I.size) == worst)

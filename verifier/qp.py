@@ -23,6 +23,10 @@ INF = 1e20
 # out of iterations or time (library-facts.md: the iterate itself is not a solution)
 POLISHABLE = frozenset(int(s.value) for s in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
                         osqp.SolverStatus.OSQP_MAX_ITER_REACHED, osqp.SolverStatus.OSQP_TIME_LIMIT_REACHED))
+# working-set updates tried from a guess: a guess that needs more rarely certifies, and a failed try costs
+# what ADMM then lacks within the time limit (longitudinal, bench episodes: 57 of 59 certified guesses took
+# at most 8, a failed 16-update try 2.3 ms of a braking QP's 2 ms)
+GUESS_ITER = 8
 # statuses after which ADMM goes on (warm, from where it stopped) towards the next polish
 _GO_ON = frozenset(int(s.value) for s in (osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
                                           osqp.SolverStatus.OSQP_MAX_ITER_REACHED))
@@ -293,7 +297,7 @@ class CheckedQP:
                                         max_iter=self.direct_iter)
         else:                         # the multipliers' pattern of the neighbouring problem
             done = self.polisher.polish(self._P_full, self.q, self.A, self.l, self.u, guess[0], guess[1],
-                                        duals_only=True)
+                                        max_iter=GUESS_ITER, duals_only=True)
         viol, within = (np.inf, False) if done is None else self._violation(done.x)
         if not within:
             if backoff is not None:

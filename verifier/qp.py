@@ -241,8 +241,11 @@ class CheckedQP:
         if self.polish_after and not solved and source != "active-set" and res.info.status_val in _GO_ON:
             try:
                 while iters < self._max_iter:
-                    # ADMM stops early enough for the polish of its iterate to end within the limit
-                    left = (self._time_limit - (time.perf_counter() - t) - self._polish_reserve
+                    # ADMM stops early enough for the polish of its iterate to end within the limit (the
+                    # reserve at most 40 % of it: one polish caught in a stall of the machine must not starve
+                    # the next solves' ADMM)
+                    reserve = min(self._polish_reserve, 0.4 * self._time_limit)
+                    left = (self._time_limit - (time.perf_counter() - t) - reserve
                             if self._time_limit > 0 else 0.0)
                     if self._time_limit > 0 and left <= 1e-4:
                         break

@@ -167,3 +167,34 @@ def test_lateral_rows_get_their_units_tolerance():
     assert np.all(state[:, 1:] == fp.residual_tolerance_curvature)
     assert np.all(tol[lat.r_circ:lat.r_state] == fp.residual_tolerance)        # circles: metres
     assert np.all(tol[lat.r_u:] == fp.residual_tolerance_curvature)             # κ̈
+
+
+def test_admm_goes_on_in_doubling_steps_with_a_polish_after_each(monkeypatch):
+    """polish_after = k: without a certificate after k ADMM iterations, ADMM goes on for 2k, then 4k more,
+    with a polish after each; the answer is the first certified polish (here the third), and the next
+    solve starts with k iterations again."""
+    P, q, A, l, u = mpc(np.random.default_rng(13))
+    qp = CheckedQP(P, q, A, l, u, name="test QP", polisher=ReducedPolisher(A, np.arange(2 * N), np.arange(2 * N)),
+                   polish_after=10, max_iter=20000, polishing=False, eps_abs=1e-14, eps_rel=1e-14)
+    real = ReducedPolisher.polish
+    calls = []
+
+    def polish(self, *a, **kw):
+        calls.append(kw.get("max_iter"))
+        return None if len(calls) < 3 else real(self, *a, **kw)
+
+    monkeypatch.setattr(ReducedPolisher, "polish", polish)
+    steps = []
+    update = qp.solver.update_settings
+
+    def record(**kw):
+        steps.append(kw.get("max_iter"))
+        return update(**kw)
+
+    qp.solver.update_settings = record
+    res = qp.solve()
+    assert len(calls) == 3 and res.polished == "active-set"
+    assert steps == [20, 40, 10]                          # 10 (set up), then 20 and 40 more, then back to 10
+    assert 30 < res.iterations <= 10 + 20 + 40
+    ref = fresh(P, q, A, l, u)
+    assert res.objective == pytest.approx(ref.objective, rel=1e-9, abs=1e-9)

@@ -227,6 +227,7 @@ def test_deadline_miss_still_sends_on_time():
 
         lp.gw.verifier.verify = slow
         durations, sent_before = [], len(lp.commands)
+        late_before = len(lp.gw.late)              # the warm-up's own first verification may have run late
         for _ in range(20):                        # paced in real time, as the service runs
             t = time.perf_counter()
             lp.cycle()
@@ -240,8 +241,8 @@ def test_deadline_miss_still_sends_on_time():
         assert len(lp.commands) == sent_before + 20         # and every cycle sent its command
         # each discarded late result is kept with its wall time and the CPU time its thread got: a
         # verifier that sleeps gets (almost) none
-        assert lp.gw.late
-        for lv in lp.gw.late:
+        assert len(lp.gw.late) > late_before
+        for lv in list(lp.gw.late)[late_before:]:
             assert lv.wall_ms >= 1e3 * hang and lv.thread_cpu_ms < lv.wall_ms - 50, lv
     finally:
         lp.close()

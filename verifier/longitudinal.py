@@ -3,7 +3,9 @@
 Sparse formulation with the states as variables (better conditioned than a condensed one), positions
 relative to s0. Constraints: exact discretisation of eq. 8, collision bounds s_min <= s <= s_max
 (eq. 9, 19, 20), box limits (eq. 10), comfort slacks (eq. 11), terminal invariably-safe-set constraints
-(secant safe distance eq. 25-26 and evasive distance eq. 24). Cost eq. 12.
+(secant safe distance eq. 25-26 and evasive distance eq. 24). Cost eq. 12. An answer is OSQP's or the
+active-set polish of polish.py (the comfort slacks eliminated as hinges), tried first from the same
+manoeuvre's optimum of the last start, shifted (warm_start).
 """
 
 from __future__ import annotations

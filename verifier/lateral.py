@@ -15,6 +15,7 @@ import scipy.sparse as sp
 
 from .errors import SolverError
 from .params import Params
+from .memory import shifted_steps
 from .polish import ReducedPolisher
 from .qp import CheckedQP, csc_positions
 
@@ -221,11 +222,6 @@ class LateralQP:
 
     def shifted(self, x: np.ndarray, y: np.ndarray, shift: int) -> tuple[np.ndarray, np.ndarray]:
         """A solution (x, y) of this QP moved ``shift`` steps earlier, its last step repeated: every block
-        of variables and of constraint rows is step-major, so each is re-indexed per step."""
+        of variables (states, inputs) and of rows (dynamics, circles, states, inputs) is step-major."""
         N = self.N
-        idx = np.minimum(np.arange(N) + max(int(shift), 0), N - 1)
-        xs = np.concatenate((x[:4 * N].reshape(N, 4)[idx].ravel(), x[4 * N:][idx]))
-        ys = np.concatenate((y[:self.r_circ].reshape(N, 4)[idx].ravel(),
-                             y[self.r_circ:self.r_state].reshape(N, 3)[idx].ravel(),
-                             y[self.r_state:self.r_u].reshape(N, 3)[idx].ravel(), y[self.r_u:][idx]))
-        return xs, ys
+        return shifted_steps(x, N, (4, 1), shift), shifted_steps(y, N, (4, 3, 3, 1), shift)

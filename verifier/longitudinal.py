@@ -17,6 +17,7 @@ import scipy.sparse as sp
 
 from .errors import SolverError
 from .params import Params
+from .memory import shifted_steps
 from .polish import ReducedPolisher
 from .qp import CheckedQP, csc_positions
 from .safe_distance import secants
@@ -197,19 +198,13 @@ class LongitudinalQP:
 
     def shifted(self, x: np.ndarray, y: np.ndarray, shift: int) -> tuple[np.ndarray, np.ndarray]:
         """A solution (x, y) of this QP moved ``shift`` steps earlier, its last step repeated, positions
-        re-based to the new start: each step-major block of variables and rows re-indexed per step; the
-        terminal rows keep their multipliers."""
+        re-based to the new start: variables (states, inputs, both slacks) and rows (dynamics, boxes, slack,
+        slack-bound and input rows) are step-major; the terminal rows keep their multipliers."""
         N, shift = self.N, max(int(shift), 0)
-        idx = np.minimum(np.arange(N) + shift, N - 1)
-        X = x[:4 * N].reshape(N, 4)[idx].copy()
+        xs = shifted_steps(x, N, (4, 1, 1, 1), shift)
         if shift:
-            X[:, 0] -= x[4 * (min(shift, N) - 1)]
-        xs = np.concatenate((X.ravel(), x[4 * N:5 * N][idx], x[5 * N:6 * N][idx], x[6 * N:7 * N][idx]))
-        ys = np.concatenate((y[:self.r_box].reshape(N, 4)[idx].ravel(),
-                             y[self.r_box:self.r_slack].reshape(N, 4)[idx].ravel(),
-                             *(y[r:r + N][idx] for r in range(self.r_slack, self.r_term, N)),
-                             y[self.r_term:]))
-        return xs, ys
+            xs[0:4 * N:4] -= x[4 * (min(shift, N) - 1)]
+        return xs, shifted_steps(y, N, (4, 4, 1, 1, 1, 1, 1), shift)
 
     def solve(self, x0: np.ndarray, s_min: np.ndarray, s_max: np.ndarray, a_min: float,
               s1_rhs: float = np.inf, eva_rhs: float = np.inf, t_eva: float = 1.0,

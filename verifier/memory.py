@@ -4,7 +4,9 @@ manoeuvre's last solution, shifted by those steps, is a good start for the next 
 
 from __future__ import annotations
 
-from typing import Any, Hashable
+from typing import Any, Hashable, Sequence
+
+import numpy as np
 
 
 class StartMemory:
@@ -30,3 +32,15 @@ class StartMemory:
             if 0 <= shift < self.horizon and (best is None or shift < best[1]):
                 best = (sol, shift)
         return best
+
+
+def shifted_steps(v: np.ndarray, steps: int, widths: Sequence[int], shift: int) -> np.ndarray:
+    """``v`` (a QP's variables or multipliers) moved ``shift`` steps earlier, its last step repeated: ``v``
+    begins with step-major blocks of ``steps`` x ``widths[i]`` entries; what follows them is kept as is."""
+    idx = np.minimum(np.arange(steps) + max(int(shift), 0), steps - 1)
+    parts, at = [], 0
+    for w in widths:
+        parts.append(v[at:at + steps * w].reshape(steps, w)[idx].ravel())
+        at += steps * w
+    parts.append(v[at:])
+    return np.concatenate(parts)

@@ -43,7 +43,8 @@ class ReducedPolisher:
     The block A[eq_rows, dep_cols] must be unit lower-triangular in the given orders (each state row
     depends on earlier states only), as the discretised dynamics of lateral.py and longitudinal.py are.
     ``hinges``: rows (slack column, its own bound row, its coupling row) of slacks that appear in those two
-    lower-bounded rows only and are eliminated with the states (longitudinal.py's comfort slacks, eq. 11).
+    lower-bounded rows only and are eliminated with the states (longitudinal.py's comfort slacks, eq. 11;
+    P must then be diagonal).
     """
 
     def __init__(self, A: sp.csc_matrix, eq_rows: np.ndarray, dep_cols: np.ndarray, max_iter: int = 8,
@@ -205,20 +206,17 @@ class ReducedPolisher:
         G0 = AI @ M                    # the rows' dependence on the inputs with every slack at 0
         h0 = AI @ c
         yI = y[I]
+        lo0, hi0 = l[I] - h0, u[I] - h0          # row bounds less the rows' value at w = 0, slacks at 0
         if nh:
-            if not (np.isinf(u[I][self._h_i]).all() and np.isfinite(l[I][self._h_i]).all()):
-                return None            # hinge rows are lower bounds only (s >= 0, a + s >= a_lim)
             hi_, hpos = self._h_i, self._h_pos
+            if pd is None or not (np.isinf(hi0[hi_]).all() and np.isfinite(lo0[hi_]).all()):
+                return None            # hinges need a diagonal P and lower-bound rows (s >= 0, a + s >= a_lim)
             coef = data[hpos]          # (2, nh): the slack's coefficient in its own row and its coupling row
             if not (coef != 0.0).all():
                 return None
-            lh = l[I][hi_] - h0[hi_]   # each hinge row: coef s + G0 w >= lh
+            lh = lo0[hi_]              # each hinge row: coef s + G0 w >= lh
             Gh = G0[hi_]               # (2, nh, k)
-            q_s = q[S]
-            p_s = pd[S] if pd is not None else np.asarray(P[S][:, S].diagonal()).ravel()
-            if pd is None and sp.csr_matrix(P)[S].nnz != np.count_nonzero(p_s):
-                return None            # slacks coupled to other variables in the cost: not eliminated here
-            s_guess = x[S]
+            q_s, p_s = q[S], pd[S]
         if duals_only:
             tol = GUESS_TOL * max(float(np.abs(yI).max(initial=0.0)), 1e-12)
             lower = yI < -tol
@@ -226,9 +224,9 @@ class ReducedPolisher:
         else:                          # OSQP's guess of the active set
             zI = G0 @ x[ind]
             if nh:
-                zI[hi_] += coef * s_guess
-            lower = zI - (l[I] - h0) < -yI
-            upper = ~lower & (u[I] - h0 - zI < yI)
+                zI[hi_] += coef * x[S]
+            lower = zI - lo0 < -yI
+            upper = ~lower & (hi0 - zI < yI)
         if nh:
             # which row fixes each slack: its coupling row where only that is active, else its own bound
             # (both active: the coupling row stays an ordinary working row)
@@ -236,14 +234,11 @@ class ReducedPolisher:
             on1 = act1 & ~act0
             if not duals_only:
                 # neither active in the guess: the row the iterate is nearer to
-                none = ~act0 & ~act1
-                d0 = coef[0] * s_guess + np.einsum("jk,k->j", Gh[0], x[ind]) - lh[0]
-                d1 = coef[1] * s_guess + np.einsum("jk,k->j", Gh[1], x[ind]) - lh[1]
-                on1 |= none & (d1 < d0)
+                gap = zI[hi_] - lh
+                on1 |= ~act0 & ~act1 & (gap[1] < gap[0])
             lower[hi_[0]] = False
             lower[hi_[1]] &= ~on1
             upper[hi_] = False
-        lo0, hi0 = l[I] - h0, u[I] - h0          # row bounds less the rows' value at w = 0, slacks at 0
         if nh:
             row_coef = np.zeros(I.size)                  # each hinge row's slack coefficient
             row_coef[hi_[0]] = coef[0]

@@ -79,7 +79,7 @@ def main(argv=None) -> int:
     codec = Codec()
     gw = Gateway(gw_bus, cfg, codec=codec)
     realtime_tuning()                                  # as the service does after start-up
-    sim = Sim(gw.verifier.road, sim_bus, codec, args.objects, cfg.hold_accel)
+    sim = Sim(gw.verifier.road, sim_bus, codec, args.objects, cfg.command.hold_accel)
     stop = threading.Event()
     th = threading.Thread(target=gw.run, args=(stop,), daemon=True)
     sim_cpu = [0.0]

@@ -177,7 +177,7 @@ class Gateway:
         self.started = clock()
         self.last_record: CycleRecord | None = None
         self._traj_cache: tuple | None = None
-        self.brake_accel = config.params.vehicle.a_lon_min
+        self.law = config.command_law()
         # the receive state (checks, assembly, faults, counters) is shared with the receiver thread, if one
         # runs (start_receiver); a cycle holds the lock except while it waits for the verifier
         self.lock = threading.RLock()
@@ -419,8 +419,7 @@ class Gateway:
         if self.ego is not None and not self.rx["EgoState"].stale(now):
             e = self.ego.signals
             ego_now = (e["PosX"], e["PosY"], e["Yaw"], e["Speed"])
-        cmd = sample_command(self.active, now, ego_now, self.cfg.hold_accel, self.brake_accel,
-                             self.cfg.accel_lookahead_s, self.cfg.curvature_lookahead_s)
+        cmd = sample_command(self.active, now, ego_now, self.law)
         if cmd.mode == Mode.FAILSAFE and self.last_mode == Mode.NOMINAL:
             self.stats.interventions += 1
         self.last_mode = cmd.mode

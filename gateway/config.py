@@ -8,7 +8,7 @@ from __future__ import annotations
 import os
 import stat
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -19,6 +19,8 @@ else:  # pragma: no cover
 
 from verifier import Params
 from verifier.errors import ParameterError
+
+from .command import CommandLaw
 
 
 class ConfigError(ValueError):
@@ -55,15 +57,17 @@ class Config:
     objects_timeout_s: float = 0.15
     traj_timeout_s: float = 0.3
     sensor_latency_s: float = 0.05
-    hold_accel: float = -3.0            # AccelRequest while STANDSTILL
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
     params: Params = field(default_factory=Params)
     status_period_s: float = 0.1
     max_delay_s: float = 0.1            # a frame later than this (by its sender timestamp) is rejected
     align_to_objects: bool = True       # phase-lock the cycle start to the object lists (gateway/schedule.py)
     align_offset_s: float = 0.001       # ... this long after a list is complete
-    accel_lookahead_s: float = 0.175    # GatewayCommand feed-forward: the acceleration actuator's lag plus half
-    curvature_lookahead_s: float = 0.125  # the command period (a held command), and the steering's
+    command: CommandLaw = field(default_factory=CommandLaw)   # GatewayCommand from the verified trajectory
+
+    def command_law(self) -> CommandLaw:
+        """The command law with full braking at the vehicle's own limit."""
+        return replace(self.command, brake_accel=self.params.vehicle.a_lon_min)
 
     def road_map(self, trusted_only: bool = True):
         from verifier import load_road_map, sample_map_path
@@ -140,7 +144,17 @@ def parse_config(data: Mapping[str, Any], base: Path | None = None) -> Config:
                         key="align_offset_ms") / 1e3
     to = _table(data, "timeouts", {"ego_state_ms", "object_list_ms", "intended_traj_ms", "sensor_latency_ms",
                                    "max_delay_ms"})
-    cmd = _table(data, "command", {"hold_accel", "accel_lookahead_ms", "curvature_lookahead_ms"})
+    cmd = _table(data, "command", {"hold_accel", "accel_lookahead_ms", "curvature_lookahead_ms",
+                                   "feedback_accel_max", "feedback_curvature_max"})
+    law = CommandLaw(hold_accel=_num(cmd, "command.hold_accel", -3.0, -10.0, 0.0, key="hold_accel"),
+                     accel_lookahead=_num(cmd, "command.accel_lookahead_ms", 175, 0, 1000,
+                                          key="accel_lookahead_ms") / 1e3,
+                     curvature_lookahead=_num(cmd, "command.curvature_lookahead_ms", 125, 0, 1000,
+                                              key="curvature_lookahead_ms") / 1e3,
+                     feedback_accel_max=_num(cmd, "command.feedback_accel_max", 1.5, 0.0, 5.0,
+                                             key="feedback_accel_max"),
+                     feedback_curvature_max=_num(cmd, "command.feedback_curvature_max", 0.02, 0.0, 0.2,
+                                                 key="feedback_curvature_max"))
     zt = _table(data, "zenoh", {"enabled", "listen", "connect", "queue_size", "allow_remote", "tls"})
     listen = tuple(_list(zt, "zenoh.listen", ["tcp/127.0.0.1:7447"], key="listen"))
     connect = tuple(_list(zt, "zenoh.connect", [], key="connect"))
@@ -171,15 +185,15 @@ def parse_config(data: Mapping[str, Any], base: Path | None = None) -> Config:
         params = Params.from_dict(ver)
     except ParameterError as exc:
         raise ConfigError(f"verifier.{exc}") from exc
-    return Config(vid, map_path, can_cfg, period, budget,
-                  _num(to, "timeouts.ego_state_ms", 60, 1, 10000, key="ego_state_ms") / 1e3,
-                  _num(to, "timeouts.object_list_ms", 150, 1, 10000, key="object_list_ms") / 1e3,
-                  _num(to, "timeouts.intended_traj_ms", 300, 1, 10000, key="intended_traj_ms") / 1e3,
-                  _num(to, "timeouts.sensor_latency_ms", 50, 0, 5000, key="sensor_latency_ms") / 1e3,
-                  _num(cmd, "command.hold_accel", -3.0, -10.0, 0.0, key="hold_accel"), zen, params, status,
-                  _num(to, "timeouts.max_delay_ms", 100, 1, 10000, key="max_delay_ms") / 1e3, align, align_offset,
-                  _num(cmd, "command.accel_lookahead_ms", 175, 0, 1000, key="accel_lookahead_ms") / 1e3,
-                  _num(cmd, "command.curvature_lookahead_ms", 125, 0, 1000, key="curvature_lookahead_ms") / 1e3)
+    return Config(
+        vehicle_id=vid, map_path=map_path, can=can_cfg, period_s=period, budget_s=budget,
+        ego_timeout_s=_num(to, "timeouts.ego_state_ms", 60, 1, 10000, key="ego_state_ms") / 1e3,
+        objects_timeout_s=_num(to, "timeouts.object_list_ms", 150, 1, 10000, key="object_list_ms") / 1e3,
+        traj_timeout_s=_num(to, "timeouts.intended_traj_ms", 300, 1, 10000, key="intended_traj_ms") / 1e3,
+        sensor_latency_s=_num(to, "timeouts.sensor_latency_ms", 50, 0, 5000, key="sensor_latency_ms") / 1e3,
+        zenoh=zen, params=params, status_period_s=status,
+        max_delay_s=_num(to, "timeouts.max_delay_ms", 100, 1, 10000, key="max_delay_ms") / 1e3,
+        align_to_objects=align, align_offset_s=align_offset, command=law)
 
 
 def is_loopback_endpoint(ep: str) -> bool:

@@ -147,7 +147,7 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
     base_int, base_miss = (gw.stats.interventions, gw.stats.deadline_misses) if gw is not None else (0, 0)
     sender = InputSender(sim_bus, codec)
     judge = Judge(cfg.params.vehicle.length, cfg.params.vehicle.width, cfg.params.vehicle.rear_overhang)
-    cmd = (0, cfg.hold_accel, 0.0)          # mode, accel, curvature
+    cmd = (0, cfg.command.hold_accel, 0.0)          # mode, accel, curvature
     last_cmd_t = t_base
     modes, cycle_ms, intended_direct = [], [], None
     trace = {"t": [], "x": [], "y": [], "yaw": [], "v": [], "a": [], "mode": [], "agents": [], "intended": [],
@@ -206,8 +206,7 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
                 if gw is not None and on_cycle is not None:
                     on_cycle(gw, now, cmd)
             else:
-                c = sample_command(intended_direct, now, (veh.x, veh.y, veh.yaw, veh.v), cfg.hold_accel,
-                                   cfg.params.vehicle.a_lon_min, cfg.accel_lookahead_s, cfg.curvature_lookahead_s)
+                c = sample_command(intended_direct, now, (veh.x, veh.y, veh.yaw, veh.v), cfg.command_law())
                 cmd = (int(c.mode), c.accel, c.curvature)
             if modes and modes[-1] == int(Mode.FAILSAFE) and cmd[0] != int(Mode.FAILSAFE):
                 failsafe_lanes.append(_lane_of(road, veh))

@@ -31,6 +31,10 @@ class VehicleParams:
     kappa_max: float = 0.2          # steering limit |kappa|, eq. 17
     kappa_dot_max: float = 0.2      # |d kappa / dt|
     kappa_ddot_max: float = 2.0     # |d^2 kappa / dt^2| (the lateral input)
+    # first-order lags of the actuators (verifier.actuation): how the measured acceleration and curvature
+    # follow a commanded change. Defaults: the simulated vehicle of hil_sim; set them for the real one
+    accel_lag: float = 0.15         # [s] time constant of the longitudinal acceleration (0: none)
+    curvature_lag: float = 0.10     # [s] time constant of the curvature (steering)
 
     @property
     def rear_overhang(self) -> float:
@@ -65,6 +69,10 @@ class VehicleParams:
             raise ParameterError("vehicle.circle_radius too small: the three circles do not cover the footprint")
         if abs(self.a_lon_min) > self.a_max:
             raise ParameterError("vehicle.a_lon_min exceeds the friction limit vehicle.a_max")
+        for name in ("accel_lag", "curvature_lag"):
+            lag = getattr(self, name)
+            if not (math.isfinite(lag) and 0.0 <= lag <= 2.0):
+                raise ParameterError(f"vehicle.{name} must be a number of seconds in [0, 2]")
 
 
 @dataclass(frozen=True)
@@ -180,10 +188,13 @@ class FailSafeParams:
     start_tolerance_pos: float = 0.5     # [m] intended point 0 vs ego position
     start_tolerance_speed: float = 0.5   # [m/s]
     start_tolerance_yaw: float = 0.05    # [rad] a heading the vehicle is not on turns into lateral error
-    start_tolerance_brake: float = 2.0   # [m/s^2] intended a[0] at most this far below the ego's measured
-                                         # acceleration: braking that has not started (the actuators lag) makes
-                                         # every stop longer than planned; a planner that brakes from its own
-                                         # state rather than the vehicle's is refused, not trusted
+    # the fields of an intended trajectory must describe one motion (verifier.consistency): over each step
+    # the speed implied by the positions, the acceleration implied by the speeds and the heading change
+    # implied by the curvature lie between the values at the step's two ends, within these (they cover the
+    # CAN signals' resolution and linear resampling)
+    kinematic_tolerance_speed: float = 0.3     # [m/s]
+    kinematic_tolerance_accel: float = 0.3     # [m/s^2]; also the slack of the acceleration limits
+    kinematic_tolerance_heading: float = 0.01  # [rad]
     # work bounds of the time-to-react search (each planning attempt is up to two QP pairs): they bound
     # the verification's tail for a real-time cycle; fewer probes only make t_TTR coarser (earlier), never
     # unsafe
@@ -198,7 +209,8 @@ class FailSafeParams:
     def validate(self) -> None:
         _positive(self, "dt", "horizon", "max_intended_duration", "delta_brake", "delta_steer",
                   "a_brake_obstacle", "a_lat_evasive", "osqp_time_limit", "residual_tolerance",
-                  "residual_tolerance_heading", "residual_tolerance_curvature")
+                  "residual_tolerance_heading", "residual_tolerance_curvature", "kinematic_tolerance_speed",
+                  "kinematic_tolerance_accel", "kinematic_tolerance_heading")
         if not (math.isfinite(self.osqp_time_limit_after_fail) and self.osqp_time_limit_after_fail >= 0):
             raise ParameterError("failsafe.osqp_time_limit_after_fail must be >= 0 (0: no QP while backing off)")
         if self.lon_fail_memory < 0:

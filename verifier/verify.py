@@ -14,7 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .actuation import executed
 from .budget import QP_MIN_S, UNLIMITED, BudgetExhausted, ComputeBudget
+from .consistency import check_trajectory
 from .errors import FrameError, InputError, VerifierError
 from .failsafe import FailSafePlanner, FailSafeStart, LaneCorridor, PlanningContext
 from .frame import CurvilinearFrame
@@ -192,13 +194,13 @@ class Verifier:
             return Verdict(False, f"internal error: {type(exc).__name__}: {exc}", timings_ms=timings)
 
     def _check_start(self, intended: Trajectory, ego: EgoState) -> None:
-        """The intended trajectory starts at the measured ego state (Sec. III), within the start tolerances:
-        position, speed, heading, and no braking the vehicle has not begun (its stops would be longer)."""
+        """The intended trajectory starts at the measured ego state (Sec. III), within the start tolerances
+        of position, speed and heading. Acceleration and curvature may differ: the actuators' lags from the
+        measured values are what ``actuation.executed`` models."""
         fp = self.params.failsafe
         gap = math.hypot(intended.x[0] - ego.x, intended.y[0] - ego.y)
         dv = float(intended.v[0] - ego.v)
         dyaw = math.remainder(float(intended.yaw[0] - ego.yaw), 2 * math.pi)
-        da = float(intended.a[0] - ego.a)
         off = []
         if gap > fp.start_tolerance_pos:
             off.append(f"{gap:.2f} m off (tolerance {fp.start_tolerance_pos} m)")
@@ -206,9 +208,6 @@ class Verifier:
             off.append(f"speed {dv:+.2f} m/s off (tolerance {fp.start_tolerance_speed} m/s)")
         if abs(dyaw) > fp.start_tolerance_yaw:
             off.append(f"heading {dyaw:+.3f} rad off (tolerance {fp.start_tolerance_yaw} rad)")
-        if da < -fp.start_tolerance_brake:
-            off.append(f"acceleration {intended.a[0]:.2f} m/s^2 against the vehicle's {ego.a:.2f} "
-                       f"(braking it has not begun; tolerance {fp.start_tolerance_brake} m/s^2)")
         if off:
             raise InputError("intended trajectory does not start at the ego state: " + "; ".join(off))
 
@@ -234,6 +233,8 @@ class Verifier:
             raise InputError("intended trajectory shorter than one time step")
         ego = scene.ego
         self._check_start(intended, ego)
+        check_trajectory(intended, vp, fp)
+        intended = executed(intended, ego, vp)      # what the vehicle does of it: the actuators' lags
         t = time.perf_counter()
         route, (s, d, ok) = self._choose_route(intended)
         frame = route.frame

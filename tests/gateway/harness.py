@@ -6,6 +6,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass, field, replace
+from typing import Callable
 
 import can
 
@@ -31,6 +32,7 @@ class Loop:
     send_ego: bool = True
     send_objects: bool = True
     send_traj: bool = True
+    planner: Callable[["Loop"], object] | None = None     # the intended trajectory from the loop's state
 
     def __post_init__(self) -> None:
         self.channel = f"fsgw-test-{next(_ids)}"
@@ -56,6 +58,8 @@ class Loop:
         return int(self.t * 1000) & 0xFFFFFFFF
 
     def planned(self):
+        if self.planner is not None:
+            return self.planner(self)
         ln = self.road.lanes[self.lane]
         s, _, _ = ln.frame.to_curvilinear(self.vehicle.x, self.vehicle.y)
         return lane_trajectory(ln, float(s[0]), self.vehicle.v, self.accel, duration=5.0, v_max=25.0)

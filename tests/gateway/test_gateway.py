@@ -194,7 +194,7 @@ def test_stale_inputs_continue_the_last_verified_trajectory(stream, flag):
         assert lp.gw.active.adopted_at <= active.adopted_at + 0.35
         last = lp.gw.active
         for c, t in seen[-20:]:
-            exp = sample_command(last, t, None, lp.cfg.hold_accel, lp.cfg.params.vehicle.a_lon_min)
+            exp = sample_command(last, t, None, lp.cfg.command_law())
             assert int(c["Mode"]) == int(exp.mode)
         # the intended part ran out: the vehicle executes the fail-safe part (or has stopped)
         assert mode_names([seen[-1][0]])[0] in ("FAILSAFE", "STANDSTILL")
@@ -371,7 +371,7 @@ def test_a_vehicle_far_off_its_verified_trajectory_brakes_without_feedback():
     near = sample_command(act, 1.0, (10.2, 0.3, 0.02, 10.0))
     assert near.mode == Mode.NOMINAL and abs(near.accel) < 2.0
     for ego in ((10.0, 3.0, 0.0, 10.0), (40.0, 0.0, 0.0, 10.0), (10.0, 0.0, 1.0, 10.0)):
-        c = sample_command(act, 1.0, ego, brake_accel=-8.0)
+        c = sample_command(act, 1.0, ego)
         assert c.mode == Mode.FAILSAFE and c.accel == -8.0 and abs(c.curvature - 0.01) < 1e-9, (ego, c)
     assert sample_command(act, 1.0, (10.0, 3.0, 0.0, 0.0)).mode == Mode.STANDSTILL
 

@@ -65,21 +65,21 @@ def test_command_lookaheads_from_the_config_reach_the_command():
     ahead (an acceleration step 0.16 s ahead is commanded with 175 ms, not with 150 ms)."""
     import numpy as np
 
-    from gateway.command import ActiveTrajectory, sample_command
+    from gateway.command import ActiveTrajectory, CommandLaw, sample_command
     from verifier import Trajectory
 
     cfg = parse_config({"command": {"accel_lookahead_ms": 175, "curvature_lookahead_ms": 100}})
-    assert (cfg.accel_lookahead_s, cfg.curvature_lookahead_s) == (0.175, 0.1)
-    assert (Config().accel_lookahead_s, Config().curvature_lookahead_s) == (0.175, 0.125)
+    assert (cfg.command.accel_lookahead, cfg.command.curvature_lookahead) == (0.175, 0.1)
+    assert (Config().command.accel_lookahead, Config().command.curvature_lookahead) == (0.175, 0.125)
     n = 50
     t = 0.01 * np.arange(n)
     a = np.where(t >= 0.16, -6.0, 0.0)
     k = np.where(t >= 0.11, 0.02, 0.0)
     act = ActiveTrajectory(Trajectory(0.0, 0.01, 10.0 * t, np.zeros(n), np.zeros(n), np.full(n, 10.0), a, k), n, 1,
                            0.0)
-    c = sample_command(act, 0.0, None, -3.0, -8.0, cfg.accel_lookahead_s, cfg.curvature_lookahead_s)
+    c = sample_command(act, 0.0, None, cfg.command_law())
     assert c.accel == pytest.approx(-6.0) and c.curvature == pytest.approx(0.0)
-    c = sample_command(act, 0.0, None, -3.0, -8.0, 0.15, 0.125)
+    c = sample_command(act, 0.0, None, CommandLaw(accel_lookahead=0.15, curvature_lookahead=0.125))
     assert c.accel == pytest.approx(0.0) and c.curvature == pytest.approx(0.02)
 
 

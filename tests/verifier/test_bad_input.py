@@ -80,15 +80,13 @@ def test_good_input_still_verified_after_bad(setup):
 
 
 @pytest.mark.parametrize("field, delta, word", [("x", 0.8, "m off"), ("v", -0.8, "speed"),
-                                                ("yaw", 0.08, "heading"), ("a", -3.0, "acceleration")])
+                                                ("yaw", 0.08, "heading")])
 def test_intended_trajectory_must_start_at_the_measured_ego_state(setup, field, delta, word):
     """Sec. III: the intended trajectory is executed from the ego's real state. Off by more than a start
-    tolerance (position, speed, heading, or braking the vehicle has not begun) it is refused with the reason;
-    within the tolerance, or accelerating harder than the vehicle does now, it is still verified."""
+    tolerance (position, speed, heading) it is refused with the reason; within the tolerance it is verified."""
     _, verifier, intended = setup
     fp = verifier.params.failsafe
-    tol = {"x": fp.start_tolerance_pos, "v": fp.start_tolerance_speed, "yaw": fp.start_tolerance_yaw,
-           "a": fp.start_tolerance_brake}[field]
+    tol = {"x": fp.start_tolerance_pos, "v": fp.start_tolerance_speed, "yaw": fp.start_tolerance_yaw}[field]
     assert abs(delta) > tol
     base = ego_from(intended)
     off = Scene(replace(base, **{field: getattr(base, field) - delta}), (), intended)
@@ -96,5 +94,3 @@ def test_intended_trajectory_must_start_at_the_measured_ego_state(setup, field, 
     assert not v.verified and "does not start at the ego state" in v.reason and word in v.reason
     near = Scene(replace(base, **{field: getattr(base, field) - math.copysign(0.8 * tol, delta)}), (), intended)
     assert verifier.verify(near).verified
-    if field == "a":                          # the vehicle already brakes harder than planned: not refused
-        assert verifier.verify(Scene(replace(base, a=base.a - 3.0), (), intended)).verified

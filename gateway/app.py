@@ -27,11 +27,12 @@ import can
 import numpy as np
 
 from verifier import EgoState, ObjClass, Obstacle, Scene, Trajectory, Verdict, Verifier
+from verifier.budget import ModelledBudget
 
 from .assembly import Assembled, Assembler
 from .codec import Codec, DecodeError, Decoded
 from .command import ActiveTrajectory, Command, Mode, sample_command
-from .config import Config
+from .config import BudgetMode, Config
 from .rx import RxState
 from .schedule import CycleScheduler
 from .tx import Transmitter
@@ -451,28 +452,9 @@ class Gateway:
                 reason = scene
             else:
                 self.stats.verifications += 1
-                budget = DeadlineBudget(t_start + self.cfg.budget_s - VERIFY_RESERVE_S)
-                fut = self.pool.submit(self._verify_timed, scene, self.active.traj if self.active else None,
-                                       budget)
-                remaining = self.cfg.budget_s - (time.perf_counter() - t_start)
-                try:
-                    self.lock.release()                  # the receiver goes on while the verifier runs
-                    try:
-                        verdict, _, _ = fut.result(timeout=max(remaining, 0.0))
-                    finally:
-                        self.lock.acquire()
-                except cf.TimeoutError:
-                    self.pending = fut
-                    self._pending_cycle = self.stats.cycles
-                    self.stats.deadline_misses += 1
-                    self.raise_fault(Fault.DEADLINE_MISS, now)
-                    reason = "verification missed the compute budget"
-                except Exception as exc:  # noqa: BLE001 - the verifier never raises; be safe anyway
-                    self.raise_fault(Fault.SOLVER_FAILURE, now)
-                    reason = f"verifier crashed: {exc!r}"
+                verdict, reason = self._verify_within_budget(scene, t_start, now)
                 if verdict is not None:
                     stages = dict(verdict.timings_ms)
-                    reason = verdict.reason
                     self.stats.budget_exhausted += verdict.budget_exhausted
                     if verdict.verified:
                         self.stats.verified += 1
@@ -515,10 +497,37 @@ class Gateway:
         self.collect_garbage()
         return cmd
 
-    def _verify_timed(self, scene, previous, budget) -> tuple[Verdict, float, float]:
+    def _verify_within_budget(self, scene: Scene, t_start: float, now: float) -> tuple[Verdict | None, str]:
+        """The verdict on ``scene`` within the cycle's budget, or None and why not. A modelled budget
+        (lock-step) is charged by the verifier's work model and waited for; a wall-clock one runs the
+        verifier on its worker thread until the deadline (a late result is discarded next cycle)."""
+        try:
+            if self.cfg.budget_mode == BudgetMode.MODELLED:
+                verdict = self.verifier.verify(scene, budget=ModelledBudget(self.cfg.budget_s - VERIFY_RESERVE_S))
+                return verdict, verdict.reason
+            budget = DeadlineBudget(t_start + self.cfg.budget_s - VERIFY_RESERVE_S)
+            fut = self.pool.submit(self._verify_timed, scene, budget)
+            remaining = self.cfg.budget_s - (time.perf_counter() - t_start)
+            self.lock.release()                  # the receiver goes on while the verifier runs
+            try:
+                verdict, _, _ = fut.result(timeout=max(remaining, 0.0))
+            finally:
+                self.lock.acquire()
+        except cf.TimeoutError:
+            self.pending = fut
+            self._pending_cycle = self.stats.cycles
+            self.stats.deadline_misses += 1
+            self.raise_fault(Fault.DEADLINE_MISS, now)
+            return None, "verification missed the compute budget"
+        except Exception as exc:  # noqa: BLE001 - the verifier never raises; be safe anyway
+            self.raise_fault(Fault.SOLVER_FAILURE, now)
+            return None, f"verifier crashed: {exc!r}"
+        return verdict, verdict.reason
+
+    def _verify_timed(self, scene, budget) -> tuple[Verdict, float, float]:
         """The verifier on the worker thread, with the CPU time that thread got and the wall time [s]."""
         c0, w0 = time.thread_time(), time.perf_counter()
-        verdict = self.verifier.verify(scene, previous, budget)
+        verdict = self.verifier.verify(scene, budget=budget)
         return verdict, time.thread_time() - c0, time.perf_counter() - w0
 
     def collect_garbage(self) -> None:

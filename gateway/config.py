@@ -5,6 +5,7 @@ See ``systemd/fsgw.toml`` for a commented example with every key.
 
 from __future__ import annotations
 
+import enum
 import os
 import stat
 import sys
@@ -25,6 +26,14 @@ from .command import CommandLaw
 
 class ConfigError(ValueError):
     """An invalid configuration; the message names the key."""
+
+
+class BudgetMode(enum.Enum):
+    """How a cycle's compute budget is measured: by the wall clock (the service in real time) or by the
+    verifier's work model (lock-step simulation and replay: the same inputs give the same run anywhere)."""
+
+    WALL_CLOCK = "wall_clock"
+    MODELLED = "modelled"
 
 
 @dataclass(frozen=True)
@@ -64,6 +73,7 @@ class Config:
     align_to_objects: bool = True       # phase-lock the cycle start to the object lists (gateway/schedule.py)
     align_offset_s: float = 0.001       # ... this long after a list is complete
     command: CommandLaw = field(default_factory=CommandLaw)   # GatewayCommand from the verified trajectory
+    budget_mode: BudgetMode = BudgetMode.WALL_CLOCK
 
     def command_law(self) -> CommandLaw:
         """The command law with full braking at the vehicle's own limit."""
@@ -133,7 +143,10 @@ def parse_config(data: Mapping[str, Any], base: Path | None = None) -> Config:
     if not map_path.startswith("sample:") and base is not None and not Path(map_path).is_absolute():
         map_path = str((base / map_path).resolve())
     cyc = _table(data, "cycle", {"period_ms", "budget_ms", "status_period_ms", "align_to_objects",
-                                 "align_offset_ms"})
+                                 "align_offset_ms", "budget_mode"})
+    mode = _get(cyc, "cycle.budget_mode", str, "wall_clock", key="budget_mode")
+    if mode not in {m.value for m in BudgetMode}:
+        raise ConfigError(f"cycle.budget_mode: expected wall_clock or modelled, got {mode!r}")
     period = _num(cyc, "cycle.period_ms", 50, 5, 1000, key="period_ms") / 1e3
     budget = _num(cyc, "cycle.budget_ms", 30, 1, 1000, key="budget_ms") / 1e3
     if budget >= period:
@@ -193,7 +206,7 @@ def parse_config(data: Mapping[str, Any], base: Path | None = None) -> Config:
         sensor_latency_s=_num(to, "timeouts.sensor_latency_ms", 50, 0, 5000, key="sensor_latency_ms") / 1e3,
         zenoh=zen, params=params, status_period_s=status,
         max_delay_s=_num(to, "timeouts.max_delay_ms", 100, 1, 10000, key="max_delay_ms") / 1e3,
-        align_to_objects=align, align_offset_s=align_offset, command=law)
+        align_to_objects=align, align_offset_s=align_offset, command=law, budget_mode=BudgetMode(mode))
 
 
 def is_loopback_endpoint(ep: str) -> bool:

@@ -107,7 +107,8 @@ def cmd_batch(a) -> int:
         Path(a.json).parent.mkdir(parents=True, exist_ok=True)
         Path(a.json).write_text(json.dumps(dict(s, family=a.family, gateway=not a.no_gateway,
                                                 seeds=[a.start, a.start + a.seeds],
-                                                collided=[r.name for r in res if r.collision]), indent=2))
+                                                collided=[r.name for r in res if r.collision],
+                                                results=[r.row() for r in res]), indent=2, default=str))
     return 0
 
 

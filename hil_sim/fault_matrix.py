@@ -15,6 +15,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
+from gateway.config import BudgetMode
 from gateway.app import Gateway
 
 from .faults import INPUTS, Fault, FaultyBus
@@ -45,6 +46,7 @@ class Case:
     config: object = None                            # a gateway Config (default: run_scenario's)
     early: tuple[str, ...] = ()                      # flags that may mark the safe reaction before ``flag``
     invalidates: bool = True                         # False: the fault is flagged but tolerated (inputs stay valid)
+    budget_mode: BudgetMode | None = None            # None: run_scenario's (modelled in lock-step)
 
 
 @dataclass
@@ -226,7 +228,7 @@ def cases() -> list[Case]:
              patch=lambda gw, clk: _qp(gw, clk, "fail")),
         Case("QP timeout (every solve +40 ms)", [], "DEADLINE_MISS", 0.1,
              "late result discarded, command on time from the last verified trajectory",
-             patch=lambda gw, clk: _qp(gw, clk, "slow")),
+             patch=lambda gw, clk: _qp(gw, clk, "slow"), budget_mode=BudgetMode.WALL_CLOCK),
     ]
     out += [_zenoh_case(b) for b in ("absent", "slow", "going away")]
     return out
@@ -258,7 +260,8 @@ def run_case(case: Case) -> Row:
                      r.cycle_ms))
 
     try:
-        res = run_scenario(sc, wrap_gateway_bus=wrap, on_gateway=on_gateway, on_cycle=on_cycle, config=case.config)
+        res = run_scenario(sc, wrap_gateway_bus=wrap, on_gateway=on_gateway, on_cycle=on_cycle, config=case.config,
+                           budget_mode=case.budget_mode)
     finally:
         for cm in ctx:
             cm.__exit__(None, None, None)

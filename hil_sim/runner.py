@@ -19,7 +19,7 @@ import numpy as np
 from gateway.app import Gateway
 from gateway.codec import Codec
 from gateway.command import ActiveTrajectory, Mode, sample_command
-from gateway.config import Config, ZenohConfig
+from gateway.config import BudgetMode, Config, ZenohConfig
 from gateway.diagnostics import Diagnostics
 
 from .frames import InputSender
@@ -97,12 +97,15 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
                  external_gateway: bool = False, gw: Gateway | None = None, t_base: float = 100.0,
                  wrap_gateway_bus: Callable[[can.BusABC, Callable[[], float]], can.BusABC] | None = None,
                  on_gateway: Callable[[Gateway], None] | None = None,
-                 on_cycle: Callable[[Gateway, float, tuple], None] | None = None) -> RunResult:
+                 on_cycle: Callable[[Gateway, float, tuple], None] | None = None,
+                 budget_mode: BudgetMode | None = None) -> RunResult:
     """Run one scenario. ``bus_pair`` = (gateway side, simulator side); default: a fresh virtual channel.
     ``external_gateway``: the gateway is another process on the bus (the simulator only exchanges frames).
     ``gw``: reuse a running Gateway (its bus must be the gateway side of ``bus_pair``; it is not closed), with
     ``t_base`` the gateway clock at the start. ``wrap_gateway_bus(bus, clock)``: e.g. a fault injector.
-    ``on_gateway(gw)`` once after construction, ``on_cycle(gw, t, command)`` after every gateway cycle."""
+    ``on_gateway(gw)`` once after construction, ``on_cycle(gw, t, command)`` after every gateway cycle.
+    ``budget_mode``: how the gateway measures its compute budget (None: modelled in lock-step, so that a run
+    is the same on any machine under any load; the wall clock in real time)."""
     road = sc.road()
     ego_lane = road.lanes[sc.ego["lane"]]
     s0 = float(sc.ego["s"])
@@ -119,7 +122,8 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
     sensor = Sensor(float(sc.sensor.get("range", 120.0)), float(sc.sensor.get("noise", 0.0)),
                     float(sc.sensor.get("drop", 0.0)), seed)
     cfg = config or Config(zenoh=ZenohConfig(enabled=False))
-    cfg = replace(cfg, map_path=sc.map if sc.map.endswith(".json") else f"sample:{sc.map}")
+    mode = budget_mode or (BudgetMode.WALL_CLOCK if realtime else BudgetMode.MODELLED)
+    cfg = replace(cfg, map_path=sc.map if sc.map.endswith(".json") else f"sample:{sc.map}", budget_mode=mode)
     codec = Codec()
     own = bus_pair is None
     if own:

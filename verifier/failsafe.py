@@ -10,11 +10,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .backoff import Backoff
-from .budget import UNLIMITED, BudgetExhausted, ComputeBudget, qp_time_limit
+from .budget import (COST_BRAKE_TEST, COST_PLAN_ATTEMPT, UNLIMITED, BudgetExhausted, ComputeBudget,
+                     charge, qp_cost, qp_limits)
 from .errors import SolverError
 from .frame import CurvilinearFrame
 from .lateral import LateralQP
 from .longitudinal import LongitudinalQP, LonSolution
+from .qp import CheckedQP
 from .memory import StartMemory
 from .model import FailSafeTrajectory, Maneuver, Trajectory
 from .params import Params
@@ -381,6 +383,7 @@ class FailSafePlanner:
         (plan() then computes the comfortable one). False is not a proof of infeasibility.
         """
         vp = self.p.vehicle
+        charge(ctx.budget, COST_BRAKE_TEST)
         if abs(x0.psi) > 0.03 or abs(x0.kappa - float(ctx.ref.curvature_at(x0.s))) > 0.005:
             return False
         ego = ctx.ego_lane
@@ -402,6 +405,7 @@ class FailSafePlanner:
              ) -> tuple[FailSafeTrajectory | None, str]:
         """A fail-safe trajectory from x0, or None and the reason (Fig. 7 steps 1-9)."""
         vp = self.p.vehicle
+        charge(ctx.budget, COST_PLAN_ATTEMPT)
         ego = ctx.ego_lane
         hw = 0.5 * vp.width
         lo_b = min(x0.d, ego.d_lo + hw)
@@ -433,10 +437,10 @@ class FailSafePlanner:
                         if clearance < self.p.failsafe.brake_qp_min_clearance:
                             raise SolverError(f"clearance {clearance:.1f} m: comfort QP skipped")
                         self._warm(man, lane, ctx, x0)
-                        lon = self.lon.solve(np.array([x0.s, x0.v, x0.a, x0.j]), s_min_b, s_max_b,
-                                             a_min_b, s1_rhs=rhs_b,
-                                             time_limit=qp_time_limit(ctx.budget,
-                                                                      self.p.failsafe.osqp_time_limit_brake))
+                        lim = qp_limits(ctx.budget, self.p.failsafe.osqp_time_limit_brake)
+                        lon = self._charged(ctx, self.lon.qp, self.lon.solve, np.array([x0.s, x0.v, x0.a, x0.j]),
+                                            s_min_b, s_max_b, a_min_b, s1_rhs=rhs_b, time_limit=lim.time_limit,
+                                            max_iter=lim.max_iter)
                         self._remember(man, lane, ctx, x0, lon)
                     except SolverError as exc:
                         # the comfort-optimal QP did not converge within its budget; the full-braking
@@ -485,9 +489,10 @@ class FailSafePlanner:
                         if not limit > 0.0:
                             raise SolverError("comfort QP paused after failing at its full time limit")
                         self._warm(man, lane, ctx, x0)
-                        lon = self.lon.solve(np.array([x0.s, x0.v, x0.a, x0.j]), s_min_t, s_max_t, -a_brake,
-                                             s1_rhs=rhs_t, eva_rhs=eva_rhs, t_eva=t_eva,
-                                             time_limit=qp_time_limit(ctx.budget, limit))
+                        lim = qp_limits(ctx.budget, limit)
+                        lon = self._charged(ctx, self.lon.qp, self.lon.solve, np.array([x0.s, x0.v, x0.a, x0.j]),
+                                            s_min_t, s_max_t, -a_brake, s1_rhs=rhs_t, eva_rhs=eva_rhs, t_eva=t_eva,
+                                            time_limit=lim.time_limit, max_iter=lim.max_iter)
                         self._remember(man, lane, ctx, x0, lon)
                         backoff.succeeded()
                     except SolverError as exc:
@@ -517,6 +522,14 @@ class FailSafePlanner:
             except SolverError as exc:
                 reasons.append(f"{man.value}: {exc}")
         return None, "; ".join(reasons) if reasons else "no manoeuvre"
+
+    @staticmethod
+    def _charged(ctx: PlanningContext, qp: CheckedQP, solve, *args, **kwargs):
+        """solve(*args, **kwargs), with its work charged to a modelled budget (failed solves too)."""
+        try:
+            return solve(*args, **kwargs)
+        finally:
+            charge(ctx.budget, qp_cost(*qp.work))
 
     def lateral_reach(self, x0: FailSafeStart, v: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Upper bounds on |d(t) - d0 - v0 ψ0 t| and |ψ(t)| for states 1..N given the speed profile:
@@ -600,10 +613,11 @@ class FailSafePlanner:
         if terminal is not None and terminal[0] > terminal[1]:
             terminal = (lane.center, lane.center)
         t_start = ctx.t0 + x0.k0 * ctx.dt
-        lat = self.lat.solve(np.array([x0.d, x0.psi, x0.kappa, x0.kappa_dot]), lon.v, lon.a, kref,
-                             lane.center, dmin, dmax, terminal,
-                             time_limit=qp_time_limit(ctx.budget, self.p.failsafe.osqp_time_limit),
-                             start_from=self._lat_start(man, lane, lon, t_start, ctx.dt))
+        lim = qp_limits(ctx.budget, self.p.failsafe.osqp_time_limit)
+        start = self._lat_start(man, lane, lon, t_start, ctx.dt)
+        lat = self._charged(ctx, self.lat.qp, self.lat.solve, np.array([x0.d, x0.psi, x0.kappa, x0.kappa_dot]),
+                            lon.v, lon.a, kref, lane.center, dmin, dmax, terminal, time_limit=lim.time_limit,
+                            max_iter=lim.max_iter, start_from=start)
         if lat.optimum is not None:
             self._lat_last.remember(self._lat_key(man, lane, lon), t_start, lat.optimum)
         x, y = ctx.ref.to_cartesian(lon.s, lat.d)

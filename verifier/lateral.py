@@ -17,6 +17,7 @@ from .errors import SolverError
 from .params import Params
 from .memory import shifted_steps
 from .polish import ReducedPolisher
+from .budget import QPLimits
 from .qp import CheckedQP, csc_positions
 
 PSI_MAX = 0.35   # keeps the small-angle model of eq. 14 valid
@@ -154,7 +155,7 @@ class LateralQP:
 
     def solve(self, x0: np.ndarray, v: np.ndarray, a: np.ndarray, kappa_ref: np.ndarray, d_target: float,
               d_min: np.ndarray, d_max: np.ndarray, terminal: tuple[float, float] | None = None,
-              time_limit: float | None = None,
+              time_limit: float | None = None, max_iter: int | None = None,
               start_from: tuple[np.ndarray, np.ndarray, int] | None = None) -> LatSolution:
         """x0 = (d, ψ, κ, κ̇); v, a, kappa_ref of steps 0..N (N+1 values); circle bounds (N, 3) for steps
         1..N; ``terminal`` = (lo, hi) for every circle at step N (inside the target lane); ``time_limit``
@@ -210,7 +211,7 @@ class LateralQP:
         q[self._ix_d] = -2 * fp.w_d * d_target
         q[self._ix_kappa] = -2 * fp.w_kappa * kref[1:]
         self.qp.update(q=q, l=l, u=u, Ax=Ax)
-        self.qp.set_time_limit(fp.osqp_time_limit if time_limit is None else time_limit)
+        self.qp.set_limits(QPLimits(fp.osqp_time_limit if time_limit is None else time_limit, max_iter))
         if start_from is not None and start_from[0].shape == (self.n,) and start_from[1].shape == (self.m,):
             self.qp.guess(*self.shifted(*start_from))
         res = self.qp.solve()

@@ -19,6 +19,7 @@ from .errors import SolverError
 from .params import Params
 from .memory import shifted_steps
 from .polish import ReducedPolisher
+from .budget import QPLimits
 from .qp import CheckedQP, csc_positions
 from .safe_distance import secants
 
@@ -208,7 +209,7 @@ class LongitudinalQP:
 
     def solve(self, x0: np.ndarray, s_min: np.ndarray, s_max: np.ndarray, a_min: float,
               s1_rhs: float = np.inf, eva_rhs: float = np.inf, t_eva: float = 1.0,
-              time_limit: float | None = None) -> LonSolution:
+              time_limit: float | None = None, max_iter: int | None = None) -> LonSolution:
         """x0 = (s, v, a, j) absolute; bounds for steps 1..N on the reference point (rear axle).
 
         ``s1_rhs``: s_N + g_i(v_N) <= s1_rhs for every secant (eq. 26); ``eva_rhs``: s_N + t_eva v_N <=
@@ -234,7 +235,8 @@ class LongitudinalQP:
         l, u = self._bounds(rel, np.asarray(s_min, dtype=float) - s0, np.asarray(s_max, dtype=float) - s0,
                             a_min, s1_rhs - s0, eva_rhs - s0, alpha, t_eva)
         self.qp.update(l=l, u=u, Ax=Ax)
-        self.qp.set_time_limit(self.params.failsafe.osqp_time_limit if time_limit is None else time_limit)
+        self.qp.set_limits(QPLimits(self.params.failsafe.osqp_time_limit if time_limit is None else time_limit,
+                                    max_iter))
         if Ax is not None:
             self._alpha, self._teva = alpha, t_eva
         res = self.qp.solve()

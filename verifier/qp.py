@@ -14,11 +14,13 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from .errors import SolverError
 from .backoff import Backoff
+from .budget import QPLimits
+from .errors import SolverError
 from .polish import ReducedPolisher
 
 INF = 1e20
+NO_TIME_LIMIT = 1e10       # OSQP's own default: it refuses 0
 # statuses whose iterate is worth polishing: solved (when OSQP's own polish failed), solved inaccurate,
 # out of iterations or time (library-facts.md: the iterate itself is not a solution)
 POLISHABLE = frozenset(int(s.value) for s in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
@@ -106,7 +108,10 @@ class CheckedQP:
                           np.maximum(self.l, -INF), np.minimum(self.u, INF), **self.settings)
         self.last: QPResult | None = None
         self._time_limit = self.settings.get("time_limit", 0.0)
-        self._max_iter = int(self.settings.get("max_iter", 4000))
+        self._max_iter_setting = int(self.settings.get("max_iter", 4000))
+        self._max_iter = self._max_iter_setting          # of the next solves (set_limits)
+        self.work = (0, 0)                  # (ADMM iterations, polishes) of the last solve, failed or not
+        self._polishes = 0
         self._polish_reserve = 5e-4          # [s] see _run
         if self.polish_after:
             self.solver.update_settings(max_iter=min(self.polish_after, self._max_iter))
@@ -198,9 +203,18 @@ class CheckedQP:
 
     def set_time_limit(self, seconds: float) -> None:
         """Bound the next solves (0: no limit)."""
-        if seconds != self._time_limit:
-            self.solver.update_settings(time_limit=seconds)
-            self._time_limit = seconds
+        self.set_limits(QPLimits(seconds, None))
+
+    def set_limits(self, limits: QPLimits) -> None:
+        """Bound the next solves: wall-clock seconds (0: none) and ADMM iterations (None: the set-up's)."""
+        if limits.time_limit != self._time_limit:
+            self.solver.update_settings(time_limit=limits.time_limit if limits.time_limit > 0 else NO_TIME_LIMIT)
+            self._time_limit = limits.time_limit
+        cap = self._max_iter_setting if limits.max_iter is None else max(1, min(limits.max_iter,
+                                                                               self._max_iter_setting))
+        if cap != self._max_iter:
+            self._max_iter = cap
+            self.solver.update_settings(max_iter=min(self.polish_after, cap) if self.polish_after else cap)
 
     def _run(self, deadline: float | None = None):
         """One OSQP solve, then our polish of its iterate unless OSQP solved and polished it itself (the
@@ -214,6 +228,7 @@ class CheckedQP:
         if (self.polisher is not None and res.info.status_val in POLISHABLE and not (solved and source == "osqp")
                 and np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
             t0 = time.perf_counter()
+            self._polishes += 1
             done = self.polisher.polish(self._P_full, self.q, self.A, self.l, self.u, x, y, deadline=deadline)
             # what a polish costs here (decays slowly): the time ADMM leaves for the last one
             self._polish_reserve = max(time.perf_counter() - t0, 0.95 * self._polish_reserve)
@@ -231,12 +246,16 @@ class CheckedQP:
         the polish is not, but it needs an iterate near enough to the optimum's active set.
         """
         t = time.perf_counter()
+        self._polishes = 0
+        self.work = (0, 0)
         direct = self._direct(t)
         if direct is not None:
+            self.work = (0, self._polishes)
             return direct
         deadline = t + self._time_limit if self._time_limit > 0 else None
         res, solved, x, y, source = self._run(deadline)
         iters = int(res.info.iter)
+        self.work = (iters, self._polishes)
         step = self.polish_after
         if self.polish_after and not solved and source != "active-set" and res.info.status_val in _GO_ON:
             try:
@@ -253,10 +272,11 @@ class CheckedQP:
                     self.solver.update_settings(max_iter=step, **({"time_limit": left} if self._time_limit > 0 else {}))
                     res, solved, x, y, source = self._run(deadline)
                     iters += int(res.info.iter)
+                    self.work = (iters, self._polishes)
                     if solved or source == "active-set" or res.info.status_val not in _GO_ON:
                         break
             finally:
-                self.solver.update_settings(max_iter=self.polish_after,
+                self.solver.update_settings(max_iter=min(self.polish_after, self._max_iter),
                                             **({"time_limit": self._time_limit} if self._time_limit > 0 else {}))
         status = res.info.status
         ms = (time.perf_counter() - t) * 1e3
@@ -296,9 +316,11 @@ class CheckedQP:
             backoff = self._direct_backoff
             if last is None or last.polished != "active-set" or not backoff.ready():
                 return None
+            self._polishes += 1
             done = self.polisher.polish(self._P_full, self.q, self.A, self.l, self.u, last.x, last.y,
                                         max_iter=self.direct_iter)
         else:                         # the multipliers' pattern of the neighbouring problem
+            self._polishes += 1
             done = self.polisher.polish(self._P_full, self.q, self.A, self.l, self.u, guess[0], guess[1],
                                         max_iter=GUESS_ITER, duals_only=True)
         viol, within = (np.inf, False) if done is None else self._violation(done.x)

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .actuation import executed
-from .budget import QP_MIN_S, UNLIMITED, BudgetExhausted, ComputeBudget
+from .budget import COST_PREDICTION, COST_PREDICTION_BOX, QP_MIN_S, UNLIMITED, BudgetExhausted, ComputeBudget, charge
 from .consistency import check_trajectory
 from .errors import FrameError, InputError, VerifierError
 from .failsafe import FailSafePlanner, FailSafeStart, LaneCorridor, PlanningContext
@@ -175,8 +175,7 @@ class Verifier:
         return ego, tuple(neigh), lo, hi
 
     # ------------------------------------------------------------------ main entry
-    def verify(self, scene: Scene, previous: Trajectory | None = None,
-               budget: ComputeBudget = UNLIMITED) -> Verdict:
+    def verify(self, scene: Scene, budget: ComputeBudget = UNLIMITED) -> Verdict:
         """Verify ``scene.intended`` (Sec. III). Never raises.
 
         ``budget``: the compute left (the caller's clock); the time-to-react search stops when it runs out
@@ -257,6 +256,7 @@ class Verifier:
         relevant = self._reach_bound(s, intended.v, n, steps, k_min)
         args = (tuple(scene.obstacles), intended.t0, fp.dt, steps, (ego_lanes, front0))
         occ = route.predictor.predict(*args, relevant)
+        charge(budget, COST_PREDICTION + COST_PREDICTION_BOX * len(occ))
         self.last_occupancy, self.last_route, self._last_predict = occ, route, args
         timings["prediction"] = (time.perf_counter() - t) * 1e3
         # ---- collision check of the intended part

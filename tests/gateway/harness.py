@@ -12,7 +12,7 @@ import can
 
 from gateway.app import Gateway
 from gateway.codec import Codec
-from gateway.config import Config, ZenohConfig
+from gateway.config import BudgetMode, Config, ZenohConfig
 from hil_sim.frames import InputSender, read_outputs
 from hil_sim.vehicle import VehicleModel
 from verifier.examples import lane_trajectory
@@ -40,7 +40,9 @@ class Loop:
                               ignore_config=True)
         self.sim_bus = can.Bus(interface="virtual", channel=self.channel, receive_own_messages=False,
                                ignore_config=True)
-        cfg = self.config or Config(map_path=f"sample:{self.map_name}", zenoh=ZenohConfig(enabled=False))
+        # lock-step: the budget is the verifier's work model, so that a test's run is the same on any machine
+        cfg = self.config or Config(map_path=f"sample:{self.map_name}", zenoh=ZenohConfig(enabled=False),
+                                    budget_mode=BudgetMode.MODELLED)
         self.cfg = replace(cfg, map_path=f"sample:{self.map_name}")
         self.t = 1000.0
         self.codec = Codec()

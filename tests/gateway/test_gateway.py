@@ -7,7 +7,7 @@ import pytest
 
 from gateway.app import Fault, Gateway
 from gateway.command import sample_command
-from gateway.config import Config, ZenohConfig
+from gateway.config import BudgetMode, Config, ZenohConfig
 
 from .harness import Loop, front_x, mode_names, static
 
@@ -214,7 +214,7 @@ def test_before_anything_is_verified_mode_is_standstill():
 
 
 def test_deadline_miss_still_sends_on_time():
-    lp = Loop()
+    lp = Loop(config=Config(zenoh=ZenohConfig(enabled=False), budget_mode=BudgetMode.WALL_CLOCK))
     try:
         _warm(lp)
         real = lp.gw.verifier.verify

@@ -82,8 +82,10 @@ def test_every_truncation_is_safe_and_no_later_than_the_full_search(scene_fn):
     assert early >= 1
 
 
-def test_qp_time_limit_is_clipped_to_the_budget():
-    from verifier.budget import POST_QP_S, QP_MIN_S, BudgetExhausted, qp_time_limit
+def test_qp_limits_are_clipped_to_the_budget():
+    """A wall-clock budget gives QPs time limits; a modelled one iteration limits from its work model."""
+    from verifier.budget import (COST_ADMM_ITERATION, COST_POLISH, COST_QP_SOLVE, POST_QP_S, QP_MIN_S,
+                                 BudgetExhausted, ModelledBudget, qp_limits)
 
     class Fixed:
         def __init__(self, s):
@@ -92,10 +94,49 @@ def test_qp_time_limit_is_clipped_to_the_budget():
         def remaining(self):
             return self.s
 
-    assert qp_time_limit(Fixed(math.inf), 0.005) == 0.005
-    assert qp_time_limit(Fixed(0.003), 0.005) == pytest.approx(0.003 - POST_QP_S)
+    assert qp_limits(Fixed(math.inf), 0.005).time_limit == 0.005
+    assert qp_limits(Fixed(0.003), 0.005).time_limit == pytest.approx(0.003 - POST_QP_S)
+    assert qp_limits(Fixed(0.003), 0.005).max_iter is None
     with pytest.raises(BudgetExhausted):
-        qp_time_limit(Fixed(QP_MIN_S + POST_QP_S - 1e-6), 0.005)
+        qp_limits(Fixed(QP_MIN_S + POST_QP_S - 1e-6), 0.005)
+    m = qp_limits(ModelledBudget(0.003), 0.005)
+    assert m.time_limit == 0.0
+    assert m.max_iter == int((0.003 - POST_QP_S - COST_QP_SOLVE - COST_POLISH) / COST_ADMM_ITERATION)
+    with pytest.raises(BudgetExhausted):
+        qp_limits(ModelledBudget(QP_MIN_S + POST_QP_S - 1e-6), 0.005)
+
+
+def test_a_modelled_budget_gives_the_same_verdict_under_any_load():
+    """The same scene with the same modelled budget: the same verdict and the same work charged, whatever
+    the wall clock does (here: a busy-waiting thread beside the verifier)."""
+    import threading
+
+    from verifier.budget import ModelledBudget
+
+    road, scene = cut_in_scene()
+    results = []
+    stop = threading.Event()
+
+    def hog():
+        while not stop.is_set():
+            sum(range(2000))
+
+    for loaded in (False, True):
+        th = threading.Thread(target=hog) if loaded else None
+        if th:
+            th.start()
+        try:
+            budget = ModelledBudget(0.02)
+            v = Verifier(road)
+            verdict = v.verify(scene, budget=budget)
+            results.append((verdict.verified, verdict.failsafe_start_index, verdict.reason,
+                            round(budget.remaining(), 12), verdict.failsafe_attempts))
+        finally:
+            stop.set()
+            if th:
+                th.join()
+    assert results[0] == results[1]
+    assert results[0][3] < 0.02            # the work was charged
 
 
 def test_budget_out_after_a_success_keeps_that_fail_safe_start():

@@ -89,8 +89,9 @@ def planned(draw):
         a_cmd, k_cmd = pieces[min(i * len(pieces) // n, len(pieces) - 1)]
         if v <= 0.0 and a_cmd < 0:
             a_cmd = 0.0
-        if v * v * abs(k_cmd) > 6.0:
-            k_cmd = math.copysign(6.0 / max(v * v, 1e-6), k_cmd)
+        lat_max = math.sqrt(max(7.5 ** 2 - a_cmd ** 2, 0.0))        # inside the friction circle
+        if v * v * abs(k_cmd) > lat_max:
+            k_cmd = math.copysign(lat_max / max(v * v, 1e-6), k_cmd)
         rows.append([x, y, yaw, v, a_cmd, k_cmd])
         v_new = max(v + a_cmd * 0.1, 0.0)
         ds = 0.5 * (v + v_new) * 0.1

@@ -9,6 +9,7 @@ import dataclasses
 import pytest
 
 from verifier import Params, Verifier
+from verifier.budget import UNLIMITED, qp_limits
 from verifier.errors import SolverError
 from verifier.examples import cut_in_scene
 
@@ -16,19 +17,19 @@ from .independent import collisions
 
 
 def evasive_limits(v: Verifier, fail: bool) -> tuple[list[float], object]:
-    """Verify once; the time limits of the evasive longitudinal QPs (those with an evasive terminal rhs),
-    every one of them made to fail when ``fail``, else given all the time it needs (so that it succeeds
-    on any machine)."""
+    """Verify once; the limits of the evasive longitudinal QPs (those with an evasive terminal rhs) as the
+    ADMM iterations the work model gave them (no budget: modelled), every one of them made to fail when
+    ``fail``, else given all the iterations it needs."""
     lon = v.planner.lon
     real = type(lon).solve
     limits = []
 
     def solve(*a, **k):
         if "eva_rhs" in k:
-            limits.append(k["time_limit"])
+            limits.append(k["max_iter"])
             if fail:
                 raise SolverError("longitudinal QP: made to fail (test)")
-            k = dict(k, time_limit=10.0)
+            k = dict(k, max_iter=None)
         return real(lon, *a, **k)
 
     lon.solve = solve
@@ -46,7 +47,8 @@ def test_a_failed_evasive_qp_gets_the_short_limit_until_memory_runs_out_or_it_su
     v = Verifier(road, dataclasses.replace(base, failsafe=dataclasses.replace(base.failsafe,
                                                                                osqp_time_limit_after_fail=short)))
     fp = v.params.failsafe
-    full = fp.osqp_time_limit
+    full = qp_limits(UNLIMITED, fp.osqp_time_limit).max_iter
+    short = qp_limits(UNLIMITED, short).max_iter if short > 0 else 0
     seen = []
     for _ in range(3 * fp.lon_fail_memory + 3):
         limits, verdict = evasive_limits(v, fail=True)

@@ -381,7 +381,14 @@ class Gateway:
         intended = _from_time(self._intended_trajectory(), now, self.cfg.params.failsafe.dt)
         if intended is None:
             return "intended trajectory ends before now"
-        return Scene(ego, tuple(obstacles), intended)
+        return Scene(ego, tuple(obstacles), intended, sensor_range=self._sensor_range(now, t_obs, v))
+
+    def _sensor_range(self, now: float, t_obs: float, v: float) -> float:
+        """The list's SensorRange around the ego's position now: shrunk by how far the ego can have driven
+        since the list was taken (the circle around it then holds the one around it now)."""
+        age = max(now - t_obs, 0.0)
+        travel = (abs(v) + 0.5 * abs(self.cfg.params.vehicle.a_lon_min) * age) * age
+        return max(float(self.objects.header.signals["SensorRange"]) - travel, 1e-3)
 
     def _intended_trajectory(self) -> Trajectory:
         """The latest intended trajectory as arrays, built once per received trajectory (10 Hz, not 20 Hz)."""

@@ -10,6 +10,7 @@ import can
 
 from gateway.codec import Codec, Decoded
 
+MAX_SENSOR_RANGE = 1000.0       # [m] ObjectListHeader.SensorRange's largest value
 INPUTS = ("EgoState", "ObjectListHeader", "ObjectData", "IntendedTrajHeader", "IntendedTrajPoint")
 
 
@@ -36,11 +37,13 @@ class InputSender:
                                           "Yaw": math.remainder(yaw, 2 * math.pi), "Speed": v, "LonAccel": a,
                                           "YawRate": yaw_rate, "Curvature": kappa}))
 
-    def objects(self, t_ms: int, objs: Iterable[dict]) -> list[can.Message]:
+    def objects(self, t_ms: int, objs: Iterable[dict], sensor_range: float = MAX_SENSOR_RANGE) -> list[can.Message]:
+        """An object list complete within ``sensor_range`` metres of the ego (ObjectListHeader.SensorRange)."""
         objs = list(objs)
         self.list_id = (self.list_id + 1) % 65536
         frames = [self.frame("ObjectListHeader", {"TimestampMs": t_ms, "ListId": self.list_id,
-                                                  "NumObjects": len(objs)})]
+                                                  "NumObjects": len(objs),
+                                                  "SensorRange": min(max(sensor_range, 0.0), MAX_SENSOR_RANGE)})]
         for i, o in enumerate(objs):
             sig = {"ListId": self.list_id, "ObjIndex": i}
             sig.update(o)

@@ -116,11 +116,14 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
     pl = dict(sc.planner)
     kind = pl.pop("kind", "nominal")
     seed = int(pl.pop("seed", sc.seed))
+    silent_after = float(pl.pop("silent_after", np.inf))     # a planner outage from then on
     if "a_range" in pl:
         pl["a_range"] = tuple(pl["a_range"])
     planner = make_planner(kind, road, seed=seed, **pl) if kind == "malicious" else make_planner(kind, road, **pl)
-    sensor = Sensor(float(sc.sensor.get("range", 120.0)), float(sc.sensor.get("noise", 0.0)),
-                    float(sc.sensor.get("drop", 0.0)), seed)
+    declared = sc.sensor.get("declared_range")
+    sensor = Sensor(range_m=float(sc.sensor.get("range", 120.0)), noise_m=float(sc.sensor.get("noise", 0.0)),
+                    drop_prob=float(sc.sensor.get("drop", 0.0)), seed=seed,
+                    declared_range_m=None if declared is None else float(declared))
     cfg = config or Config(zenoh=ZenohConfig(enabled=False))
     mode = budget_mode or (BudgetMode.WALL_CLOCK if realtime else BudgetMode.MODELLED)
     cfg = replace(cfg, map_path=sc.map if sc.map.endswith(".json") else f"sample:{sc.map}", budget_mode=mode)
@@ -171,9 +174,9 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
             sender.ego(ms, veh.x, veh.y, veh.yaw, veh.v, veh.a, veh.v * veh.kappa, veh.kappa)
         if k % 5 == 0:
             objects = sensor.detect(veh, world.present())
-            sender.objects(ms, objects)
+            sender.objects(ms, objects, sensor.declared_range)
         if k % 10 == 0:
-            traj = planner.plan(veh, objects, now)
+            traj = planner.plan(veh, objects, now) if t < silent_after else None
             if traj is not None:
                 sender.trajectory(ms, traj)
                 if not gateway:

@@ -26,7 +26,10 @@ MESSAGES = [
     ("ObjectListHeader", 0x110, 12, "PERCEPTION", 0x12, 50,
      "Start of an object list (20 Hz); NumObjects ObjectData frames with the same ListId follow.",
      [TS, ("ListId", 16, False, 1, 0, 65535, "", "increments per list"),
-      ("NumObjects", 8, False, 1, 0, 64, "", "number of ObjectData frames of this list")]),
+      ("NumObjects", 8, False, 1, 0, 64, "", "number of ObjectData frames of this list"),
+      ("SensorRange", 16, False, 0.1, 0, 1000, "m",
+       "the list holds every object with any part within this distance of the ego's reference point at the "
+       "list's TimestampMs; beyond it the road may hold any road user")]),
     ("ObjectData", 0x111, 32, "PERCEPTION", 0x13, 0, "One tracked object of the list ListId.",
      [("ListId", 16, False, 1, 0, 65535, "", "list this object belongs to"),
       ("ObjIndex", 8, False, 1, 0, 63, "", "0 .. NumObjects-1"),

@@ -168,11 +168,15 @@ class Trajectory:
 
 @dataclass(frozen=True, eq=False)
 class Scene:
-    """What one verification looks at. The intended trajectory's point 0 is the ego state."""
+    """What one verification looks at. The intended trajectory's point 0 is the ego state.
+
+    ``sensor_range``: the distance from the ego's position within which ``obstacles`` is complete [m];
+    beyond it the road may hold any legal road user (verifier.unseen). inf: complete everywhere."""
 
     ego: EgoState
     obstacles: tuple[Obstacle, ...]
     intended: Trajectory
+    sensor_range: float = math.inf
 
 
 class Maneuver(enum.Enum):

@@ -19,6 +19,7 @@ from .frame import CurvilinearFrame, FrameSet
 from .model import ObjClass, Obstacle
 from .params import ClassLimits, PredictionParams
 from .road import RoadMap
+from .unseen import Phantom
 
 SLAB = 1.0   # arc-length resolution of the lane tables [m]
 
@@ -324,7 +325,7 @@ class Predictor:
 
     def predict(self, obstacles: tuple[Obstacle, ...], t0: float, dt: float, steps: int,
                 cut_in_guard: tuple[frozenset[str], float] | None = None,
-                relevant: np.ndarray | None = None) -> OccupancySet:
+                relevant: np.ndarray | None = None, phantoms: tuple[Phantom, ...] = ()) -> OccupancySet:
         """Occupancy of every obstacle over the intervals [t0 + k dt, t0 + (k+1) dt], k < steps.
 
         ``cut_in_guard`` = (ego lanes, s of the ego's front): a vehicle not yet in an ego lane may change
@@ -332,6 +333,7 @@ class Predictor:
         on the traffic already in that lane; cf. Sec. IV, S2 note). None: no such restriction.
         ``relevant``: (steps,) upper bounds on s; boxes of interval k lying wholly beyond relevant[k] are
         left out (the caller's bound on where the ego can be; verify.py). None: every box.
+        ``phantoms``: unseen road users beyond the sensor range (verifier.unseen), after the obstacles.
         """
         p = self.p
         margin = (p.frame_margin + p.tracking_margin_lon, p.frame_margin + p.tracking_margin_lat)   # (s, d)
@@ -401,11 +403,40 @@ class Predictor:
                 lf_obs = (np.array(lf_i), np.array(lf_a), np.array(lf_vm), np.array(lf_vs), tau_of)
                 parts.append(self._lane_following(pairs, obstacles, lf_obs, k, margin, relevant,
                                                   np.take(attrs, lf_obs[0], axis=1)))
+        if phantoms:
+            parts.append(self._phantom_rows(n, phantoms, t0, dt, k, margin))
         if relevant is not None:
             # boxes wholly beyond relevant[k] (the comparison is False for the NaN rows of a masked part)
             parts = [part[:9] + ((part[2] <= relevant[part[0]]) & part[9] if len(part) > 9 else
                                  part[2] <= relevant[part[0]],) for part in parts]
-        return _assemble(parts, t0, dt, steps, tuple(o.obj_id for o in obstacles))
+        ids = tuple(o.obj_id for o in obstacles) + tuple(-(i + 1) for i in range(len(phantoms)))
+        return _assemble(parts, t0, dt, steps, ids)
+
+    def _phantom_rows(self, first: int, phantoms: tuple[Phantom, ...], t0: float, dt: float, k: np.ndarray,
+                      margin: tuple[float, float]):
+        """Rows of the unseen road users: along every chain from a phantom's lane, [s, s + v_max t + length]
+        at full lane width (it may have any speed up to v_max, or stand)."""
+        K = len(k)
+        idx, step, lo, hi, owner = [], [], [], [], []
+        for i, ph in enumerate(phantoms):
+            j = self._lane_index[ph.lane_id]
+            tb = np.maximum(t0 + (k + 1) * dt - ph.t, 0.0)
+            for c in range(int(self._chain_start[j]), int(self._chain_start[j + 1])):
+                clen = float(self._chain_length[c])
+                idx.append(np.full(K, c))
+                step.append(k)
+                lo.append(np.full(K, min(max(ph.s, 0.0), clen)))
+                hi.append(np.clip(ph.s + ph.v_max * tb + ph.length, 0.0, clen))
+                owner.append(np.full(K, first + i))
+        if not idx:
+            return _rows_of(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), *([np.zeros(0)] * 4), margin,
+                            0.0)
+        c = np.concatenate(idx)
+        s_lo, s_hi, d_lo, d_hi = self.tables.query(self._chain_offset[c], self._chain_count[c],
+                                                   self._chain_first[c], np.concatenate(lo), np.concatenate(hi))
+        a_brake = np.array([self.p.vehicle.a_max if ph.v_max > 0 else 0.0 for ph in phantoms])
+        own = np.concatenate(owner)
+        return _rows_of(np.concatenate(step), own, s_lo, s_hi, d_lo, d_hi, margin, a_brake[own - first])
 
     # ------------------------------------------------------------------ lane following (M2 ∩ M1)
     def _pairs(self, lf_i, lf_reach, lf_loc, s_proj, ok_proj, cut_in_guard):
@@ -622,6 +653,16 @@ class Predictor:
         return (k[keep], np.full(n, i), s_lo[keep] - ms, s_hi[keep] + ms, d_lo[keep] - md,
                 d_hi[keep] + md, s_lo[keep] - ms, np.full(n, a_brake), np.zeros(n, dtype=bool))
 
+
+
+def _rows_of(step, obs, s_lo, s_hi, d_lo, d_hi, margin, a_brake):
+    """A part of an OccupancySet (see _assemble) from box columns, grown by ``margin`` = (along s, along d)
+    and masked to the non-empty boxes."""
+    ms, md = margin
+    keep = (s_lo <= s_hi) & (d_lo <= d_hi) & np.isfinite(s_lo) & np.isfinite(d_lo)
+    n = step.shape[0]
+    return (step, obs, s_lo - ms, s_hi + ms, d_lo - md, d_hi + md, s_lo - ms, np.broadcast_to(a_brake, (n,)),
+            np.zeros(n, dtype=bool), keep)
 
 
 def _capped_reach(v0, t, a_max, cap):

@@ -24,6 +24,7 @@ from .model import EgoState, FailSafeTrajectory, Scene, Trajectory, Verdict
 from .params import Params
 from .prediction import OccupancySet, Predictor
 from .road import RoadMap
+from .unseen import Phantom, unseen_road_users
 
 REF_BAND = 25.0
 ROUTE_LENGTH = 600.0       # reference paths are lane chains of at least this length (or to the map's end)
@@ -82,7 +83,7 @@ class Verifier:
         left out (``_reach_bound``): for independent checks and displays."""
         if self._last_predict is None or self.last_route is None:
             return None
-        return self.last_route.predictor.predict(*self._last_predict)
+        return self.last_route.predictor.predict(**self._last_predict)
 
     # ------------------------------------------------------------------ routes
     def route(self, chain: tuple[str, ...]) -> _Route:
@@ -220,6 +221,8 @@ class Verifier:
         if not isinstance(scene.intended, Trajectory):
             raise InputError("intended trajectory missing")
         scene.intended.validate("intended trajectory")
+        if not (scene.sensor_range > 0):               # NaN too
+            raise InputError(f"sensor range must be positive (metres; inf: complete), got {scene.sensor_range!r}")
         x0m, y0m, x1m, y1m = self._bounds
         for o in scene.obstacles:
             o.validate()
@@ -254,8 +257,9 @@ class Verifier:
         front0 = float(s[0]) + vp.center_offset + vp.front_reach
         k_min = int(math.ceil(fp.min_time_to_react / fp.dt - 1e-9))
         relevant = self._reach_bound(s, intended.v, n, steps, k_min)
-        args = (tuple(scene.obstacles), intended.t0, fp.dt, steps, (ego_lanes, front0))
-        occ = route.predictor.predict(*args, relevant)
+        args = dict(obstacles=tuple(scene.obstacles), t0=intended.t0, dt=fp.dt, steps=steps,
+                    cut_in_guard=(ego_lanes, front0), phantoms=self._unseen(scene, route))
+        occ = route.predictor.predict(**args, relevant=relevant)
         charge(budget, COST_PREDICTION + COST_PREDICTION_BOX * len(occ))
         self.last_occupancy, self.last_route, self._last_predict = occ, route, args
         timings["prediction"] = (time.perf_counter() - t) * 1e3
@@ -396,6 +400,15 @@ class Verifier:
                 return fs, k, ""
             why = why_k
         return None, -1, why
+
+    def _unseen(self, scene: Scene, route: _Route) -> tuple[Phantom, ...]:
+        """Road users that may be beyond the sensor range (verifier.unseen); traffic on the route's lanes
+        and those reachable from them by lane changes is left to the follower and cut-in rules."""
+        if not math.isfinite(scene.sensor_range):
+            return ()
+        own = frozenset(route.predictor.reachable_lanes(list(route.chain)))
+        return unseen_road_users(self.road, scene.ego.x, scene.ego.y, scene.ego.t, scene.sensor_range, own,
+                                 self.params.prediction.vehicle.speeding_factor)
 
     def _reach_bound(self, s: np.ndarray, v: np.ndarray, n: int, steps: int, k_min: int) -> np.ndarray:
         """Per interval k, an s beyond which no box can matter to this verification (inf: any may).

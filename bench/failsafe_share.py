@@ -40,7 +40,7 @@ def measure(sc) -> dict:
     r = run_scenario(sc, on_cycle=on_cycle)
     return {"name": sc.name, "duration_s": sc.duration, "failsafe_s": r.time_failsafe_s,
             "failsafe_share": r.time_failsafe_s / sc.duration, "collision": r.collision,
-            "interventions": r.interventions, "reasons": dict(reasons)}
+            "interventions": r.interventions, "inconsistent": r.inconsistent, "reasons": dict(reasons)}
 
 
 def main(argv=None) -> int:
@@ -55,14 +55,16 @@ def main(argv=None) -> int:
         row = measure(sc)
         rows.append(row)
         print(f"{row['name']:24s} failsafe {row['failsafe_s']:5.2f} s of {row['duration_s']:4.1f} s "
-              f"({100 * row['failsafe_share']:4.1f} %)  collision {row['collision']}", flush=True)
+              f"({100 * row['failsafe_share']:4.1f} %)  collision {row['collision']}  refused by the independent "
+              f"check {row['inconsistent']}", flush=True)
     total = sum(r["duration_s"] for r in rows)
     fs = sum(r["failsafe_s"] for r in rows)
     reasons = Counter()
     for r in rows:
         reasons.update(r["reasons"])
     print(f"\ntotal: FAILSAFE {fs:.1f} s of {total:.0f} s ({100 * fs / total:.1f} %), "
-          f"collisions {sum(r['collision'] for r in rows)} of {len(rows)} runs")
+          f"collisions {sum(r['collision'] for r in rows)} of {len(rows)} runs, "
+          f"refused by the independent check {sum(r['inconsistent'] for r in rows)}")
     print("most frequent reasons a verification failed (cycles):")
     for k, n in reasons.most_common(10):
         print(f"  {n:5d}  {k}")

@@ -29,6 +29,8 @@ import numpy as np
 from verifier import EgoState, ObjClass, Obstacle, Scene, Trajectory, Verdict, Verifier
 from verifier.budget import ModelledBudget
 
+from . import scenes
+from .independent import IndependentCheck
 from .assembly import Assembled, Assembler
 from .codec import Codec, DecodeError, Decoded
 from .command import ActiveTrajectory, Command, Mode, sample_command
@@ -50,6 +52,7 @@ class Fault(enum.IntFlag):
     SOLVER_FAILURE = 64
     BUS_ERROR = 128
     TX_CONFLICT = 256
+    VERIFIER_INCONSISTENT = 512     # a verified trajectory failed the independent check: not adopted
 
 
 class State(enum.IntEnum):
@@ -119,6 +122,7 @@ class Stats:
     rejected: Counter = field(default_factory=Counter)
     frames: int = 0
     cycle_errors: int = 0          # cycles that raised (Gateway.run with keep_going: logged, loop goes on)
+    inconsistent: int = 0          # verified trajectories the independent check refused
 
 
 GC_FULL_EVERY = 600       # cycles between the full collections a cycle runs after its work (30 s at 20 Hz)
@@ -179,6 +183,7 @@ class Gateway:
         self.last_record: CycleRecord | None = None
         self._traj_cache: tuple | None = None
         self.law = config.command_law()
+        self.independent = IndependentCheck(self.verifier.road, config.params) if config.adoption.check else None
         # the receive state (checks, assembly, faults, counters) is shared with the receiver thread, if one
         # runs (start_receiver); a cycle holds the lock except while it waits for the verifier
         self.lock = threading.RLock()
@@ -463,7 +468,10 @@ class Gateway:
                 if verdict is not None:
                     stages = dict(verdict.timings_ms)
                     self.stats.budget_exhausted += verdict.budget_exhausted
-                    if verdict.verified:
+                    refused = self._refused(scene, verdict, now, stages) if verdict.verified else None
+                    if refused is not None:
+                        reason = refused
+                    elif verdict.verified:
                         self.stats.verified += 1
                         self.active = ActiveTrajectory(verdict.trajectory, verdict.failsafe_start_index,
                                                        intended_id, now)
@@ -503,6 +511,38 @@ class Gateway:
             self.watchdog()
         self.collect_garbage()
         return cmd
+
+    def _refused(self, scene: Scene, verdict: Verdict, now: float, stages: dict) -> str | None:
+        """The independent check of a verified trajectory before adoption (gateway/independent.py): None
+        if it holds, else why it is not adopted (VERIFIER_INCONSISTENT, an error in the log, the scene
+        written for ``fsgw replay-scene``)."""
+        if self.independent is None:
+            return None
+        t = time.perf_counter()
+        occ, route = self.verifier.full_occupancy(), self.verifier.last_route
+        try:
+            found = (self.independent.check(verdict.trajectory, occ, route.frame, scene)
+                     if occ is not None and route is not None else "the verifier left no occupancy to check against")
+        except Exception as exc:  # noqa: BLE001 - a check that cannot run refuses
+            found = f"the independent check failed: {exc!r}"
+        stages["independent_check"] = (time.perf_counter() - t) * 1e3
+        if found is None:
+            return None
+        why = found if isinstance(found, str) else found.describe()
+        self.stats.inconsistent += 1
+        self.raise_fault(Fault.VERIFIER_INCONSISTENT, now)
+        path = self._store_scene(scene, verdict, why)
+        log.error("verified trajectory not adopted: %s (scene: %s)", why, path or "not written")
+        return f"not adopted: independent check: {why}"
+
+    def _store_scene(self, scene: Scene, verdict: Verdict, why: str) -> str | None:
+        try:
+            record = scenes.scene_record(scene, self.verifier.road, self.cfg.params, verdict.trajectory, why)
+            path = scenes.write_scene(self.cfg.adoption.scene_dir, record, self.cfg.adoption.max_scene_files)
+        except (OSError, ValueError, TypeError) as exc:
+            log.error("cannot write the refused scene to %s: %s", self.cfg.adoption.scene_dir, exc)
+            return None
+        return None if path is None else str(path)
 
     def _verify_within_budget(self, scene: Scene, t_start: float, now: float) -> tuple[Verdict | None, str]:
         """The verdict on ``scene`` within the cycle's budget, or None and why not. A modelled budget
@@ -552,6 +592,7 @@ class Gateway:
         return {"t": now, "uptime_s": now - self.started, "cycles": st.cycles, "verifications": st.verifications,
                 "verified": st.verified, "deadline_misses": st.deadline_misses,
                 "budget_exhausted": st.budget_exhausted, "interventions": st.interventions,
+                "inconsistent": st.inconsistent,
                 "frames": st.frames, "rejected": dict(st.rejected), "faults": [x.name for x in Fault if x in f],
                 "tx": dict(self.tx.sent), "tx_errors": dict(self.tx.errors),
                 "counter_errors": {k: dict(v.errors) for k, v in self.rx.items() if v.errors},

@@ -1,7 +1,8 @@
 """``fsgw`` command line: one function per subcommand.
 
-``run`` (the service), ``check-config``, ``demo`` (the closed-loop scenario suite, in-process), and the
-diagnostics viewers ``dash`` (web) and ``top`` (terminal).
+``run`` (the service), ``check-config``, ``replay-scene`` (a scene the independent check refused),
+``demo`` (the closed-loop scenario suite, in-process), and the diagnostics viewers ``dash`` (web) and
+``top`` (terminal).
 """
 
 from __future__ import annotations
@@ -74,6 +75,38 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"fsgw: invalid configuration: {exc}", file=sys.stderr)
         return 2
     return run_service(cfg)
+
+
+def cmd_replay_scene(args: argparse.Namespace) -> int:
+    """Verify a scene the independent check refused again (a file the gateway wrote to adoption.scene_dir):
+    the recorded trajectory and this verifier's verdict, each against the independent check. Exit 1 if this
+    verifier's verdict fails it too (the inconsistency is reproduced), 0 if not, 2 on a bad file."""
+    from verifier import Verifier
+
+    from .independent import IndependentCheck
+    from .scenes import read_scene
+
+    try:
+        road, params, scene, returned, violation = read_scene(args.file)
+    except (OSError, ValueError, KeyError) as exc:
+        print(f"fsgw replay-scene: {exc}", file=sys.stderr)
+        return 2
+    v = Verifier(road, params)
+    verdict = v.verify(scene)
+    occ, frame = v.full_occupancy(), v.last_route.frame if v.last_route else None
+    print(f"recorded: {violation}")
+    if occ is None or frame is None:
+        print(f"this verifier: {verdict.reason} (no occupancy: the scene does not reach the prediction)")
+        return 0
+    check = IndependentCheck(road, params)
+    again = check.check(returned, occ, frame, scene)
+    print(f"recorded trajectory, checked again: {again.describe() if again else 'no violation'}")
+    print(f"this verifier: {verdict.reason}")
+    if not verdict.verified:
+        return 0
+    found = check.check(verdict.trajectory, occ, frame, scene)
+    print(f"its trajectory, checked: {found.describe() if found else 'no violation'}")
+    return 1 if found else 0
 
 
 def _source(args: argparse.Namespace):
@@ -150,6 +183,9 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("check-config", help="validate a configuration file")
     p.add_argument("file")
     p.set_defaults(func=cmd_check_config)
+    p = sub.add_parser("replay-scene", help="verify again a scene the independent check refused")
+    p.add_argument("file", help="a scene file from adoption.scene_dir")
+    p.set_defaults(func=cmd_replay_scene)
     for name, func, helptext in (("dash", cmd_dash, "web dashboard of the gateways' Zenoh diagnostics"),
                                  ("top", cmd_top, "terminal view of the gateways' Zenoh diagnostics")):
         p = sub.add_parser(name, help=helptext)

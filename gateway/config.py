@@ -37,6 +37,15 @@ class BudgetMode(enum.Enum):
 
 
 @dataclass(frozen=True)
+class AdoptionConfig:
+    """The independent check before a verified trajectory is adopted (gateway/independent.py)."""
+
+    check: bool = True
+    scene_dir: str = "fsgw-scenes"      # refused scenes are written here (fsgw replay-scene FILE) ...
+    max_scene_files: int = 100          # ... at most this many
+
+
+@dataclass(frozen=True)
 class CanConfig:
     interface: str = "virtual"          # virtual | socketcan | udp_multicast
     channel: str = "fsgw"
@@ -74,6 +83,7 @@ class Config:
     align_offset_s: float = 0.001       # ... this long after a list is complete
     command: CommandLaw = field(default_factory=CommandLaw)   # GatewayCommand from the verified trajectory
     budget_mode: BudgetMode = BudgetMode.WALL_CLOCK
+    adoption: AdoptionConfig = field(default_factory=AdoptionConfig)
 
     def command_law(self) -> CommandLaw:
         """The command law with full braking at the vehicle's own limit."""
@@ -110,7 +120,7 @@ def check_trusted(path: str | os.PathLike, what: str) -> None:
             raise ConfigError(f"{p}: refusing a {what} in the world-writable directory {d} (no sticky bit)")
 
 
-_TOP = {"vehicle_id", "can", "map", "cycle", "timeouts", "zenoh", "verifier", "command"}
+_TOP = {"vehicle_id", "can", "map", "cycle", "timeouts", "zenoh", "verifier", "command", "adoption"}
 
 
 def load_config(path: str | os.PathLike, trusted_only: bool = True) -> Config:
@@ -191,6 +201,13 @@ def parse_config(data: Mapping[str, Any], base: Path | None = None) -> Config:
     zen = ZenohConfig(_get(zt, "zenoh.enabled", bool, True, key="enabled"), listen, connect,
                       int(_num(zt, "zenoh.queue_size", 256, 1, 100000, key="queue_size")), allow_remote,
                       tls_files["certificate"], tls_files["private_key"], tls_files["root_ca"])
+    ad = _table(data, "adoption", {"check", "scene_dir", "max_scene_files"})
+    scene_dir = _get(ad, "adoption.scene_dir", str, "fsgw-scenes", key="scene_dir")
+    if base is not None and not Path(scene_dir).is_absolute():
+        scene_dir = str((base / scene_dir).resolve())
+    adoption = AdoptionConfig(check=_get(ad, "adoption.check", bool, True, key="check"), scene_dir=scene_dir,
+                              max_scene_files=int(_num(ad, "adoption.max_scene_files", 100, 0, 100000,
+                                                       key="max_scene_files")))
     ver = data.get("verifier", {})
     if not isinstance(ver, Mapping):
         raise ConfigError("verifier: expected a table")
@@ -206,7 +223,8 @@ def parse_config(data: Mapping[str, Any], base: Path | None = None) -> Config:
         sensor_latency_s=_num(to, "timeouts.sensor_latency_ms", 50, 0, 5000, key="sensor_latency_ms") / 1e3,
         zenoh=zen, params=params, status_period_s=status,
         max_delay_s=_num(to, "timeouts.max_delay_ms", 100, 1, 10000, key="max_delay_ms") / 1e3,
-        align_to_objects=align, align_offset_s=align_offset, command=law, budget_mode=BudgetMode(mode))
+        align_to_objects=align, align_offset_s=align_offset, command=law, budget_mode=BudgetMode(mode),
+        adoption=adoption)
 
 
 def is_loopback_endpoint(ep: str) -> bool:

@@ -69,6 +69,7 @@ class RunResult:
     final: dict
     violations: list
     failsafe_lanes: list = field(default_factory=list)   # the lane where each fail-safe manoeuvre ended
+    inconsistent: int = 0                # verified trajectories the gateway's independent check refused
     trace: dict = field(default_factory=dict, repr=False)
 
     def row(self) -> dict:
@@ -151,7 +152,8 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
                      diagnostics=diag.publish if diag is not None else None)
     if gw is not None and on_gateway is not None:
         on_gateway(gw)
-    base_int, base_miss = (gw.stats.interventions, gw.stats.deadline_misses) if gw is not None else (0, 0)
+    base_int, base_miss, base_inc = ((gw.stats.interventions, gw.stats.deadline_misses, gw.stats.inconsistent)
+                                     if gw is not None else (0, 0, 0))
     sender = InputSender(sim_bus, codec)
     judge = Judge(cfg.params.vehicle.length, cfg.params.vehicle.width, cfg.params.vehicle.rear_overhang)
     cmd = (0, cfg.command.hold_accel, 0.0)          # mode, accel, curvature
@@ -254,4 +256,4 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
                      gw.stats.deadline_misses - base_miss if gw is not None else 0,
                      {"x": veh.x, "y": veh.y, "v": veh.v, "yaw": veh.yaw,
                       "lane": _lane_of(road, veh)},
-                     violations, failsafe_lanes, trace)
+                     violations, failsafe_lanes, gw.stats.inconsistent - base_inc if gw is not None else 0, trace)

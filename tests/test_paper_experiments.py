@@ -9,7 +9,7 @@ import pytest
 from verifier import Maneuver, Verifier
 
 from .timing import unhurried
-from .verifier.independent import collisions
+from .verifier.independent import violation
 from verifier.examples import cut_in_scene, pedestrian_scene, static_obstacle_scene
 
 
@@ -24,10 +24,9 @@ def lateral_acc(traj):
     return np.abs(traj.v ** 2 * traj.kappa)
 
 
-def assert_independently_safe(v, verdict):
-    occ = v.full_occupancy()
-    hits = collisions(verdict.trajectory, occ, v.last_route.frame, v.params.vehicle, occ.t0, occ.dt)
-    assert hits == [], f"verified trajectory meets an occupancy at t = {hits[:3]}"
+def assert_independently_safe(v, verdict, scene):
+    found = violation(v, verdict, scene)
+    assert found is None, found.describe()
 
 
 def test_a_static_obstacle_brake_to_stop_in_front():
@@ -49,7 +48,7 @@ def test_a_static_obstacle_brake_to_stop_in_front():
     kept = verdict.trajectory.slice(0, verdict.failsafe_start_index + 1)
     assert np.allclose(kept.x, scene.intended.x[:len(kept)])
     assert kept.v[-1] > scene.intended.v[0] + 1.0
-    assert_independently_safe(v, verdict)
+    assert_independently_safe(v, verdict, scene)
 
 
 def test_b_cut_in_swerve_to_the_shoulder():
@@ -64,7 +63,7 @@ def test_b_cut_in_swerve_to_the_shoulder():
     assert abs(tr.yaw[-1]) < 0.03
     assert np.max(lateral_acc(tr)) <= v.params.vehicle.a_max + 0.05
     assert fs.terminal in ("standstill", "safe_distance")
-    assert_independently_safe(v, verdict)
+    assert_independently_safe(v, verdict, scene)
 
 
 def test_c_pedestrian_swerve_to_the_left_lane():
@@ -80,7 +79,7 @@ def test_c_pedestrian_swerve_to_the_left_lane():
     assert peak <= v.params.vehicle.a_max + 0.05
     assert np.all(np.hypot(tr.a, lateral_acc(tr)) <= v.params.vehicle.a_max + 0.1)
     assert peak > 1.0                                     # it really swerves
-    assert_independently_safe(v, verdict)
+    assert_independently_safe(v, verdict, scene)
 
 
 @pytest.mark.parametrize("scene_fn", [static_obstacle_scene, cut_in_scene, pedestrian_scene])

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .backoff import Backoff
+from .cut_in import CutIns
 from .budget import (COST_BRAKE_TEST, COST_PLAN_ATTEMPT, UNLIMITED, BudgetExhausted, ComputeBudget,
                      charge, qp_cost, qp_limits)
 from .errors import SolverError
@@ -24,6 +25,9 @@ from .prediction import OccupancySet
 from .safe_distance import evasive_time
 from .safe_set import LeaderBound, evasive_rhs
 
+
+
+FOLLOWER_SLACK = 0.5    # [m] a follower's box is centred within this of the band of the ego's lateral positions
 
 
 @dataclass(frozen=True)
@@ -54,8 +58,24 @@ class PlanningContext:
     t0: float
     dt: float
     budget: ComputeBudget = UNLIMITED          # compute left for this verification (checked before QPs)
+    cut_ins: CutIns | None = None              # the occupancy's cut-in rows (rule 2) ...
+    prefix: Prefix | None = None               # ... judged on the intended part before the start and the
+                                               # fail-safe after it
     memo: dict = field(default_factory=dict, repr=False)   # constraint extractions of this verification:
                                                # the search asks for the same ones several times
+
+
+@dataclass(frozen=True, eq=False)
+class Prefix:
+    """The intended part at the occupancy's steps: the ego's front position, speed and acceleration."""
+
+    front: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+
+    def a_up(self, k: int) -> float:
+        """The highest acceleration up to step k (at least 0)."""
+        return max(float(np.max(self.a[:k + 1], initial=0.0)), 0.0)
 
 
 def _memo(ctx: PlanningContext, key, compute):
@@ -100,9 +120,11 @@ class FailSafePlanner:
 
     # ------------------------------------------------------------------ constraint extraction
     def _followers(self, ctx: PlanningContext, x0: FailSafeStart, lo: float, hi: float) -> np.ndarray:
-        """Obstacles that are legal followers in the band [lo, hi]: lane-following along the reference
-        direction with their least position behind the ego's centre at the start (Sec. V-C, eq. 20).
-        A boolean mask over the obstacle indices of the occupancy set (read-only, memoised per context)."""
+        """Obstacles that are legal followers in the band [lo, hi] of the ego's lateral positions in a lane:
+        lane-following in that lane (their box centred in the band, never a cut-in row) along the reference
+        direction, with their least position behind the ego's centre at the start (Sec. V-C, eq. 20): a
+        vehicle in another lane is never one. A boolean mask over the obstacle indices of the occupancy
+        set (read-only, memoised per context)."""
         return _memo(ctx, ("followers", x0, lo, hi), lambda: self._followers_of(ctx, x0, lo, hi))
 
     def _grown(self, ctx: PlanningContext) -> tuple[np.ndarray, np.ndarray]:
@@ -113,9 +135,9 @@ class FailSafePlanner:
     def _followers_of(self, ctx: PlanningContext, x0: FailSafeStart, lo: float, hi: float) -> np.ndarray:
         occ = ctx.occ
         sl = occ.interval(x0.k0, x0.k0 + 1)
-        d_lo_r, d_hi_r = self._grown(ctx)
         centre = x0.s + self.p.vehicle.center_offset
-        m = occ.follow[sl] & (d_lo_r[sl] < hi) & (d_hi_r[sl] > lo) & (occ.s_lo[sl] < centre)
+        mid = 0.5 * (occ.d_lo[sl] + occ.d_hi[sl])
+        m = occ.follow[sl] & (mid > lo - FOLLOWER_SLACK) & (mid < hi + FOLLOWER_SLACK) & (occ.s_lo[sl] < centre)
         mask = np.zeros(len(occ.obstacle_ids) + 1, dtype=bool)
         mask[occ.obs[sl][m]] = True
         mask.setflags(write=False)
@@ -144,7 +166,7 @@ class FailSafePlanner:
         d_lo_r, d_hi_r = d_lo_r[sl], d_hi_r[sl]
         # a box that leaves room for the circles beside it inside [lo, hi] is left to the lateral QP
         # (it checks every box along s(t)); only boxes spanning the whole band force "stay behind"
-        blocking = (d_lo_r < lo) & (d_hi_r > hi)
+        blocking = (d_lo_r < lo) & (d_hi_r > hi) & ~occ.cut_in[sl]    # cut-ins: rule 2, judged on the profile
         fol = self._followers(ctx, x0, lo, hi)
         is_fol = fol[occ.obs[sl]] & occ.follow[sl]
         lead_rows = np.flatnonzero(blocking & ~is_fol) + sl.start
@@ -309,18 +331,20 @@ class FailSafePlanner:
         return max(0.0, 2 * (d_eva - v_lat * span) / span ** 2)
 
     def lateral_bounds(self, ctx: PlanningContext, x0: FailSafeStart, s: np.ndarray, d_target: float,
-                       ignore: np.ndarray, ignore_band: tuple[float, float]):
+                       ignore: np.ndarray, ignore_band: tuple[float, float], active: np.ndarray):
         """d_i,min / d_i,max for the three circles along the planned s(t) (steps 1..N), and road bounds;
-        ``ignore``: mask of the obstacles (legal followers) whose rows in ``ignore_band`` are left out.
-        Memoised per context on the identity of ``s`` and ``ignore`` (kept in the memo, so never reused)."""
-        key = ("lat", x0, id(s), d_target, id(ignore), ignore_band)
+        ``ignore``: mask of the obstacles (legal followers) whose rows in ``ignore_band`` are left out;
+        ``active``: the cut-in rows that count along this s(t) (``active_cut_ins``). Memoised per context on
+        the identity of ``s``, ``ignore`` and ``active`` (kept in the memo, so never reused)."""
+        key = ("lat", x0, id(s), d_target, id(ignore), ignore_band, id(active))
         hit = ctx.memo.get(key)
-        if hit is None or hit[0] is not s or hit[1] is not ignore:
-            hit = ctx.memo[key] = (s, ignore, self._lateral_bounds(ctx, x0, s, d_target, ignore, ignore_band))
-        return hit[2]
+        if hit is None or hit[0] is not s or hit[1] is not ignore or hit[2] is not active:
+            hit = ctx.memo[key] = (s, ignore, active,
+                                   self._lateral_bounds(ctx, x0, s, d_target, ignore, ignore_band, active))
+        return hit[3]
 
     def _lateral_bounds(self, ctx: PlanningContext, x0: FailSafeStart, s: np.ndarray, d_target: float,
-                        ignore: np.ndarray, ignore_band: tuple[float, float]):
+                        ignore: np.ndarray, ignore_band: tuple[float, float], active: np.ndarray):
         vp = self.p.vehicle
         occ, N, k0 = ctx.occ, self.N, x0.k0
         r = vp.circle_radius
@@ -330,6 +354,7 @@ class FailSafePlanner:
         d_lo_r, d_hi_r = self._grown(ctx)
         skip = (ignore[occ.obs[sl]] & occ.follow[sl] & (d_lo_r[sl] < ignore_band[1])
                 & (d_hi_r[sl] > ignore_band[0]))
+        skip |= occ.cut_in[sl] & ~active[sl]
         rows = rows[~skip]
         m = occ.step[rows] - k0
         sc = s[:, None] + off[None, :]                  # circle arc positions (N+1, 3)
@@ -395,7 +420,8 @@ class FailSafePlanner:
             return False
         lon = self.emergency_braking(x0, a_min)
         fol_ego = self._followers(ctx, x0, lo_b, hi_b)
-        dmin, dmax = self.lateral_bounds(ctx, x0, lon.s, ego.center, fol_ego, (lo_b, hi_b))
+        dmin, dmax = self.lateral_bounds(ctx, x0, lon.s, ego.center, fol_ego, (lo_b, hi_b),
+                                         self.active_cut_ins(ctx, x0, lon))
         held = x0.d + self.lat.offsets * x0.psi
         if (dmin > held[None, :] + 1e-9).any() or (dmax < held[None, :] - 1e-9).any():
             return False
@@ -432,6 +458,10 @@ class FailSafePlanner:
                     if why:
                         reasons.append(f"brake: {why}")
                         continue
+                    if self._cut_in_ahead(ctx, x0, self.emergency_braking(x0, a_min_b), lo_b, hi_b):
+                        # full braking is the least progress from here: no braking keeps clear (rule 2)
+                        reasons.append("brake: cannot keep the safe distance a legal cut-in leaves")
+                        continue
                     clearance = self.brake_clearance(x0, a_min_b, s_max_b, rhs_b)
                     try:
                         if clearance < self.p.failsafe.brake_qp_min_clearance:
@@ -447,6 +477,10 @@ class FailSafePlanner:
                         # profile satisfies every hard constraint (checked above with a margin)
                         lon = self.emergency_braking(x0, a_min_b)
                         reasons.append(f"brake: {exc}; using the full-braking profile")
+                    if math.isfinite(lon.objective) and self._cut_in_ahead(ctx, x0, lon, lo_b, hi_b):
+                        # comfort braking may close in on a legal cut-in that full braking keeps clear of
+                        lon = self.emergency_braking(x0, a_min_b)
+                        reasons.append("brake: the comfort profile meets a legal cut-in; using full braking")
                     terminal_kind = "standstill" if lon.v[-1] < 0.05 else "safe_distance"
                 else:
                     a_eva = self.evasive_acceleration(x0, s_max_b, lane)
@@ -523,6 +557,28 @@ class FailSafePlanner:
                 reasons.append(f"{man.value}: {exc}")
         return None, "; ".join(reasons) if reasons else "no manoeuvre"
 
+    def active_cut_ins(self, ctx: PlanningContext, x0: FailSafeStart, lon: LonSolution) -> np.ndarray:
+        """Mask over the occupancy's rows: the cut-in rows a legal changer may occupy along the intended
+        part up to x0 followed by ``lon`` and, after the horizon, braking with the reaction time of S1
+        (rule 2, verifier.cut_in). Memoised per context on the identity of ``lon``."""
+        key = ("cut-in", x0.k0, id(lon))
+        hit = ctx.memo.get(key)
+        if hit is None or hit[0] is not lon:
+            hit = ctx.memo[key] = (lon, self._active_cut_ins(ctx, x0, lon))
+        return hit[1]
+
+    def _active_cut_ins(self, ctx: PlanningContext, x0: FailSafeStart, lon: LonSolution) -> np.ndarray:
+        cuts, pre = ctx.cut_ins, ctx.prefix
+        if cuts is None or pre is None or cuts.rows.size == 0:
+            return np.zeros(len(ctx.occ), dtype=bool)
+        vp, k0 = self.p.vehicle, x0.k0
+        front = np.r_[pre.front[:k0], lon.s + vp.center_offset + vp.front_reach]
+        v = np.r_[pre.v[:k0], lon.v]
+        a_up = max(pre.a_up(k0), float(np.max(lon.a)), 0.0)
+        v_end = max(float(lon.v[-1]), 0.0)
+        tail = v_end ** 2 / (2 * abs(vp.a_lon_min)) + v_end * self.p.failsafe.delta_brake
+        return cuts.active(front, v, ctx.dt, a_up, tail)
+
     @staticmethod
     def _charged(ctx: PlanningContext, qp: CheckedQP, solve, *args, **kwargs):
         """solve(*args, **kwargs), with its work charged to a modelled budget (failed solves too)."""
@@ -581,13 +637,14 @@ class FailSafePlanner:
     def terminal_postcheck(self, ctx: PlanningContext, x0: FailSafeStart, lon: LonSolution, lo: float,
                            hi: float, a_brake: float) -> str:
         """Soundness beyond the horizon, independent of which boxes the QP was given: every box of the last
-        interval that touches the lane band and is not behind the ego must satisfy S1 (eq. 4, exact)."""
+        interval that touches the lane band and is not behind the ego must satisfy S1 (eq. 4, exact); cut-in
+        rows only where a legal changer may be (rule 2, judged through the braking after the horizon)."""
         vp, fp = self.p.vehicle, self.p.failsafe
         occ, N, k0 = ctx.occ, self.N, x0.k0
         r = vp.circle_radius
         sl = occ.interval(k0 + N - 1, k0 + N)
         d_lo_r, d_hi_r = self._grown(ctx)
-        band = (d_lo_r[sl] < hi) & (d_hi_r[sl] > lo)
+        band = (d_lo_r[sl] < hi) & (d_hi_r[sl] > lo) & (~occ.cut_in[sl] | self.active_cut_ins(ctx, x0, lon)[sl])
         fol = self._followers(ctx, x0, lo, hi)[occ.obs[sl]] & occ.follow[sl]
         rear = lon.s[-1] - r
         front = lon.s[-1] + vp.center_offset + vp.front_reach
@@ -601,9 +658,19 @@ class FailSafePlanner:
             return f"ends outside the invariably safe set (needs {front + D - need:.2f} m more, eq. 4)"
         return ""
 
+    def _cut_in_ahead(self, ctx: PlanningContext, x0: FailSafeStart, lon: LonSolution, lo: float,
+                      hi: float) -> bool:
+        """Does a cut-in row a legal changer may occupy along ``lon`` lie in the band [lo, hi]?"""
+        occ = ctx.occ
+        sl = occ.interval(x0.k0, x0.k0 + self.N)
+        d_lo_r, d_hi_r = self._grown(ctx)
+        act = self.active_cut_ins(ctx, x0, lon)[sl]
+        return bool(np.any(act & (d_lo_r[sl] < hi) & (d_hi_r[sl] > lo)))
+
     def _lateral(self, ctx, x0, lon: LonSolution, man, lane: LaneCorridor, fol_ego, band):
         vp = self.p.vehicle
-        dmin, dmax = self.lateral_bounds(ctx, x0, lon.s, lane.center, fol_ego, band)
+        dmin, dmax = self.lateral_bounds(ctx, x0, lon.s, lane.center, fol_ego, band,
+                                         self.active_cut_ins(ctx, x0, lon))
         why = self._lateral_precheck(x0, lon, dmin, dmax)
         if why:
             raise SolverError(why)

@@ -108,6 +108,10 @@ class PredictionParams:
     # measured error, README "Tracking margins")
     tracking_margin_lon: float = 0.0
     tracking_margin_lat: float = 0.0
+    # rule 2 (verifier/cut_in.py): a lane change into the ego's lane must leave the ego its safe distance,
+    # eq. 4 with this reaction time (the gateway's: perception latency 50 ms, a cycle 50 ms, the hand-over
+    # 100 ms and the braking ramp at the jerk limit, ~0.27 s) and the ego's hardest braking
+    cut_in_reaction_time: float = 0.5
 
     def validate(self) -> None:
         for name in ("vehicle", "bicycle", "unknown"):
@@ -115,6 +119,7 @@ class PredictionParams:
             if not (lim.a_max > 0 and lim.v_switch > 0 and lim.speeding_factor >= 0 and lim.v_max_absolute > 0):
                 raise ParameterError(f"prediction.{name}: limits must be positive")
         _positive(self, "pedestrian_a_max", "pedestrian_v_max", "pedestrian_radius")
+        _positive(self, "cut_in_reaction_time")
         for name in ("frame_margin", "tracking_margin_lon", "tracking_margin_lat"):
             val = getattr(self, name)
             if not (math.isfinite(val) and val >= 0):

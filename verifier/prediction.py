@@ -79,7 +79,11 @@ class OccupancySet:
     ``s_stop``: a lower bound on s_b + v_b^2 / (2 |a_b|) of the obstacle (its earliest possible stop),
     used by the safe-distance terminal constraint (eq. 4, 26). ``same_dir``: the box comes from a lane
     running along the reference path. ``follow``: the row comes from lane-following along the reference
-    direction, so its obstacle can be a legal follower (Sec. V-C: rear traffic keeps its distance).
+    direction, so its obstacle can be a legal follower (Sec. V-C: rear traffic keeps its distance); never a
+    cut-in row.
+    ``cut_in``: the row is a vehicle's possible position in one of the ego's lanes that it can only reach by
+    changing into that lane ahead of the ego (a vehicle from another lane, or one behind the ego in its
+    lane overtaking and coming back): legal only where rule 2 of the assumptions allows (verifier.cut_in).
     """
 
     t0: float
@@ -94,6 +98,7 @@ class OccupancySet:
     s_stop: np.ndarray
     a_brake: np.ndarray
     follow: np.ndarray
+    cut_in: np.ndarray
     offsets: np.ndarray
     obstacle_ids: tuple[int, ...]
 
@@ -114,6 +119,15 @@ class OccupancySet:
     def enlarged(self, radius: float) -> np.ndarray:
         """All boxes grown by ``radius`` (Minkowski sum with a disc is inside the grown box; Sec. IV)."""
         return np.stack([self.s_lo - radius, self.s_hi + radius, self.d_lo - radius, self.d_hi + radius], axis=1)
+
+
+@dataclass(frozen=True)
+class EgoLanes:
+    """The ego's lanes (its route's) and its extent along the reference path at the prediction's start."""
+
+    lanes: frozenset[str]
+    rear: float
+    front: float
 
 
 # ----------------------------------------------------------------------------- lane tables
@@ -324,13 +338,12 @@ class Predictor:
         return seen
 
     def predict(self, obstacles: tuple[Obstacle, ...], t0: float, dt: float, steps: int,
-                cut_in_guard: tuple[frozenset[str], float] | None = None,
+                ego: EgoLanes | None = None,
                 relevant: np.ndarray | None = None, phantoms: tuple[Phantom, ...] = ()) -> OccupancySet:
         """Occupancy of every obstacle over the intervals [t0 + k dt, t0 + (k+1) dt], k < steps.
 
-        ``cut_in_guard`` = (ego lanes, s of the ego's front): a vehicle not yet in an ego lane may change
-        into it only ahead of the ego's front (legal behaviour: a lane change must not force a collision
-        on the traffic already in that lane; cf. Sec. IV, S2 note). None: no such restriction.
+        ``ego``: the ego's lanes and extent at t0, to mark the rows of vehicles changing into them
+        (``OccupancySet.cut_in``). None: no row is marked.
         ``relevant``: (steps,) upper bounds on s; boxes of interval k lying wholly beyond relevant[k] are
         left out (the caller's bound on where the ego can be; verify.py). None: every box.
         ``phantoms``: unseen road users beyond the sensor range (verifier.unseen), after the obstacles.
@@ -397,7 +410,7 @@ class Predictor:
             lf_reach.append(reach)
             lf_loc.append(located)
         if lf_i:
-            pairs = self._pairs(lf_i, lf_reach, lf_loc, s_proj, ok_proj, cut_in_guard)
+            pairs = self._pairs(lf_i, lf_reach, lf_loc, s_proj, ok_proj, ego, obstacles)
             if pairs[0].size:
                 tau_of = [taus[t] for t in lf_t]
                 lf_obs = (np.array(lf_i), np.array(lf_a), np.array(lf_vm), np.array(lf_vs), tau_of)
@@ -407,8 +420,9 @@ class Predictor:
             parts.append(self._phantom_rows(n, phantoms, t0, dt, k, margin))
         if relevant is not None:
             # boxes wholly beyond relevant[k] (the comparison is False for the NaN rows of a masked part)
-            parts = [part[:9] + ((part[2] <= relevant[part[0]]) & part[9] if len(part) > 9 else
-                                 part[2] <= relevant[part[0]],) for part in parts]
+            # (cut-in rows are kept: where a changer may enter depends on them, verifier.cut_in)
+            parts = [part[:10] + (((part[2] <= relevant[part[0]]) | part[9]) & part[10] if len(part) > 10 else
+                                  (part[2] <= relevant[part[0]]) | part[9],) for part in parts]
         ids = tuple(o.obj_id for o in obstacles) + tuple(-(i + 1) for i in range(len(phantoms)))
         return _assemble(parts, t0, dt, steps, ids)
 
@@ -439,10 +453,11 @@ class Predictor:
         return _rows_of(np.concatenate(step), own, s_lo, s_hi, d_lo, d_hi, margin, a_brake[own - first])
 
     # ------------------------------------------------------------------ lane following (M2 ∩ M1)
-    def _pairs(self, lf_i, lf_reach, lf_loc, s_proj, ok_proj, cut_in_guard):
+    def _pairs(self, lf_i, lf_reach, lf_loc, s_proj, ok_proj, ego: EgoLanes | None, obstacles):
         """Every (lane-following obstacle, reachable lane chain) pair on which it projects: its row among
-        the lane-following obstacles, the chain index, the arc length on the lane and the cut-in guard.
-        In the order obstacle, reachable lane (its own lanes first), chain."""
+        the lane-following obstacles, the chain index, the arc length on the lane and whether the pair is a
+        cut-in (a chain from one of the ego's lanes that is not the obstacle's own, or the own lane of a
+        vehicle behind the ego). In the order obstacle, reachable lane (its own lanes first), chain."""
         lens = np.array([len(r) for r in lf_reach])
         lane = np.concatenate(lf_reach)
         owner = np.repeat(np.arange(len(lf_i)), lens)
@@ -452,16 +467,25 @@ class Predictor:
                < np.repeat(np.array([len(loc) for loc in lf_loc]), lens))
         ok = ok_proj[lane, obs]
         lane, owner, obs, own = lane[ok], owner[ok], obs[ok], own[ok]
-        guard = np.full(lane.size, -math.inf)
-        if cut_in_guard is not None and lane.size:
-            ego = np.array([lid in cut_in_guard[0] for lid in self.lane_ids], dtype=bool)
-            guard[ego[lane] & ~own] = cut_in_guard[1]
+        cut_in = np.zeros(lane.size, dtype=bool)
+        if ego is not None and lane.size:
+            in_ego = np.array([lid in ego.lanes for lid in self.lane_ids], dtype=bool)
+            behind = self._behind(ego, [obstacles[i] for i in lf_i])
+            cut_in = in_ego[lane] & (~own | behind[owner])
         s0 = s_proj[lane, obs]
         cs = self._chain_start[lane]
         nch = self._chain_start[lane + 1] - cs
         rep = np.repeat(np.arange(lane.size), nch)
         within = np.arange(rep.size) - np.repeat(np.cumsum(nch) - nch, nch)
-        return owner[rep], cs[rep] + within, s0[rep], guard[rep]
+        return owner[rep], cs[rep] + within, s0[rep], cut_in[rep]
+
+    def _behind(self, ego: EgoLanes, obs: list[Obstacle]) -> np.ndarray:
+        """Per obstacle: wholly behind the ego's rear along the reference path (its front behind it)."""
+        if not obs:
+            return np.zeros(0, dtype=bool)
+        s, _, ok = self.ref.to_curvilinear(np.array([o.x for o in obs]), np.array([o.y for o in obs]))
+        half = 0.5 * np.hypot([o.length for o in obs], [o.width for o in obs])
+        return ok & (s + half < ego.rear)
 
     def _lane_following(self, pairs, obstacles, lf_obs, k, margin, relevant=None, attrs=None):
         """M2 along every (obstacle, reachable lane chain) pair, clipped by the obstacle's M1 box.
@@ -471,7 +495,7 @@ class Predictor:
         whose least s exceeds relevant[k] are dropped before the M1 clipping (see ``predict``). ``attrs``:
         the (x, y, yaw, v, length, width) rows of the lane-following obstacles (None: from the obstacles).
         """
-        row, chain, s0, guard_p = pairs
+        row, chain, s0, cut_in_p = pairs
         P = row.size
         K = len(k)
         which, a, vm, vs, tau_of = lf_obs
@@ -501,13 +525,12 @@ class Predictor:
         O = np.repeat(off, K)
         C = np.repeat(cnt, K)
         s_lo, s_hi, d_lo, d_hi = self.tables.query(O, C, np.repeat(first, K), lo.ravel(), hi.ravel())
-        guard = np.repeat(guard_p, K)
-        s_lo = np.maximum(s_lo, guard)
         pair = np.repeat(np.arange(P), K)              # pair and interval of each flat entry
         step = np.tile(k, P)
         if relevant is not None:
-            # M1 only raises s_lo: a box dropped here would stay beyond relevant[k] after the clipping
-            idx = np.flatnonzero(s_lo - margin[0] <= relevant[step])
+            # M1 only raises s_lo: a box dropped here would stay beyond relevant[k] after the clipping (cut-in
+            # rows stay: where a changer may enter depends on them)
+            idx = np.flatnonzero((s_lo - margin[0] <= relevant[step]) | cut_in_p[pair])
             s_lo, s_hi, d_lo, d_hi, pair, step = s_lo[idx], s_hi[idx], d_lo[idx], d_hi[idx], pair[idx], step[idx]
         # earliest stop position of the max-braking behaviour, through the slab table
         stop_sig = np.clip(sig0[:, 0] + stop_o[row], 0.0, clen[:, 0] - 1e-9)
@@ -535,7 +558,8 @@ class Predictor:
         keep = (s_lo <= s_hi) & (d_lo <= d_hi) & np.isfinite(s_lo) & np.isfinite(d_lo)
         # unfiltered columns and their mask: _assemble selects and sorts the rows in one gather
         ms, md = margin
-        return (step, ob, s_lo - ms, s_hi + ms, d_lo - md, d_hi + md, s_stop - ms, ab, sameK, keep)
+        cut = cut_in_p[pair]
+        return (step, ob, s_lo - ms, s_hi + ms, d_lo - md, d_hi + md, s_stop - ms, ab, sameK & ~cut, cut, keep)
 
     def _disc_boxes(self, obs: list[Obstacle], ta: np.ndarray, tb: np.ndarray, a_max: np.ndarray,
                     limit_width: float, body: np.ndarray | None = None, need: np.ndarray | None = None,
@@ -651,7 +675,7 @@ class Predictor:
         keep = np.isfinite(s_lo) & np.isfinite(s_hi) & np.isfinite(d_lo) & np.isfinite(d_hi) & (s_lo <= s_hi)
         n = int(np.sum(keep))
         return (k[keep], np.full(n, i), s_lo[keep] - ms, s_hi[keep] + ms, d_lo[keep] - md,
-                d_hi[keep] + md, s_lo[keep] - ms, np.full(n, a_brake), np.zeros(n, dtype=bool))
+                d_hi[keep] + md, s_lo[keep] - ms, np.full(n, a_brake), np.zeros(n, dtype=bool), np.zeros(n, dtype=bool))
 
 
 
@@ -662,7 +686,7 @@ def _rows_of(step, obs, s_lo, s_hi, d_lo, d_hi, margin, a_brake):
     keep = (s_lo <= s_hi) & (d_lo <= d_hi) & np.isfinite(s_lo) & np.isfinite(d_lo)
     n = step.shape[0]
     return (step, obs, s_lo - ms, s_hi + ms, d_lo - md, d_hi + md, s_lo - ms, np.broadcast_to(a_brake, (n,)),
-            np.zeros(n, dtype=bool), keep)
+            np.zeros(n, dtype=bool), np.zeros(n, dtype=bool), keep)
 
 
 def _capped_reach(v0, t, a_max, cap):
@@ -674,11 +698,11 @@ def _capped_reach(v0, t, a_max, cap):
 
 
 def _assemble(parts, t0, dt, steps, ids) -> OccupancySet:
-    """The OccupancySet of the parts' rows, sorted by interval. A part is 9 columns (step, obstacle, s_lo,
-    s_hi, d_lo, d_hi, s_stop, a_brake, follow), optionally followed by a mask of the rows to keep."""
+    """The OccupancySet of the parts' rows, sorted by interval. A part is 10 columns (step, obstacle, s_lo,
+    s_hi, d_lo, d_hi, s_stop, a_brake, follow, cut_in), optionally followed by a mask of the rows to keep."""
     if parts:
-        cols = [np.concatenate([p[j] for p in parts]) if len(parts) > 1 else parts[0][j] for j in range(9)]
-        masks = [p[9] if len(p) > 9 else None for p in parts]
+        cols = [np.concatenate([p[j] for p in parts]) if len(parts) > 1 else parts[0][j] for j in range(10)]
+        masks = [p[10] if len(p) > 10 else None for p in parts]
         if all(m is None for m in masks):
             rows = None
         else:
@@ -686,7 +710,7 @@ def _assemble(parts, t0, dt, steps, ids) -> OccupancySet:
                                                   for p, m in zip(parts, masks)]))
     else:
         cols = ([np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)] + [np.zeros(0)] * 6
-                + [np.zeros(0, dtype=bool)])
+                + [np.zeros(0, dtype=bool), np.zeros(0, dtype=bool)])
         rows = None
     # a stable sort by interval; on 16-bit keys numpy uses a radix sort (steps < 32768 always here)
     step = cols[0] if rows is None else np.take(cols[0], rows)
@@ -697,4 +721,4 @@ def _assemble(parts, t0, dt, steps, ids) -> OccupancySet:
     cols = [np.take(c, order) for c in cols]
     offsets = np.searchsorted(cols[0], np.arange(steps + 1), side="left")
     return OccupancySet(t0, dt, steps, cols[0].astype(np.int64), cols[1].astype(np.int64), *cols[2:8],
-                        cols[8].astype(bool), offsets, ids)
+                        cols[8].astype(bool), cols[9].astype(bool), offsets, ids)

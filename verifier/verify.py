@@ -18,11 +18,12 @@ from .actuation import executed
 from .budget import COST_PREDICTION, COST_PREDICTION_BOX, QP_MIN_S, UNLIMITED, BudgetExhausted, ComputeBudget, charge
 from .consistency import check_trajectory
 from .errors import FrameError, InputError, VerifierError
-from .failsafe import FailSafePlanner, FailSafeStart, LaneCorridor, PlanningContext
+from .failsafe import FailSafePlanner, FailSafeStart, LaneCorridor, PlanningContext, Prefix
 from .frame import CurvilinearFrame
 from .model import EgoState, FailSafeTrajectory, Scene, Trajectory, Verdict
 from .params import Params
-from .prediction import OccupancySet, Predictor
+from .cut_in import CutInRule, CutIns
+from .prediction import EgoLanes, OccupancySet, Predictor
 from .road import RoadMap
 from .unseen import Phantom, unseen_road_users
 
@@ -58,6 +59,8 @@ class Verifier:
         self._last_predict: tuple | None = None
         self.last_route: _Route | None = None
         self._brake_hint: int | None = None      # last braking boundary (start index): the next search's guess
+        pp, vp = self.params.prediction, self.params.vehicle
+        self.cut_in_rule = CutInRule(pp.cut_in_reaction_time, abs(vp.a_lon_min), pp.vehicle.a_max)
 
     def prepare(self, max_length: float = ROUTE_LENGTH) -> int:
         """Build every route of the map up front (frames, lane tables): a process calls this at start-up so
@@ -253,19 +256,22 @@ class Verifier:
         t = time.perf_counter()
         N = fp.steps
         steps = n - 1 + N
-        ego_lanes = frozenset(lid for lid, a, b in route.lane_spans)
-        front0 = float(s[0]) + vp.center_offset + vp.front_reach
+        ego_lanes = EgoLanes(frozenset(lid for lid, a, b in route.lane_spans), float(s[0]) - vp.rear_overhang,
+                             float(s[0]) + vp.center_offset + vp.front_reach)
         k_min = int(math.ceil(fp.min_time_to_react / fp.dt - 1e-9))
         relevant = self._reach_bound(s, intended.v, n, steps, k_min)
-        args = dict(obstacles=tuple(scene.obstacles), t0=intended.t0, dt=fp.dt, steps=steps,
-                    cut_in_guard=(ego_lanes, front0), phantoms=self._unseen(scene, route))
+        args = dict(obstacles=tuple(scene.obstacles), t0=intended.t0, dt=fp.dt, steps=steps, ego=ego_lanes,
+                    phantoms=self._unseen(scene, route))
         occ = route.predictor.predict(**args, relevant=relevant)
         charge(budget, COST_PREDICTION + COST_PREDICTION_BOX * len(occ))
         self.last_occupancy, self.last_route, self._last_predict = occ, route, args
         timings["prediction"] = (time.perf_counter() - t) * 1e3
         # ---- collision check of the intended part
         t = time.perf_counter()
-        k_col = self._first_collision(occ, s, d, psi, n)
+        cut_ins = CutIns(occ, self.cut_in_rule)
+        prefix = Prefix(s + vp.center_offset + vp.front_reach, np.maximum(intended.v, 0.0), intended.a)
+        k_col = self._first_collision(occ, s, d, psi, n, cut_ins.active(prefix.front, prefix.v, fp.dt,
+                                                                          prefix.a_up(n - 1)))
         timings["intended_check"] = (time.perf_counter() - t) * 1e3
         k_max = min(k_col, n - 1)
         if k_max < k_min:
@@ -280,7 +286,7 @@ class Verifier:
         t = time.perf_counter()
         ego_lane, neigh, road_lo, road_hi = self._corridors(route, float(s[0]))
         ctx = PlanningContext(frame, occ, ego_lane, neigh, road_lo, road_hi, route.lane_spans[-1][2],
-                              intended.t0, fp.dt, budget)
+                              intended.t0, fp.dt, budget, cut_ins=cut_ins, prefix=prefix)
         jerk, kdot = _rate(intended.a, fp.dt), _rate(intended.kappa, fp.dt)
 
         def start(k: int) -> FailSafeStart:
@@ -440,8 +446,9 @@ class Verifier:
         out[max(k_min + N - 1, 0):] = np.inf
         return out
 
-    def _first_collision(self, occ: OccupancySet, s, d, psi, n) -> int:
-        """First interval q in which the ego's three circles (swept) may meet an occupancy, or n."""
+    def _first_collision(self, occ: OccupancySet, s, d, psi, n, active_cut_in: np.ndarray) -> int:
+        """First interval q in which the ego's three circles (swept) may meet an occupancy, or n. Cut-in
+        rows count only where a legal changer may be while the ego is there (``active_cut_in``)."""
         vp = self.params.vehicle
         r = vp.circle_radius
         if n < 2 or len(occ) == 0:
@@ -451,12 +458,8 @@ class Verifier:
         dc = d[:, None] + off[None, :] * np.sin(psi)[:, None]
         sl = occ.interval(0, n - 1)
         rows = np.arange(sl.start, sl.stop)
+        rows = rows[~occ.cut_in[rows] | active_cut_in[rows]]
         q = occ.step[rows]
-        # legal followers (lane-following along the path, least position behind the ego centre): a
-        # rear-end collision would be theirs, not the ego's (Sec. V-C, eq. 20 only for lane changes)
-        centre = s + vp.center_offset * np.cos(psi)
-        fol = occ.follow[rows] & (occ.s_lo[rows] < centre[q])
-        rows, q = rows[~fol], q[~fol]
         if rows.size == 0:
             return n
         sa, sb = np.take(sc, q, axis=0), np.take(sc, q + 1, axis=0)     # np.take: fast row gathers

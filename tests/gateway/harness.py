@@ -33,6 +33,7 @@ class Loop:
     send_objects: bool = True
     send_traj: bool = True
     planner: Callable[["Loop"], object] | None = None     # the intended trajectory from the loop's state
+    verifier: object = None                                # a Verifier for the gateway (None: its own)
 
     def __post_init__(self) -> None:
         self.channel = f"fsgw-test-{next(_ids)}"
@@ -46,7 +47,7 @@ class Loop:
         self.cfg = replace(cfg, map_path=f"sample:{self.map_name}")
         self.t = 1000.0
         self.codec = Codec()
-        self.gw = Gateway(self.gw_bus, self.cfg, codec=self.codec, clock=lambda: self.t)
+        self.gw = Gateway(self.gw_bus, self.cfg, codec=self.codec, clock=lambda: self.t, verifier=self.verifier)
         self.road = self.gw.verifier.road
         ln = self.road.lanes[self.lane]
         x, y = ln.frame.to_cartesian(self.s0, 0.0)

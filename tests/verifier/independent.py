@@ -1,7 +1,9 @@
-"""An INDEPENDENT collision check: shapely polygons of the ego's rectangular footprint along a trajectory
-against the occupancy boxes drawn as polygons in the map frame. It shares no code with the verifier's
-constraint extraction (three circles, s/d bounds); it uses only the frame's (s, d) -> (x, y) map to draw
-the boxes, which is geometry, not a constraint."""
+"""INDEPENDENT collision checks for the tests.
+
+``violation``: the gateway's independent check (gateway/independent.py: footprint polygons against the full
+occupancy, with its own reading of the assumptions' cut-in rule). ``collisions``: the plain polygon test
+of a footprint along any trajectory against every box (no rule at all: stricter than the assumptions), for
+properties phrased without the rules."""
 
 from __future__ import annotations
 
@@ -26,12 +28,22 @@ def box_polygon(frame, s_lo, s_hi, d_lo, d_hi, n=12) -> Polygon:
     return Polygon(np.c_[x, y]).buffer(0)
 
 
-def collisions(traj, occ, frame, vehicle, t0: float, dt: float, substeps: int = 4, exempt_followers=True):
-    """Times at which the ego footprint along ``traj`` (interpolated) meets an occupancy of that interval.
+def violation(verifier, verdict, scene):
+    """The gateway's independent check of a verified trajectory against the verifier's full occupancy."""
+    from gateway.independent import IndependentCheck
 
-    Legal followers are exempt (a rear-end collision would be theirs): rows of lane-following along the
-    path whose least position is behind the ego's centre at that time.
-    """
+    key = (id(verifier.road), verifier.params)
+    check = _CHECKS.get(key)
+    if check is None:
+        check = _CHECKS[key] = IndependentCheck(verifier.road, verifier.params)
+    return check.check(verdict.trajectory, verifier.full_occupancy(), verifier.last_route.frame, scene)
+
+
+_CHECKS: dict = {}
+
+
+def collisions(traj, occ, frame, vehicle, t0: float, dt: float, substeps: int = 4):
+    """Times at which the ego footprint along ``traj`` (interpolated) meets any occupancy of that interval."""
     hits = []
     n = len(traj)
     for i in range(n - 1):
@@ -41,17 +53,12 @@ def collisions(traj, occ, frame, vehicle, t0: float, dt: float, substeps: int = 
             ks = [k] if j not in (0, substeps) else [k - 1, k]
             st = traj.sample(t)
             fp = footprint(st["x"], st["y"], st["yaw"], vehicle.length, vehicle.width, vehicle.rear_overhang)
-            cx = st["x"] + np.cos(st["yaw"]) * vehicle.center_offset
-            cy = st["y"] + np.sin(st["yaw"]) * vehicle.center_offset
-            s_c, _, _ = frame.to_curvilinear(cx, cy)
             for kk in ks:
                 if kk < 0 or kk >= occ.steps:
                     continue
                 sl = occ.interval(kk, kk + 1)
                 polys = []
                 for r in range(sl.start, sl.stop):
-                    if exempt_followers and occ.follow[r] and occ.s_lo[r] < s_c[0]:
-                        continue
                     polys.append(box_polygon(frame, occ.s_lo[r], occ.s_hi[r], occ.d_lo[r], occ.d_hi[r]))
                 if not polys:
                     continue

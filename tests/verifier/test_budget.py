@@ -16,7 +16,7 @@ from verifier.examples import cut_in_scene, pedestrian_scene, static_obstacle_sc
 
 from tests.timing import unhurried
 
-from .independent import collisions
+from .independent import violation
 
 
 class CallBudget:
@@ -34,9 +34,8 @@ class CallBudget:
 SCENES = [static_obstacle_scene, cut_in_scene, pedestrian_scene]
 
 
-def independently_safe(v: Verifier, verdict) -> bool:
-    occ = v.full_occupancy()
-    return collisions(verdict.trajectory, occ, v.last_route.frame, v.params.vehicle, occ.t0, occ.dt) == []
+def independently_safe(v: Verifier, verdict, scene) -> bool:
+    return violation(v, verdict, scene) is None
 
 
 def test_no_budget_is_not_verified_and_never_raises():
@@ -72,7 +71,7 @@ def test_every_truncation_is_safe_and_no_later_than_the_full_search(scene_fn):
         early += verdict.budget_exhausted
         if verdict.verified:
             assert verdict.failsafe_start_index <= full.failsafe_start_index
-            assert independently_safe(v, verdict), (calls, verdict.reason)
+            assert independently_safe(v, verdict, scene), (calls, verdict.reason)
             assert verdict.trajectory.v.min() >= -1e-6
         else:
             assert verdict.budget_exhausted, verdict.reason
@@ -169,4 +168,4 @@ def test_budget_out_after_a_success_keeps_that_fail_safe_start():
     assert verdict.budget_exhausted and verdict.verified, verdict.reason
     assert verdict.failsafe_start_index == found[0]
     assert "budget" in verdict.reason
-    assert independently_safe(v, verdict)
+    assert independently_safe(v, verdict, scene)

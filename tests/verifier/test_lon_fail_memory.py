@@ -8,40 +8,47 @@ import dataclasses
 
 import pytest
 
-from verifier import Params, Verifier
+from verifier import Maneuver, Params, Verifier
+from verifier.backoff import Backoff
 from verifier.budget import UNLIMITED, qp_limits
 from verifier.errors import SolverError
 from verifier.examples import cut_in_scene
 
-from .independent import collisions
+from .independent import violation
 
 
-def evasive_limits(v: Verifier, fail: bool) -> tuple[list[float], object]:
-    """Verify once; the limits of the evasive longitudinal QPs (those with an evasive terminal rhs) as the
-    ADMM iterations the work model gave them (no budget: modelled), every one of them made to fail when
-    ``fail``, else given all the iterations it needs."""
-    lon = v.planner.lon
-    real = type(lon).solve
-    limits = []
+def evasive_limits(v: Verifier, fail: bool, lane: str = "shoulder") -> tuple[list[float], object]:
+    """Verify once; the limits of the evasive longitudinal QPs (those with an evasive terminal rhs) towards
+    ``lane`` as the ADMM iterations the work model gave them (no budget: modelled), every evasive one made
+    to fail when ``fail``, else given all the iterations it needs."""
+    lon, planner = v.planner.lon, v.planner
+    real, warm = type(lon).solve, type(planner)._warm
+    limits, current = [], [None]
+
+    def noting(man, target, ctx, x0):
+        current[0] = target.lane_id
+        return warm(planner, man, target, ctx, x0)
 
     def solve(*a, **k):
         if "eva_rhs" in k:
-            limits.append(k["max_iter"])
+            if current[0] == lane:
+                limits.append(k["max_iter"])
             if fail:
                 raise SolverError("longitudinal QP: made to fail (test)")
             k = dict(k, max_iter=None)
         return real(lon, *a, **k)
 
-    lon.solve = solve
+    lon.solve, planner._warm = solve, noting
     try:
         return limits, v.verify(cut_in_scene()[1])
     finally:
-        del lon.solve
+        del lon.solve, planner._warm
 
 
 @pytest.mark.parametrize("short", [0.0, 0.001])
 def test_a_failed_evasive_qp_gets_the_short_limit_until_memory_runs_out_or_it_succeeds(short):
-    """short = 0 (the default): no QP at all while backing off; > 0: that time limit."""
+    """short = 0 (the default): no QP at all while backing off; > 0: that time limit. Per solve of the
+    evasive manoeuvre to the shoulder (the search may solve it at several starts in one verification)."""
     road, scene = cut_in_scene()
     base = Params()
     v = Verifier(road, dataclasses.replace(base, failsafe=dataclasses.replace(base.failsafe,
@@ -49,28 +56,38 @@ def test_a_failed_evasive_qp_gets_the_short_limit_until_memory_runs_out_or_it_su
     fp = v.params.failsafe
     full = qp_limits(UNLIMITED, fp.osqp_time_limit).max_iter
     short = qp_limits(UNLIMITED, short).max_iter if short > 0 else 0
-    seen = []
-    for _ in range(3 * fp.lon_fail_memory + 3):
-        limits, verdict = evasive_limits(v, fail=True)
-        seen.append(limits)
-        if verdict.verified:                            # a closed-form profile saved it: still safe
-            occ = v.full_occupancy()
-            assert collisions(verdict.trajectory, occ, v.last_route.frame, v.params.vehicle, occ.t0, occ.dt) == []
-    # the scene has one evasive manoeuvre (to the shoulder): a failure at the full limit buys
-    # lon_fail_memory solves at the short one (or none), then the full limit is tried again; each further
-    # failure there doubles the short stretch
     m = fp.lon_fail_memory
-    paused = [[short]] if short > 0 else [[]]
-    assert seen == [[full]] + paused * m + [[full]] + paused * (2 * m) + [[full]]
-    if short == 0:      # no QP, no success to learn from: the pause (4 m after the third failure) runs out
-        for _ in range(4 * m):
-            limits, verdict = evasive_limits(v, fail=False)
-            assert limits == [] and verdict.verified and not verdict.failsafe.qp_optimal
+    limits, asks = [], []
+    evasive_limits(v, fail=False)                         # the manoeuvre's memory exists from here on
+
+    class Recording(Backoff):
+        recording = True
+
+        def ready(self) -> bool:
+            out = super().ready()
+            if self.recording:
+                asks.append(out)
+            return out
+
+    memory = v.planner._lon_backoff[(Maneuver.EVADE_RIGHT, "shoulder")] = Recording(fp.lon_fail_memory, 3)
+    while len(asks) < 3 * m + 3:
+        got, verdict = evasive_limits(v, fail=True)
+        limits += got
+        if verdict.verified:                            # a closed-form profile saved it: still safe
+            assert violation(v, verdict, scene) is None
+    # a failure at the full limit buys m solves at the short one (or none), then the full limit is tried
+    # again; each further failure there doubles the short stretch
+    assert asks[:3 * m + 3] == [True] + [False] * m + [True] + [False] * (2 * m) + [True]
+    expect = [full if a else short for a in asks if a or short]
+    assert limits[:len(expect)] == expect
     # a success restores the full limit at once
+    memory.recording = False
+    while not memory.ready():                            # the pause (4 m after the third failure) runs out
+        pass
     ok, verdict = evasive_limits(v, fail=False)
-    assert ok == [short if short > 0 else full] and verdict.verified     # in the pause, or after it
+    assert ok and ok[0] == full and verdict.verified
     after, _ = evasive_limits(v, fail=False)
-    assert after == [full]
+    assert after and all(x == full for x in after)
 
 
 def test_evasive_qp_skipped_on_a_sliver_and_the_closed_form_profile_used():
@@ -90,8 +107,7 @@ def test_evasive_qp_skipped_on_a_sliver_and_the_closed_form_profile_used():
         if not expect_qp:
             assert verdict.verified, verdict.reason           # coasting / braking profile, checked
             assert not verdict.failsafe.qp_optimal
-            occ = v.full_occupancy()
-            assert collisions(verdict.trajectory, occ, v.last_route.frame, v.params.vehicle, occ.t0, occ.dt) == []
+            assert violation(v, verdict, cut_in_scene()[1]) is None
 
 
 
@@ -122,5 +138,4 @@ def test_terminal_evasive_row_gets_the_evasive_time_of_its_rhs():
     want = evasive_time(3.5, p.failsafe.a_lat_evasive, p.failsafe.delta_steer)
     assert want > 1.0
     assert got and all(t == pytest.approx(want) for t in got)
-    occ = v.full_occupancy()
-    assert collisions(verdict.trajectory, occ, v.last_route.frame, p.vehicle, occ.t0, occ.dt) == []
+    assert violation(v, verdict, scene) is None

@@ -110,15 +110,28 @@ def test_pedestrian_disc_hand_bounds(straight):
     assert b[0] == pytest.approx(60 - 1.2 - 0.4 - M, abs=1e-3) and b[1] == pytest.approx(60 + 1.6 + M, abs=1e-3)
 
 
-def test_cut_in_guard_limits_lane_changes_to_ahead(straight):
+def test_rows_of_vehicles_changing_into_the_ego_lane_are_marked_cut_in(straight):
+    """A vehicle in the left lane: its possible positions in the ego's (right) lane are cut-in rows (rule 2
+    decides where it may be); its own lane's are not. A vehicle behind the ego in its lane: its own rows are
+    cut-in rows too (ahead of the ego only by overtaking and changing back); a leader's are not."""
+    from verifier.prediction import EgoLanes
+
     _, P = straight
     beside = Obstacle(5, ObjClass.CAR, 0.0, 50.0, 3.5, 0.0, 10.0, 4.5, 2.0)
-    occ = P.predict((beside,), 0.0, 0.1, 30, cut_in_guard=(frozenset({"right"}), 60.0))
-    b = boxes_of(occ, 29, 0)
-    ego_lane = b[b[:, 3] < 2.0]
-    assert ego_lane.size and np.all(ego_lane[:, 0] >= 60.0 - 2 * M)
-    free = P.predict((beside,), 0.0, 0.1, 30)
-    assert boxes_of(free, 29, 0)[:, 0].min() < 55
+    behind = Obstacle(6, ObjClass.CAR, 0.0, 30.0, 0.0, 0.0, 14.0, 4.5, 2.0)
+    leader = Obstacle(7, ObjClass.CAR, 0.0, 80.0, 0.0, 0.0, 8.0, 4.5, 2.0)
+    ego = EgoLanes(frozenset({"right"}), 44.0, 49.0)
+    occ = P.predict((beside, behind, leader), 0.0, 0.1, 30, ego=ego)
+    rows = occ.interval(29, 30)
+    right = occ.d_hi[rows] < 2.0
+    obs = occ.obs[rows]
+    cut = occ.cut_in[rows]
+    assert cut[right & (obs == 0)].all() and not cut[~right & (obs == 0)].any()
+    assert (obs == 0)[right].any()
+    assert cut[right & (obs == 1)].all() and (right & (obs == 1)).any()
+    assert not cut[obs == 2].any() and (obs == 2).any()
+    unmarked = P.predict((beside, behind, leader), 0.0, 0.1, 30)
+    assert not unmarked.cut_in.any()
 
 
 def test_obstacle_far_off_the_band_that_could_reach_the_road(straight):

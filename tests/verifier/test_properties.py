@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from verifier import ObjClass, Obstacle, Scene, Verifier
 from verifier.safe_distance import ego_braking_distance
 
-from .independent import collisions
+from .independent import collisions, violation
 from verifier.examples import ego_from, lane_trajectory, road
 
 MAPS = {"straight_2lane_shoulder": ("right", "left"), "curved_3lane": ("lane0", "lane1", "lane2")}
@@ -122,9 +122,8 @@ def test_verified_trajectories_are_safe(case):
         assert verdict.trajectory is None and verdict.reason
         return
     check_failsafe(v, verdict, scene)
-    occ = v.full_occupancy()
-    hits = collisions(verdict.trajectory, occ, v.last_route.frame, v.params.vehicle, occ.t0, occ.dt)
-    assert hits == [], f"{name}: collision at t = {hits[:3]} ({verdict.failsafe.maneuver})"
+    found = violation(v, verdict, scene)
+    assert found is None, f"{name}: {found.describe()} ({verdict.failsafe.maneuver})"
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])

@@ -7,7 +7,7 @@ import numpy as np
 from verifier import ObjClass, Obstacle, Scene, Verifier
 from verifier.examples import ego_from, grid_town, lane_trajectory
 
-from .independent import collisions
+from .independent import violation
 
 
 def test_grid_town_verifies_and_sees_crossing_traffic():
@@ -30,7 +30,7 @@ def test_grid_town_verifies_and_sees_crossing_traffic():
     on_path = (np.abs(0.5 * (occ.d_lo + occ.d_hi)) < 3.0) & (occ.s_hi > 85.0) & (occ.s_lo < 115.0)
     assert np.any(on_path)
     if verdict.verified:
-        assert collisions(verdict.trajectory, occ, v.last_route.frame, v.params.vehicle, occ.t0, occ.dt) == []
+        assert violation(v, verdict, Scene(ego_from(intended), (car,), intended)) is None
         # the ego may not drive through the crossing while the car can be there: it stops before it
         s_end, _, _ = v.last_route.frame.to_curvilinear(verdict.trajectory.x[-1], verdict.trajectory.y[-1])
         assert verdict.failsafe_start_index < len(intended) - 1 or s_end[0] < 95.0

@@ -1,0 +1,237 @@
+"""The independent check before a verified trajectory is adopted.
+
+The vehicle's rectangular footprint against every box of the full occupancy (no pruning by the ego's
+reach), as polygons in the map frame (shapely). It shares no code with the verifier's constraints or
+collision checks (three circles, s/d bounds, cut-in rule); it uses the reference frame only to draw the
+boxes and to measure along the road. It reads the assumptions' rule 2 by itself (gateway/legal_changers.py):
+a vehicle that is not in the ego's lane ahead of it at the start (one in another lane, or one wholly
+behind the ego) can only be in the ego's lane after changing into it, leaving the ego its safe distance, so
+its boxes there are drawn only from where such a changer can be at each moment.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+from verifier import CurvilinearFrame, ObjClass, Params, RoadMap, Scene, Trajectory, VehicleParams
+from verifier.prediction import OccupancySet
+
+from .legal_changers import T_STEP, ChangerBound
+
+VEHICLES = (ObjClass.CAR, ObjClass.TRUCK, ObjClass.MOTORCYCLE, ObjClass.BICYCLE)
+NEAR = 6.0              # [m] boxes further than this from the ego's sweep (along or across) cannot touch it
+EDGE_STEP = 1.0         # [m] a box's curved edges drawn with points this far apart along s
+SWEEP_POSES = 2         # poses inside an interval besides its ends, for the swept footprint
+INSTANTS = 5            # moments per interval at which the boxes of changers are drawn and tested
+TOUCH = 1e-3            # [m] boxes that only touch the footprint do not meet it
+
+
+@dataclass(frozen=True)
+class Violation:
+    """The first interval in which the footprint meets a box, and whose box it is."""
+
+    interval: int
+    t: float                    # start of the interval, on the trajectory's clock
+    obstacle_id: int            # negative: an unseen road user beyond the sensor range
+
+    def describe(self) -> str:
+        who = f"obstacle {self.obstacle_id}" if self.obstacle_id >= 0 else "an unseen road user"
+        return f"the verified trajectory meets {who}'s occupancy in interval {self.interval} (t = {self.t:.2f} s)"
+
+
+class IndependentCheck:
+    """The check on one map with one vehicle's parameters (its rule-2 table built once)."""
+
+    def __init__(self, road: RoadMap, params: Params) -> None:
+        self.road = road
+        self.vp = params.vehicle
+        pp = params.prediction
+        self.bound = ChangerBound(pp.cut_in_reaction_time, abs(params.vehicle.a_lon_min), pp.vehicle.a_max)
+
+    def check(self, traj: Trajectory, occ: OccupancySet, frame: CurvilinearFrame, scene: Scene) -> Violation | None:
+        """None if the footprint along ``traj`` meets no box of ``occ`` a road user may legally be in."""
+        if abs(traj.dt - occ.dt) > 1e-9 or abs(traj.t0 - occ.t0) > 1e-6:
+            raise ValueError("trajectory and occupancy must share their time grid")
+        n = min(len(traj) - 1, occ.steps)
+        hulls, lo, hi = _sweeps(traj, n, self.vp, frame)
+        rows = np.arange(int(occ.offsets[0]), int(occ.offsets[n]))
+        k = occ.step[rows]
+        near = ((occ.s_hi[rows] >= lo[k, 0] - NEAR) & (occ.s_lo[rows] <= hi[k, 0] + NEAR)
+                & (occ.d_hi[rows] >= lo[k, 1] - NEAR) & (occ.d_lo[rows] <= hi[k, 1] + NEAR))
+        rows = rows[near]
+        changing = self._changer_rows(rows, occ, frame, scene)
+        found = [v for v in (self._plain(rows[~changing], occ, frame, hulls, lo, hi, traj.dt),
+                             self._changers(rows[changing], occ, frame, traj)) if v is not None]
+        return min(found, key=lambda v: v.interval) if found else None
+
+    # ------------------------------------------------------------------ boxes drawn as they are
+    @staticmethod
+    def _plain(rows, occ, frame, hulls, lo, hi, dt) -> Violation | None:
+        if rows.size == 0:
+            return None
+        k = occ.step[rows]
+        s_lo = np.maximum(occ.s_lo[rows], lo[k, 0] - NEAR)        # only the part near the sweep is drawn
+        s_hi = np.minimum(occ.s_hi[rows], hi[k, 0] + NEAR)
+        keep = s_lo <= s_hi
+        rows, k, s_lo, s_hi = rows[keep], k[keep], s_lo[keep], s_hi[keep]
+        if rows.size == 0:
+            return None
+        hit = np.flatnonzero(shapely.intersects(hulls[k], _box_polygons(frame, s_lo, s_hi, occ.d_lo[rows],
+                                                                           occ.d_hi[rows])))
+        return _first(hit, rows, k, occ, dt)
+
+    # ------------------------------------------------------------------ rule 2
+    def _changer_rows(self, rows, occ, frame, scene) -> np.ndarray:
+        """Which rows are a changer's possible positions in the ego's lane (rule 2 bounds them)."""
+        changer = self._changers_of(scene, len(occ.obstacle_ids))
+        if rows.size == 0 or not changer.any():
+            return np.zeros(rows.size, dtype=bool)
+        s_mid = 0.5 * (occ.s_lo[rows] + occ.s_hi[rows])
+        d_mid = 0.5 * (occ.d_lo[rows] + occ.d_hi[rows])
+        return changer[occ.obs[rows]] & self._in_ego_lanes(frame, scene, s_mid, d_mid)
+
+    def _changers_of(self, scene: Scene, count: int) -> np.ndarray:
+        """Per obstacle index: a vehicle not in the ego's lane ahead of it at the start."""
+        out = np.zeros(count + 1, dtype=bool)
+        lane = self._ego_lane(scene)
+        if lane is None:
+            return out
+        ego = scene.ego
+        c, s = math.cos(ego.yaw), math.sin(ego.yaw)
+        for i, o in enumerate(scene.obstacles):
+            if o.obj_class not in VEHICLES:
+                continue
+            hl, hw = 0.5 * o.length, 0.5 * o.width
+            co, so = math.cos(o.yaw), math.sin(o.yaw)
+            ahead = [((o.x + co * a - so * b) - ego.x) * c + ((o.y + so * a + co * b) - ego.y) * s
+                     for a in (-hl, hl) for b in (-hw, hw)]
+            out[i] = not _in_lane(lane, o) or max(ahead) < -self.vp.rear_overhang
+        return out
+
+    def _ego_lane(self, scene: Scene):
+        hits = self.road.locate(scene.ego.x, scene.ego.y, scene.ego.yaw)
+        return self.road.lanes[hits[0][0]] if hits else None
+
+    def _in_ego_lanes(self, frame, scene, s_mid, d_mid) -> np.ndarray:
+        """Does (s_mid, d_mid) of the frame lie in the ego's lane or a lane continuing it?"""
+        lane = self._ego_lane(scene)
+        out = np.zeros(s_mid.shape, dtype=bool)
+        if lane is None:
+            return out
+        names = {lid for chain in self.road.chains_from(lane.id, 600.0) for lid in chain}
+        x, y = frame.to_cartesian(s_mid, d_mid)
+        for lid in names:
+            ln = self.road.lanes[lid]
+            s, d, ok = ln.frame.to_curvilinear(x, y)
+            out |= ok & (np.abs(d) <= 0.5 * ln.width) & (s >= 0) & (s <= ln.length)
+        return out
+
+    def _changers(self, rows, occ, frame, traj) -> Violation | None:
+        """The changers' boxes in the ego's lane, drawn at INSTANTS moments of their interval from the
+        least position a legal changer can have then, against the footprint at that moment."""
+        if rows.size == 0:
+            return None
+        K = min(len(traj) - 1, occ.steps)
+        x, y, yaw, v = _poses(traj, np.arange(K * INSTANTS + 1) / INSTANTS)        # every moment
+        ahead = self.vp.length - self.vp.rear_overhang
+        front, _, ok = frame.to_curvilinear(x + np.cos(yaw) * ahead, y + np.sin(yaw) * ahead)
+        front = np.where(ok, front, -np.inf)                # off the frame: no entry bound from there
+        k = occ.step[rows]
+        at = k[:, None] * INSTANTS + np.arange(INSTANTS + 1)[None, :]             # (rows, moments)
+        least = self._least_positions(rows, occ, front, v, traj.dt, np.unique(at))
+        # (a changer at its least position touches the front it left its distance to: not a collision)
+        s_lo = np.maximum(occ.s_lo[rows][:, None], least[occ.obs[rows][:, None], at] + TOUCH)
+        s_hi = np.minimum(occ.s_hi[rows][:, None], front[at] + NEAR)
+        real = s_lo <= s_hi
+        if not real.any():
+            return None
+        r_idx, _ = np.nonzero(real)
+        polys = _box_polygons(frame, s_lo[real], s_hi[real], occ.d_lo[rows][r_idx], occ.d_hi[rows][r_idx])
+        corners = _footprints(x[at[real]], y[at[real]], yaw[at[real]], self.vp)
+        hit = np.flatnonzero(shapely.intersects(shapely.polygons(corners), polys))
+        return _first(hit, rows[r_idx], k[r_idx], occ, traj.dt)
+
+    def _least_positions(self, rows, occ, front, v, dt, moments) -> np.ndarray:
+        """(obstacles, all moments): the least position a legal changer can be at, at the given moments
+        (elsewhere inf): over its entries (every T_STEP, where one of its boxes reaches ahead of the ego's
+        front), the table's bound."""
+        count = len(occ.obstacle_ids) + 1
+        per = max(int(round(T_STEP / (dt / INSTANTS))), 1)                  # moments per entry step
+        entries = np.arange(0, front.size, per)
+        can = np.zeros((count, entries.size), dtype=bool)
+        k = occ.step[rows]
+        ke = entries // INSTANTS                                            # the interval of each entry
+        for r, kk in zip(rows.tolist(), k.tolist()):
+            here = ke == kk
+            can[occ.obs[r], here] |= occ.s_hi[r] >= front[entries[here]]
+        tau = (moments[None, :] - entries[:, None]) * (dt / INSTANTS)
+        later = tau >= -1e-9
+        gain = self.bound.least_gain(np.broadcast_to(v[entries][:, None], tau.shape), np.where(later, tau, 0.0))
+        cand = np.where(later, front[entries][:, None] + gain, np.inf)      # (entries, moments)
+        out = np.full((count, front.size), np.inf)
+        for c in np.flatnonzero(can.any(axis=1)).tolist():
+            out[c, moments] = np.min(np.where(can[c][:, None], cand, np.inf), axis=0)
+        return out
+
+
+def _first(hit, rows, k, occ, dt) -> Violation | None:
+    if hit.size == 0:
+        return None
+    first = hit[np.argmin(k[hit])]
+    kk = int(k[first])
+    return Violation(kk, kk * dt, int(occ.obstacle_ids[occ.obs[rows[first]]]))
+
+
+def _poses(traj: Trajectory, u: np.ndarray):
+    """x, y, yaw, v at fractional sample indices u (linear between samples)."""
+    i = np.minimum(np.floor(u).astype(int), len(traj) - 2)
+    w = u - i
+    yaw = np.unwrap(traj.yaw)
+    return tuple(arr[i] * (1 - w) + arr[i + 1] * w for arr in (traj.x, traj.y, yaw, traj.v))
+
+
+def _footprints(x: np.ndarray, y: np.ndarray, yaw: np.ndarray, vp: VehicleParams) -> np.ndarray:
+    """Corners (m, 4, 2) of the vehicle's rectangle at rear-axle poses."""
+    u = np.array([-vp.rear_overhang, vp.length - vp.rear_overhang, vp.length - vp.rear_overhang,
+                  -vp.rear_overhang])
+    w = 0.5 * vp.width * np.array([-1.0, -1.0, 1.0, 1.0])
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    return np.stack([x[:, None] + c * u - s * w, y[:, None] + s * u + c * w], axis=-1)
+
+
+def _sweeps(traj: Trajectory, n: int, vp: VehicleParams, frame: CurvilinearFrame):
+    """Per interval k < n: the convex hull of the footprints at its start, SWEEP_POSES poses inside and its
+    end (poses interpolated linearly), and the (s, d) bounding box of those corners."""
+    u = np.arange(n)[:, None] + np.linspace(0.0, 1.0, SWEEP_POSES + 2)[None, :]
+    x, y, yaw, _ = _poses(traj, u.ravel())
+    corners = _footprints(x, y, yaw, vp).reshape(n, -1, 2)
+    hulls = shapely.convex_hull(shapely.multipoints(corners))
+    s, d, ok = frame.to_curvilinear(corners[..., 0], corners[..., 1])
+    lo = np.stack([s.min(axis=1), d.min(axis=1)], axis=1)
+    hi = np.stack([s.max(axis=1), d.max(axis=1)], axis=1)
+    off = ~ok.all(axis=1)                     # a corner off the frame: no box is left out by distance
+    lo[off], hi[off] = -np.inf, np.inf
+    return hulls, lo, hi
+
+
+def _box_polygons(frame: CurvilinearFrame, s_lo, s_hi, d_lo, d_hi) -> np.ndarray:
+    """Curvilinear boxes as map-frame polygons, their curved edges sampled every EDGE_STEP (at most)."""
+    m = int(min(max(np.ceil(np.max(s_hi - s_lo) / EDGE_STEP), 1), 64)) + 1
+    t = np.linspace(0.0, 1.0, m)[None, :]
+    ss = s_lo[:, None] + (s_hi - s_lo)[:, None] * t                               # (r, m)
+    ring_s = np.concatenate([ss, ss[:, ::-1]], axis=1)
+    ring_d = np.concatenate([np.repeat(d_lo[:, None], m, 1), np.repeat(d_hi[:, None], m, 1)], axis=1)
+    x, y = frame.to_cartesian(ring_s, ring_d)
+    return shapely.polygons(np.stack([x, y], axis=-1))
+
+
+def _in_lane(lane, o) -> bool:
+    s, d, ok = lane.frame.to_curvilinear(o.x, o.y)
+    if not ok[0] or abs(d[0]) > 0.5 * lane.width:
+        return False
+    return math.cos(o.yaw - float(lane.frame.heading_at(s[0]))) > 0.0
+

@@ -27,7 +27,8 @@ NEAR = 6.0              # [m] boxes further than this from the ego's sweep (alon
 EDGE_STEP = 1.0         # [m] a box's curved edges drawn with points this far apart along s
 SWEEP_POSES = 2         # poses inside an interval besides its ends, for the swept footprint
 INSTANTS = 5            # moments per interval at which the boxes of changers are drawn and tested
-TOUCH = 1e-3            # [m] boxes that only touch the footprint do not meet it
+TOUCH = 0.01            # [m] a changer at its least position touches the front it left its distance to (less
+                        # the table's interpolation slack, under 1 mm): not a collision
 
 
 @dataclass(frozen=True)
@@ -137,9 +138,9 @@ class IndependentCheck:
             return None
         K = min(len(traj) - 1, occ.steps)
         x, y, yaw, v = _poses(traj, np.arange(K * INSTANTS + 1) / INSTANTS)        # every moment
-        ahead = self.vp.length - self.vp.rear_overhang
-        front, _, ok = frame.to_curvilinear(x + np.cos(yaw) * ahead, y + np.sin(yaw) * ahead)
-        front = np.where(ok, front, -np.inf)                # off the frame: no entry bound from there
+        corners = _footprints(x, y, yaw, self.vp)[:, 1:3]                          # the two front corners
+        s, _, ok = frame.to_curvilinear(corners[..., 0], corners[..., 1])
+        front = np.where(ok.all(axis=1), s.max(axis=1), -np.inf)   # the foremost point (off the frame: no bound)
         k = occ.step[rows]
         at = k[:, None] * INSTANTS + np.arange(INSTANTS + 1)[None, :]             # (rows, moments)
         least = self._least_positions(rows, occ, front, v, traj.dt, np.unique(at))

@@ -38,8 +38,7 @@ class Judge:
             self.min_distance = min(self.min_distance, dist)
             if dist <= 0.0 and not self.collision:
                 self.collision = True
-                self.collided_with.append({"t": round(t, 2), "obj_id": a.obj_id,
-                                           "assumptions_kept": not a.violations})
+                self.collided_with.append({"t": round(t, 2), "obj_id": a.obj_id})
         self.samples.append((t, ego.x, ego.y, ego.yaw, ego.v, ego.a, ego.kappa))
 
     def metrics(self) -> dict:

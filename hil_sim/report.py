@@ -21,6 +21,8 @@ def table(results) -> str:
 def summary(results) -> dict:
     return {"runs": len(results), "collisions": sum(r.collision for r in results),
             "collisions_assumptions_kept": sum(r.collision and r.assumptions_kept for r in results),
+            "collisions_ego_fault": sum(r.ego_fault for r in results),
+            "illegal_cut_ins": sum(r.illegal_cut_ins for r in results),
             "interventions": sum(r.interventions for r in results),
             "runs_with_intervention": sum(r.interventions > 0 for r in results),
             "runs_assumptions_broken": sum(not r.assumptions_kept for r in results)}

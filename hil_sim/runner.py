@@ -23,6 +23,7 @@ from gateway.config import BudgetMode, Config, ZenohConfig
 from gateway.diagnostics import Diagnostics
 
 from .frames import InputSender
+from .contract import ContractMonitor
 from .judge import Judge
 from .planners import make_planner
 from .scenario import Scenario, build_agents
@@ -70,6 +71,8 @@ class RunResult:
     violations: list
     failsafe_lanes: list = field(default_factory=list)   # the lane where each fail-safe manoeuvre ended
     inconsistent: int = 0                # verified trajectories the gateway's independent check refused
+    ego_fault: bool = False              # a collision with a road user that had kept every assumption
+    illegal_cut_ins: int = 0             # lane changes into the ego's lane closer than rule 2 allows
     trace: dict = field(default_factory=dict, repr=False)
 
     def row(self) -> dict:
@@ -156,6 +159,7 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
                                      if gw is not None else (0, 0, 0))
     sender = InputSender(sim_bus, codec)
     judge = Judge(cfg.params.vehicle.length, cfg.params.vehicle.width, cfg.params.vehicle.rear_overhang)
+    monitor = ContractMonitor(road, cfg.params, cfg.params.vehicle.length, cfg.params.vehicle.rear_overhang)
     cmd = (0, cfg.command.hold_accel, 0.0)          # mode, accel, curvature
     last_cmd_t = t_base
     modes, cycle_ms, intended_direct = [], [], None
@@ -222,6 +226,7 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
             modes.append(cmd[0])
         veh.step(cmd[1], cmd[2], SIM_DT, substeps=2)
         world.step(SIM_DT)
+        monitor.observe(t, veh, world.present())
         judge.check(t, veh, world.present())
         if record and k % 5 == 0:
             trace["t"].append(t)
@@ -236,7 +241,9 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
     if modes and modes[-1] == int(Mode.FAILSAFE):
         failsafe_lanes.append(_lane_of(road, veh))            # still in the fail-safe at the end
     m = judge.metrics()
-    violations = [f"agent {a.obj_id}: {v}" for a in world.agents for v in a.violations[:1]]
+    violations = [f"agent {b.obj_id}: {b}" for b in monitor.breaches]
+    for c in m["collided_with"]:
+        c["broke"] = [str(b) for b in monitor.broken(c["obj_id"], until=c["t"])]
     modes_arr = np.array(modes)
     interventions = gw.stats.interventions - base_int if gw is not None else int(
         np.sum((modes_arr[1:] == int(Mode.FAILSAFE)) & (modes_arr[:-1] == int(Mode.NOMINAL)))) if len(modes) else 0
@@ -256,4 +263,5 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
                      gw.stats.deadline_misses - base_miss if gw is not None else 0,
                      {"x": veh.x, "y": veh.y, "v": veh.v, "yaw": veh.yaw,
                       "lane": _lane_of(road, veh)},
-                     violations, failsafe_lanes, gw.stats.inconsistent - base_inc if gw is not None else 0, trace)
+                     violations, failsafe_lanes, gw.stats.inconsistent - base_inc if gw is not None else 0,
+                     any(not c["broke"] for c in m["collided_with"]), len(monitor.cut_ins()), trace)

@@ -17,10 +17,10 @@ import numpy as np
 
 from verifier import load_road_map, sample_map_path
 
-from .traffic import CutIn, IDMAgent, LeaderBrake, Pedestrian, Scripted, Static
+from .traffic import CutIn, IDMAgent, LeaderBrake, OvertakingCutIn, Pedestrian, Scripted, Static
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
-AGENT_TYPES = ("static", "scripted", "idm", "cut_in", "leader_brake", "pedestrian")
+AGENT_TYPES = ("static", "scripted", "idm", "cut_in", "overtaking_cut_in", "leader_brake", "pedestrian")
 
 
 class ScenarioError(ValueError):
@@ -113,6 +113,11 @@ def build_agents(sc: Scenario, road, world):
         elif kind == "cut_in":
             ag = CutIn(**common, target=a["target"], t_start=float(a.get("t_start", 1.0)),
                        duration=float(a.get("duration", 2.0)), brake=float(a.get("brake", 0.0)))
+        elif kind == "overtaking_cut_in":
+            ag = OvertakingCutIn(**common, target=a["target"], t_start=math.inf,
+                                 duration=float(a.get("duration", 1.5)), brake=float(a.get("brake", 0.0)),
+                                 gap=float(a.get("gap", 10.0)), v_des=float(a.get("v_des", common["v"])),
+                                 accel=float(a.get("accel", 0.0)))
         else:
             ag = LeaderBrake(**common, t_brake=float(a.get("t_brake", 2.0)), decel=float(a.get("decel", 8.0)))
         ag.place(world)

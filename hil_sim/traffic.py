@@ -1,6 +1,6 @@
 """Traffic agents with TRUE motion: scripted, car-following (IDM), and adversarial agents that stay
 inside the prediction's assumptions (leader braking at a_max, legal cut-in, crossing pedestrian, static
-obstacle). Each agent reports whether it kept the legal-behaviour assumptions."""
+obstacle). Whether they keep the verifier's assumptions is judged by hil_sim.contract from their motion."""
 
 from __future__ import annotations
 
@@ -29,7 +29,6 @@ class Agent:
     length: float = 4.5
     width: float = 1.9
     a: float = 0.0
-    violations: list = field(default_factory=list)
 
     def step(self, dt: float, t: float, world: "World") -> None:
         raise NotImplementedError
@@ -59,14 +58,10 @@ class LaneAgent(Agent):
 
     def advance(self, dt: float, accel: float, world: "World") -> None:
         accel = float(accel)
-        if abs(accel) > A_MAX + 1e-6:
-            self.violations.append(f"|a| = {abs(accel):.1f} > {A_MAX}")
         v_new = max(self.v + accel * dt, 0.0)
         self.a = (v_new - self.v) / dt
         self.s += 0.5 * (self.v + v_new) * dt
         self.v = v_new
-        if self.v > self.speed_limit * (1 + SPEEDING) + 1e-6:
-            self.violations.append(f"speed {self.v:.1f} above the limit")
         ln = world.road.lanes[self.lane]
         if self.s > ln.length and ln.successors:
             self.s -= ln.length
@@ -134,6 +129,45 @@ class CutIn(LaneAgent):
 
 
 @dataclass
+class OvertakingCutIn(CutIn):
+    """Overtakes the ego in its own lane at ``v`` (accelerating at ``accel`` to ``v_des``), changes into
+    ``target`` once its rear is ``gap`` metres ahead of the ego's front (over ``duration`` s), then brakes at
+    ``brake`` until it stands. A gap below rule 2's safe distance makes the cut-in illegal."""
+
+    gap: float = 10.0
+    v_des: float = 20.0
+    accel: float = 1.0
+    ego_front: float = 3.75          # the ego's reference point (rear axle) to its front bumper
+
+    def step(self, dt, t, world):
+        if self._from_d is None and self._ahead_of_ego(world) >= self.gap:
+            self.t_start = t
+        if self._from_d is not None or t >= self.t_start:
+            self._change(dt, t, world)
+            return
+        self.advance(dt, self.accel if self.v < self.v_des else 0.0, world)
+
+    def _ahead_of_ego(self, world) -> float:
+        ex, ey, _, _ = world.ego_state
+        f = world.road.lanes[self.lane].frame
+        s_e, _, ok = f.to_curvilinear(ex, ey)
+        return (self.s - 0.5 * self.length) - (float(s_e[0]) + self.ego_front) if ok[0] else -math.inf
+
+    def _change(self, dt, t, world):
+        if self._from_d is None:
+            tgt = world.road.lanes[self.target].frame
+            s_t, d_t, _ = tgt.to_curvilinear(self.x, self.y)
+            self.lane, self.s, self._from_d = self.target, float(s_t[0]), float(d_t[0])
+            self.d = self._from_d
+        u = min(1.0, (t - self.t_start) / self.duration)
+        w = 0.5 - 0.5 * math.cos(math.pi * u)
+        d_new = self._from_d * (1 - w)
+        self._dyaw = math.atan2(d_new - self.d, max(self.v * dt, 1e-3)) if self.v > 0.1 else 0.0
+        self.d = d_new
+        self.advance(dt, -abs(self.brake) if u >= 1.0 else 0.0, world)
+
+
+@dataclass
 class LeaderBrake(LaneAgent):
     """Cruises, then brakes at ``decel`` (default a_max) from ``t_brake`` until standstill."""
 
@@ -156,8 +190,6 @@ class Pedestrian(Agent):
         acc = float(np.clip((target - self.v) / dt, -PED_A, PED_A))
         self.v = max(0.0, self.v + acc * dt)
         self.a = acc
-        if self.v > PED_V + 1e-6:
-            self.violations.append(f"pedestrian speed {self.v:.1f} > {PED_V}")
         self.x += self.v * math.cos(self.yaw) * dt
         self.y += self.v * math.sin(self.yaw) * dt
 

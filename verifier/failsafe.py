@@ -67,7 +67,8 @@ class PlanningContext:
 
 @dataclass(frozen=True, eq=False)
 class Prefix:
-    """The intended part at the occupancy's steps: the ego's front position, speed and acceleration."""
+    """The intended part at the occupancy's steps: the foremost point of the ego's footprint along the path
+    (rule 2 is judged on the real front: where a changer can be ahead of the ego), speed and acceleration."""
 
     front: np.ndarray
     v: np.ndarray
@@ -572,7 +573,9 @@ class FailSafePlanner:
         if cuts is None or pre is None or cuts.rows.size == 0:
             return np.zeros(len(ctx.occ), dtype=bool)
         vp, k0 = self.p.vehicle, x0.k0
-        front = np.r_[pre.front[:k0], lon.s + vp.center_offset + vp.front_reach]
+        _, psi_b = self.lateral_reach(x0, lon.v, lon.a)          # the heading to the path stays within
+        lean = 0.5 * vp.width * np.sin(np.minimum(np.r_[abs(x0.psi), psi_b], 0.5 * math.pi))
+        front = np.r_[pre.front[:k0], lon.s + vp.length - vp.rear_overhang + lean]
         v = np.r_[pre.v[:k0], lon.v]
         a_up = max(pre.a_up(k0), float(np.max(lon.a)), 0.0)
         v_end = max(float(lon.v[-1]), 0.0)

@@ -269,7 +269,8 @@ class Verifier:
         # ---- collision check of the intended part
         t = time.perf_counter()
         cut_ins = CutIns(occ, self.cut_in_rule)
-        prefix = Prefix(s + vp.center_offset + vp.front_reach, np.maximum(intended.v, 0.0), intended.a)
+        prefix = Prefix(s + (vp.length - vp.rear_overhang) * np.cos(psi) + 0.5 * vp.width * np.abs(np.sin(psi)),
+                        np.maximum(intended.v, 0.0), intended.a)
         k_col = self._first_collision(occ, s, d, psi, n, cut_ins.active(prefix.front, prefix.v, fp.dt,
                                                                           prefix.a_up(n - 1)))
         timings["intended_check"] = (time.perf_counter() - t) * 1e3

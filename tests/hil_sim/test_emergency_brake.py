@@ -1,0 +1,25 @@
+"""A faster car overtakes, cuts in ahead and brakes: the planner's emergency brake is verified as the vehicle
+will execute it (its actuators' lags from the measured state) within one cycle, never refused because its
+braking begins now, and there is no collision."""
+
+from hil_sim.runner import run_scenario
+from hil_sim.scenario import load_scenario
+
+
+def test_the_planners_emergency_brake_is_verified_within_one_cycle():
+    seen = []
+
+    def on_cycle(gw, t, cmd):
+        it = gw.intended
+        if it is None:
+            return
+        seen.append((t, float(it.items[0].signals["LonAccel"]), int(it.header.signals["TrajId"]),
+                     gw.active.traj_id if gw.active else None, float(gw.ego.signals["LonAccel"])))
+
+    r = run_scenario(load_scenario("overtaking-cut-in"), on_cycle=on_cycle)
+    assert not r.collision, r.collided_with
+    first = next(i for i, s in enumerate(seen) if s[1] <= -5.0)            # the planner brakes hard
+    t_brake, _, traj_id, _, measured = seen[first]
+    assert measured > -2.0                     # while the vehicle is not braking yet (the lag)
+    adopted = [s for s in seen[first:first + 2] if s[3] is not None and s[3] >= traj_id]
+    assert adopted, f"the braking trajectory {traj_id} sent at {t_brake:.2f} s was not verified within a cycle"

@@ -28,6 +28,7 @@ from .safe_set import LeaderBound, evasive_rhs
 
 
 FOLLOWER_SLACK = 0.5    # [m] a follower's box is centred within this of the band of the ego's lateral positions
+MIN_BRAKING = 0.5       # [m/s^2] a manoeuvre whose friction share leaves less braking than this is not tried
 
 
 @dataclass(frozen=True)
@@ -235,7 +236,7 @@ class FailSafePlanner:
         t_stop = (-a0 - math.sqrt(a0 * a0 - 2 * j * v0)) / j    # standstill if it happened in phase 1
         if t_stop > t1:
             v1 = v0 + a0 * t1 + 0.5 * j * t1 * t1
-            t_stop = t1 + v1 / -a_min
+            t_stop = t1 + v1 / -a_min if a_min < 0.0 else math.inf      # no braking left: never stands
 
         def state(tt):
             tp = np.minimum(tt, t1)
@@ -417,7 +418,7 @@ class FailSafePlanner:
         lo_b, hi_b = min(x0.d, ego.d_lo + hw), max(x0.d, ego.d_hi - hw)
         s_min_b, s_max_b, _, rhs_b = self.longitudinal_bounds(ctx, x0, lo_b, hi_b, with_followers=False)
         a_min = self.braking_limit(ctx, x0)
-        if a_min > -0.5 or self._lon_precheck(x0, a_min, s_max_b, rhs_b):
+        if a_min > -MIN_BRAKING or self._lon_precheck(x0, a_min, s_max_b, rhs_b):
             return False
         lon = self.emergency_braking(x0, a_min)
         fol_ego = self._followers(ctx, x0, lo_b, hi_b)
@@ -455,6 +456,9 @@ class FailSafePlanner:
             try:
                 if man == Maneuver.BRAKE:
                     a_min_b = self.braking_limit(ctx, x0)
+                    if a_min_b > -MIN_BRAKING:
+                        reasons.append("brake: the road's curvature ahead leaves no friction for braking")
+                        continue
                     why = self._lon_precheck(x0, a_min_b, s_max_b, rhs_b)
                     if why:
                         reasons.append(f"brake: {why}")
@@ -493,6 +497,9 @@ class FailSafePlanner:
                         reasons.append(f"{man.value}: evasive plus road lateral acceleration exceeds a_max")
                         continue
                     a_brake = min(abs(vp.a_lon_min), math.sqrt(vp.a_max ** 2 - a_lat ** 2))
+                    if a_brake < MIN_BRAKING:
+                        reasons.append(f"{man.value}: evasive plus road lateral acceleration leaves no braking")
+                        continue
                     lo_t, hi_t = lane.d_lo + hw, lane.d_hi - hw
                     # pass what can be passed (the lateral QP checks those boxes along s(t)). Staying
                     # behind every box instead bounds s by a superset of boxes (tighter s_max and leader),

@@ -26,12 +26,13 @@ class CurvilinearFrame:
 
     def __init__(self, points: np.ndarray, band: float = 25.0, max_spacing: float = 1.0) -> None:
         raw = np.asarray(points, dtype=float)
-        pts = _densify(raw, max_spacing)
-        if pts.ndim != 2 or pts.shape[0] < 2 or pts.shape[1] != 2 or not np.all(np.isfinite(pts)):
+        if raw.ndim != 2 or raw.shape[0] < 2 or raw.shape[1] != 2 or not np.all(np.isfinite(raw)):
             raise FrameError("reference path needs >= 2 finite (x, y) points")
+        base, self.rounded_corners = _round_corners(_merge_close(raw))
+        pts = _densify(base, max_spacing)
         seg = np.diff(pts, axis=0)
         length = np.hypot(seg[:, 0], seg[:, 1])
-        if np.any(length < 1e-6):
+        if pts.shape[0] < 2 or np.any(length < 1e-6):
             raise FrameError("reference path has repeated points")
         self.points = pts
         self.seg = seg
@@ -46,27 +47,14 @@ class CurvilinearFrame:
         vh[1:-1] = 0.5 * (seg_heading[:-1] + seg_heading[1:])
         self.heading_vertex = vh
         turn = np.diff(seg_heading)
-        if np.any(np.abs(turn) > math.radians(30)):
-            raise FrameError("reference path turns by more than 30 degrees at one vertex")
         # normals at vertices: bisector scaled so that offset lines stay parallel (1/cos(turn/2))
         nv = np.stack([-np.sin(vh), np.cos(vh)], axis=1)
         scale = np.ones(len(pts))
         scale[1:-1] = 1.0 / np.cos(0.5 * turn)
         self.normal_vertex = nv * scale[:, None]
-        # curvature from the given polyline (densifying puts all of a vertex's turn on 1 m): turn over the
-        # mean adjacent length at each given vertex, interpolated along s
-        rseg = np.diff(raw, axis=0)
-        rlen = np.hypot(rseg[:, 0], rseg[:, 1])
-        kv_raw = np.zeros(len(raw))
-        if len(raw) > 2:
-            rturn = np.diff(np.unwrap(np.arctan2(rseg[:, 1], rseg[:, 0])))
-            kv_raw[1:-1] = rturn / (0.5 * (rlen[:-1] + rlen[1:]))
-            kv_raw[0], kv_raw[-1] = kv_raw[1], kv_raw[-2]
-        self.kappa_vertex = np.interp(self.s_vertex, np.r_[0.0, np.cumsum(rlen)], kv_raw)
-        kv = self.kappa_vertex
-        kmax = max(float(np.max(np.abs(kv))) if len(kv) else 0.0,
-                   float(np.max(np.abs(turn) / np.minimum(length[:-1], length[1:]))) if len(turn) else 0.0)
-        self.band = float(min(band, 0.5 / kmax if kmax > 1e-9 else band))
+        self.kappa_vertex = _curvature(base, self.s_vertex)
+        self.seg_band = _local_band(self.s_vertex, self.kappa_vertex, turn, length, band)
+        self.band = float(self.seg_band.max())          # the widest: bounds, hash and messages
         self._seg = _Segments.of(self)
         self._guess_flat: np.ndarray | None = None     # spatial hash, built on the first projection
         self._bbox_lo = pts.min(axis=0) - self.band - _CELL      # no valid point lies outside this box
@@ -136,7 +124,7 @@ class CurvilinearFrame:
         d_out = np.full(x.shape[0], np.nan)
         if g.size:
             xs, ys = (x, y) if idx is None else (x[idx], y[idx])
-            sel, s_sel, d_sel = _project(self._seg, xs, ys, g, 0, len(self.seg_len) - 1, self.band)
+            sel, s_sel, d_sel = _project(self._seg, xs, ys, g, 0, len(self.seg_len) - 1)
             sel = sel if idx is None else idx[sel]
             s_out[sel] = s_sel
             d_out[sel] = d_sel
@@ -160,7 +148,7 @@ class CurvilinearFrame:
         d = np.asarray(d, dtype=float)
         i = np.clip(np.searchsorted(self.s_vertex, s, side="right") - 1, 0, len(self.seg_len) - 1)
         # the segment's constants in one gather: point P, direction D, normal N0 and its change dN
-        px, py, dx, dy, n0x, n0y, dnx, dny, _, _, s0, length = np.take(self._seg.table, i, axis=-1)
+        px, py, dx, dy, n0x, n0y, dnx, dny, _, _, s0, length, _ = np.take(self._seg.table, i, axis=-1)
         lam = (s - s0) / length
         return px + lam * dx + d * (n0x + lam * dnx), py + lam * dy + d * (n0y + lam * dny)
 
@@ -182,7 +170,6 @@ class FrameSet:
         self._seg = _Segments.concat([f._seg for f in self.frames])
         self._lo = np.array([f._bbox_lo for f in self.frames]).reshape(-1, 2)
         self._hi = np.array([f._bbox_hi for f in self.frames]).reshape(-1, 2)
-        self._band = np.array([f.band for f in self.frames], dtype=float)
 
     def project(self, x, y) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(s, d, frames): (F, n) arrays of every point's (s, d) on every frame (NaN where invalid, as
@@ -207,12 +194,11 @@ class FrameSet:
             counts.append(g.size)
         if sum(counts):
             idx, g = np.concatenate(idx_p), np.concatenate(g_p)
-            # per point: its frame, and that frame's segment range and band
+            # per point: its frame and that frame's segment range
             which = np.repeat(active, counts)
             lo = np.take(self.offsets, which)
             hi = np.take(self.offsets, which + 1) - 1
-            band = np.take(self._band, which)
-            sel, s_sel, d_sel = _project(self._seg, x[idx], y[idx], g, lo, hi, band)
+            sel, s_sel, d_sel = _project(self._seg, x[idx], y[idx], g, lo, hi)
             s_all[which[sel], idx[sel]] = s_sel
             d_all[which[sel], idx[sel]] = d_sel
         return s_all, d_all, active
@@ -221,7 +207,7 @@ class FrameSet:
 class _Segments:
     """Per-segment constants of the projection, as a struct of arrays (one gather per term per point)."""
 
-    FIELDS = ("px", "py", "dx", "dy", "n0x", "n0y", "dnx", "dny", "qa", "dxn0", "s0", "length")
+    FIELDS = ("px", "py", "dx", "dy", "n0x", "n0y", "dnx", "dny", "qa", "dxn0", "s0", "length", "band")
 
     def __init__(self, **arrays: np.ndarray) -> None:
         self.__dict__.update(arrays)
@@ -235,7 +221,7 @@ class _Segments:
                    n0x=N0[:, 0].copy(), n0y=N0[:, 1].copy(), dnx=dN[:, 0].copy(), dny=dN[:, 1].copy(),
                    qa=D[:, 0] * dN[:, 1] - D[:, 1] * dN[:, 0],          # D x dN
                    dxn0=D[:, 0] * N0[:, 1] - D[:, 1] * N0[:, 0],        # D x N0
-                   s0=f.s_vertex[:-1].copy(), length=f.seg_len.copy())
+                   s0=f.s_vertex[:-1].copy(), length=f.seg_len.copy(), band=f.seg_band.copy())
 
     @classmethod
     def concat(cls, tables: list["_Segments"]) -> "_Segments":
@@ -251,25 +237,25 @@ def _flat_points(x, y) -> tuple[np.ndarray, np.ndarray, tuple[int, ...]]:
     return np.broadcast_to(x, shape).ravel(), np.broadcast_to(y, shape).ravel(), shape
 
 
-def _project(seg: _Segments, x: np.ndarray, y: np.ndarray, g: np.ndarray, lo, hi, band):
+def _project(seg: _Segments, x: np.ndarray, y: np.ndarray, g: np.ndarray, lo, hi):
     """Project points on the segments near their guesses g (clipped to [lo, hi], scalars or per point).
 
     The point lies on the normal line through P + λ D, with the normal interpolated between the vertex
     normals: (w - λ D) x (N0 + λ dN) = 0, a quadratic in λ per candidate segment; the valid root with
-    the least |d| within ``band`` wins. Returns (indices of the points that have one, s, d).
+    the least |d| within that segment's band wins. Returns (indices of the points that have one, s, d).
     """
     with np.errstate(divide="ignore", invalid="ignore"):       # NaN/inf roots are rejected below
-        return _project_points(seg, x, y, g, lo, hi, band)
+        return _project_points(seg, x, y, g, lo, hi)
 
 
-def _project_points(seg: _Segments, x, y, g, lo, hi, band):
+def _project_points(seg: _Segments, x, y, g, lo, hi):
     """The body of ``_project`` (under its np.errstate)."""
     scalar = np.isscalar(lo)
     lo_c = lo if scalar else lo[:, None]
     hi_c = hi if scalar else hi[:, None]
     cand = np.minimum(np.maximum(g[:, None] + _OFFSETS[None, :], lo_c), hi_c)
     # one gather of every per-segment constant (rows of seg.table) for all candidates
-    px, py, dx, dy, n0x, n0y, dnx, dny, qa, dxn0, s0, length = np.take(seg.table, cand, axis=1)
+    px, py, dx, dy, n0x, n0y, dnx, dny, qa, dxn0, s0, length, band = np.take(seg.table, cand, axis=1)
     wx = x[:, None] - px
     wy = y[:, None] - py
     qb = dxn0 - (wx * dny - wy * dnx)
@@ -285,7 +271,7 @@ def _project_points(seg: _Segments, x, y, g, lo, hi, band):
     valid[:, 0] |= (cand[:, 0] == lo) & (lam[:, 0] < 0) & (lam[:, 0] > -1e-6)
     valid[:, -1] |= (cand[:, -1] == hi) & (lam[:, -1] > 1) & (lam[:, -1] < 1 + 1e-6)
     add = np.abs(dd)
-    valid &= add <= (band if np.isscalar(band) else band[:, None])
+    valid &= add <= band
     score = np.where(valid, add, np.inf)
     j = np.argmin(score, axis=1)
     rows = np.arange(len(g))
@@ -314,6 +300,134 @@ def _quadratic_root(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
     if small.any():
         quad = np.where(small, -c / b, quad)
     return quad
+
+
+MERGE = 0.25            # [m] points closer than this to the last kept one are dropped (spacing must not matter)
+ROUND_TURN = math.radians(20.0)   # vertices turning more than this are rounded ...
+ROUND_RADIUS = 15.0               # [m] ... to about this radius where the path leaves room ...
+ARC_STEP = math.radians(5.0)      # ... in steps of at most this much turn
+SMOOTH = 2.0            # [m] window of the curvature's moving average (a given vertex's turn is spread over it)
+BAND_FACTOR = 0.5       # of the local radius of curvature, and of where neighbouring normals cross
+
+
+def _merge_close(pts: np.ndarray) -> np.ndarray:
+    """The polyline without points closer than MERGE to the previous kept one (the last point kept)."""
+    keep = [0]
+    for i in range(1, len(pts) - 1):
+        if math.hypot(*(pts[i] - pts[keep[-1]])) >= MERGE:
+            keep.append(i)
+    if math.hypot(*(pts[-1] - pts[keep[-1]])) < MERGE and len(keep) > 1:
+        keep.pop()
+    keep.append(len(pts) - 1)
+    out = pts[keep]
+    if len(out) < 2 or math.hypot(*(out[-1] - out[0])) < 1e-6:
+        raise FrameError("reference path shorter than its point spacing")
+    return out
+
+
+def _round_corners(pts: np.ndarray) -> tuple[np.ndarray, int]:
+    """Vertices that turn by more than ROUND_TURN replaced by a smooth curve (a cubic Hermite segment
+    tangent to the path on both sides, over up to ROUND_RADIUS tan(turn / 2) of path before and after, and at
+    most 45 % of the way to the next such vertex or end), and how many were rounded."""
+    if len(pts) < 3:
+        return pts, 0
+    d = np.diff(pts, axis=0)
+    s = np.r_[0.0, np.cumsum(np.hypot(d[:, 0], d[:, 1]))]
+    head = np.arctan2(d[:, 1], d[:, 0])
+    turn = np.array([math.remainder(float(head[i] - head[i - 1]), 2 * math.pi) for i in range(1, len(pts) - 1)])
+    sharp = np.flatnonzero(np.abs(turn) > ROUND_TURN) + 1
+    if sharp.size == 0:
+        return pts, 0
+    marks = np.r_[0.0, s[sharp], s[-1]]
+    pieces, last = [], 0.0
+    for n, i in enumerate(sharp.tolist()):
+        t = min(ROUND_RADIUS * math.tan(0.5 * abs(turn[i - 1])), 0.45 * (marks[n + 1] - marks[n]),
+                0.45 * (marks[n + 2] - marks[n + 1]))
+        a, b = s[i] - t, s[i] + t
+        pieces.append(_polyline_between(pts, s, last, a))
+        pieces.append(_hermite(_point_at(pts, s, a), _direction_at(pts, s, a), _point_at(pts, s, b),
+                               _direction_at(pts, s, b), abs(turn[i - 1])))
+        last = b
+    pieces.append(_polyline_between(pts, s, last, s[-1]))
+    out = np.vstack(pieces)
+    keep = np.r_[True, np.hypot(*np.diff(out, axis=0).T) > 1e-6]
+    return out[keep], int(sharp.size)
+
+
+def _point_at(pts: np.ndarray, s: np.ndarray, at: float) -> np.ndarray:
+    return np.array([np.interp(at, s, pts[:, 0]), np.interp(at, s, pts[:, 1])])
+
+
+def _direction_at(pts: np.ndarray, s: np.ndarray, at: float) -> np.ndarray:
+    i = int(np.clip(np.searchsorted(s, at, side="right") - 1, 0, len(pts) - 2))
+    d = pts[i + 1] - pts[i]
+    return d / math.hypot(*d)
+
+
+def _polyline_between(pts: np.ndarray, s: np.ndarray, a: float, b: float) -> np.ndarray:
+    inner = (s > a) & (s < b)
+    return np.vstack([_point_at(pts, s, a)[None, :], pts[inner], _point_at(pts, s, b)[None, :]])
+
+
+def _hermite(p0: np.ndarray, u0: np.ndarray, p1: np.ndarray, u1: np.ndarray, turn: float) -> np.ndarray:
+    """The cubic Hermite curve from p0 (direction u0) to p1 (direction u1), sampled every ARC_STEP of turn."""
+    m = math.hypot(*(p1 - p0))
+    u = np.linspace(0.0, 1.0, max(int(math.ceil(turn / ARC_STEP)), 2) + 1)[:, None]
+    h00, h10, h01, h11 = 2 * u ** 3 - 3 * u ** 2 + 1, u ** 3 - 2 * u ** 2 + u, -2 * u ** 3 + 3 * u ** 2, u ** 3 - u ** 2
+    return h00 * p0 + h10 * m * u0 + h01 * p1 + h11 * m * u1
+
+
+def _curvature(base: np.ndarray, s_vertex: np.ndarray) -> np.ndarray:
+    """Curvature at the vertices: each given vertex's turn over its mean adjacent length, interpolated along
+    s and averaged over SMOOTH metres (so that neither the points' spacing nor densifying matters)."""
+    rseg = np.diff(base, axis=0)
+    rlen = np.hypot(rseg[:, 0], rseg[:, 1])
+    kv_raw = np.zeros(len(base))
+    if len(base) > 2:
+        rturn = np.diff(np.unwrap(np.arctan2(rseg[:, 1], rseg[:, 0])))
+        kv_raw[1:-1] = rturn / (0.5 * (rlen[:-1] + rlen[1:]))
+        kv_raw[0], kv_raw[-1] = kv_raw[1], kv_raw[-2]
+    k = np.interp(s_vertex, np.r_[0.0, np.cumsum(rlen)], kv_raw)
+    integral = np.r_[0.0, np.cumsum(0.5 * (k[1:] + k[:-1]) * np.diff(s_vertex))]
+    lo = np.clip(s_vertex - 0.5 * SMOOTH, 0.0, s_vertex[-1])
+    hi = np.clip(s_vertex + 0.5 * SMOOTH, 0.0, s_vertex[-1])
+    width = np.maximum(hi - lo, 1e-9)
+    return (np.interp(hi, s_vertex, integral) - np.interp(lo, s_vertex, integral)) / width
+
+
+def _local_band(s_vertex: np.ndarray, kappa: np.ndarray, turn: np.ndarray, length: np.ndarray,
+                widest: float) -> np.ndarray:
+    """Per segment, how far from the path points project exactly: BAND_FACTOR of the least radius of
+    curvature within ``widest`` metres along the path, and of where the interpolated normals of its own
+    two vertices cross; at most ``widest``."""
+    cross = np.full(len(length) + 1, np.inf)                   # per vertex: segment length / turn
+    with np.errstate(divide="ignore"):
+        cross[1:-1] = np.minimum(length[:-1], length[1:]) / np.abs(turn)
+    mid = 0.5 * (s_vertex[:-1] + s_vertex[1:])
+    lo = np.searchsorted(s_vertex, mid - widest, side="left")
+    hi = np.searchsorted(s_vertex, mid + widest, side="right")
+    peak = _range_max(np.abs(kappa), lo, np.maximum(hi, lo + 1))             # within widest of each segment
+    with np.errstate(divide="ignore"):
+        radius = np.where(peak > 1e-9, 1.0 / peak, np.inf)
+    near = np.minimum(cross[:-1], cross[1:])
+    return np.minimum(widest, BAND_FACTOR * np.minimum(radius, near))
+
+
+def _range_max(values: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """max(values[lo:hi]) for every pair (hi > lo), by a sparse table of power-of-two windows."""
+    levels = [values]
+    while 2 ** len(levels) <= len(values):
+        w = 2 ** (len(levels) - 1)
+        prev = levels[-1]
+        levels.append(np.maximum(prev[:-w], prev[w:]))
+    span = hi - lo
+    lvl = np.floor(np.log2(span)).astype(int)
+    out = np.empty(len(lo))
+    for j in np.unique(lvl):
+        m = lvl == j
+        tab = levels[j]
+        out[m] = np.maximum(tab[lo[m]], tab[hi[m] - 2 ** j])
+    return out
 
 
 def _densify(pts: np.ndarray, max_spacing: float) -> np.ndarray:

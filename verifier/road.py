@@ -16,7 +16,7 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 
 from .errors import FrameError, RoadMapError
-from .frame import CurvilinearFrame
+from .frame import ROUND_TURN, CurvilinearFrame
 
 FORMAT = "fsgw-road-map"
 VERSION = 1
@@ -52,10 +52,11 @@ class Lane:
 
 @dataclass(frozen=True, eq=False)
 class RoadMap:
-    """A validated road map; lanes by id."""
+    """A validated road map; lanes by id. ``repairs``: what the loader changed to make it usable."""
 
     name: str
     lanes: Mapping[str, Lane]
+    repairs: tuple[str, ...] = ()
 
     def bounds(self, margin: float = 50.0) -> tuple[float, float, float, float]:
         """(x_min, y_min, x_max, y_max) of all centerlines, grown by ``margin``."""
@@ -212,7 +213,25 @@ def parse_road_map(data: Any, source: str = "<map>") -> RoadMap:
             if gap > 0.5:
                 raise RoadMapError(f"{source}: lane {lane.id!r}.successors: {s!r} starts {gap:.2f} m from "
                                    "the end of this lane (must be < 0.5 m)")
-    return RoadMap(name, lanes)
+    return RoadMap(name, lanes, _repairs(lanes))
+
+
+def _repairs(lanes: Mapping[str, Lane]) -> tuple[str, ...]:
+    """What the geometry needed: sharp corners of a lane and sharp joints to a successor are rounded
+    (CurvilinearFrame), which moves the path there by up to a few decimetres."""
+    out = []
+    for lane in lanes.values():
+        if lane.frame.rounded_corners:
+            out.append(f"lane {lane.id!r}: {lane.frame.rounded_corners} corner(s) turning more than "
+                       f"{math.degrees(ROUND_TURN):.0f} degrees rounded")
+        for succ in lane.successors:
+            a, b = lane.centerline[-2:], lanes[succ].centerline[:2]
+            turn = abs(math.remainder(math.atan2(*(b[1] - b[0])[::-1]) - math.atan2(*(a[1] - a[0])[::-1]),
+                                      2 * math.pi))
+            if turn > ROUND_TURN:
+                out.append(f"lane {lane.id!r} -> {succ!r}: a joint turning {math.degrees(turn):.0f} degrees, "
+                           "rounded along the routes through it")
+    return tuple(out)
 
 
 def _points(value: Any, where: str) -> np.ndarray:

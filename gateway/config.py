@@ -9,6 +9,7 @@ import enum
 import os
 import stat
 import sys
+import tempfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Mapping
@@ -41,7 +42,7 @@ class AdoptionConfig:
     """The independent check before a verified trajectory is adopted (gateway/independent.py)."""
 
     check: bool = True
-    scene_dir: str = "fsgw-scenes"      # refused scenes are written here (fsgw replay-scene FILE) ...
+    scene_dir: str = os.path.join(tempfile.gettempdir(), "fsgw-scenes")   # refused scenes (fsgw replay-scene) ...
     max_scene_files: int = 100          # ... at most this many
 
 
@@ -202,7 +203,7 @@ def parse_config(data: Mapping[str, Any], base: Path | None = None) -> Config:
                       int(_num(zt, "zenoh.queue_size", 256, 1, 100000, key="queue_size")), allow_remote,
                       tls_files["certificate"], tls_files["private_key"], tls_files["root_ca"])
     ad = _table(data, "adoption", {"check", "scene_dir", "max_scene_files"})
-    scene_dir = _get(ad, "adoption.scene_dir", str, "fsgw-scenes", key="scene_dir")
+    scene_dir = _get(ad, "adoption.scene_dir", str, AdoptionConfig.scene_dir, key="scene_dir")
     if base is not None and not Path(scene_dir).is_absolute():
         scene_dir = str((base / scene_dir).resolve())
     adoption = AdoptionConfig(check=_get(ad, "adoption.check", bool, True, key="check"), scene_dir=scene_dir,

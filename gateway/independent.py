@@ -50,7 +50,7 @@ class IndependentCheck:
     def __init__(self, road: RoadMap, params: Params) -> None:
         self.road = road
         self.vp = params.vehicle
-        pp = params.prediction
+        self.prediction = pp = params.prediction
         self.bound = ChangerBound(pp.cut_in_reaction_time, abs(params.vehicle.a_lon_min), pp.vehicle.a_max)
 
     def check(self, traj: Trajectory, occ: OccupancySet, frame: CurvilinearFrame, scene: Scene) -> Violation | None:
@@ -66,7 +66,7 @@ class IndependentCheck:
         rows = rows[near]
         changing = self._changer_rows(rows, occ, frame, scene)
         found = [v for v in (self._plain(rows[~changing], occ, frame, hulls, lo, hi, traj.dt),
-                             self._changers(rows[changing], occ, frame, traj)) if v is not None]
+                             self._changers(rows[changing], occ, frame, traj, scene)) if v is not None]
         return min(found, key=lambda v: v.interval) if found else None
 
     # ------------------------------------------------------------------ boxes drawn as they are
@@ -96,34 +96,34 @@ class IndependentCheck:
         return changer[occ.obs[rows]] & self._in_ego_lanes(frame, scene, s_mid, d_mid)
 
     def _changers_of(self, scene: Scene, count: int) -> np.ndarray:
-        """Per obstacle index: a vehicle not in the ego's lane ahead of it at the start."""
+        """Per obstacle index: a vehicle that is not ahead of the ego in a lane the ego is in at the start."""
         out = np.zeros(count + 1, dtype=bool)
-        lane = self._ego_lane(scene)
-        if lane is None:
+        lanes = self._ego_lanes(scene)
+        if not lanes:
             return out
         ego = scene.ego
         c, s = math.cos(ego.yaw), math.sin(ego.yaw)
         for i, o in enumerate(scene.obstacles):
             if o.obj_class not in VEHICLES:
                 continue
-            hl, hw = 0.5 * o.length, 0.5 * o.width
-            co, so = math.cos(o.yaw), math.sin(o.yaw)
-            ahead = [((o.x + co * a - so * b) - ego.x) * c + ((o.y + so * a + co * b) - ego.y) * s
-                     for a in (-hl, hl) for b in (-hw, hw)]
-            out[i] = not _in_lane(lane, o) or max(ahead) < -self.vp.rear_overhang
+            ahead = [(x - ego.x) * c + (y - ego.y) * s for x, y in _corners_of(o.x, o.y, o.yaw, o.length, o.width)]
+            out[i] = not any(_in_lane(lane, o) for lane in lanes) or max(ahead) < -self.vp.rear_overhang
         return out
 
-    def _ego_lane(self, scene: Scene):
-        hits = self.road.locate(scene.ego.x, scene.ego.y, scene.ego.yaw)
-        return self.road.lanes[hits[0][0]] if hits else None
+    def _ego_lanes(self, scene: Scene) -> list:
+        """The lanes the ego's footprint is in at the start (any corner; heading along the lane)."""
+        e = scene.ego
+        corners = _footprints(np.array([e.x]), np.array([e.y]), np.array([e.yaw]), self.vp)[0]
+        ids = {lid for x, y in corners for lid, _, _ in self.road.locate(float(x), float(y), e.yaw)}
+        return [self.road.lanes[lid] for lid in sorted(ids)]
 
     def _in_ego_lanes(self, frame, scene, s_mid, d_mid) -> np.ndarray:
-        """Does (s_mid, d_mid) of the frame lie in the ego's lane or a lane continuing it?"""
-        lane = self._ego_lane(scene)
+        """Does (s_mid, d_mid) of the frame lie in a lane the ego is in or a lane continuing one?"""
         out = np.zeros(s_mid.shape, dtype=bool)
-        if lane is None:
+        names = {lid for lane in self._ego_lanes(scene) for chain in self.road.chains_from(lane.id, 600.0)
+                 for lid in chain}
+        if not names:
             return out
-        names = {lid for chain in self.road.chains_from(lane.id, 600.0) for lid in chain}
         x, y = frame.to_cartesian(s_mid, d_mid)
         for lid in names:
             ln = self.road.lanes[lid]
@@ -131,7 +131,7 @@ class IndependentCheck:
             out |= ok & (np.abs(d) <= 0.5 * ln.width) & (s >= 0) & (s <= ln.length)
         return out
 
-    def _changers(self, rows, occ, frame, traj) -> Violation | None:
+    def _changers(self, rows, occ, frame, traj, scene) -> Violation | None:
         """The changers' boxes in the ego's lane, drawn at INSTANTS moments of their interval from the
         least position a legal changer can have then, against the footprint at that moment."""
         if rows.size == 0:
@@ -143,7 +143,7 @@ class IndependentCheck:
         front = np.where(ok.all(axis=1), s.max(axis=1), -np.inf)   # the foremost point (off the frame: no bound)
         k = occ.step[rows]
         at = k[:, None] * INSTANTS + np.arange(INSTANTS + 1)[None, :]             # (rows, moments)
-        least = self._least_positions(rows, occ, front, v, traj.dt, np.unique(at))
+        least = self._least_positions(rows, occ, front, v, traj.t0, traj.dt, np.unique(at), scene)
         # (a changer at its least position touches the front it left its distance to: not a collision)
         s_lo = np.maximum(occ.s_lo[rows][:, None], least[occ.obs[rows][:, None], at] + TOUCH)
         s_hi = np.minimum(occ.s_hi[rows][:, None], front[at] + NEAR)
@@ -156,27 +156,39 @@ class IndependentCheck:
         hit = np.flatnonzero(shapely.intersects(shapely.polygons(corners), polys))
         return _first(hit, rows[r_idx], k[r_idx], occ, traj.dt)
 
-    def _least_positions(self, rows, occ, front, v, dt, moments) -> np.ndarray:
+    def _least_positions(self, rows, occ, front, v, t0, dt, moments, scene) -> np.ndarray:
         """(obstacles, all moments): the least position a legal changer can be at, at the given moments
-        (elsewhere inf): over its entries (every T_STEP, where one of its boxes reaches ahead of the ego's
-        front), the table's bound."""
+        (elsewhere inf): over its entries (every T_STEP, where one of its boxes reaches the safe gap ahead of
+        the ego's front at its top speed then), the table's bound."""
         count = len(occ.obstacle_ids) + 1
         per = max(int(round(T_STEP / (dt / INSTANTS))), 1)                  # moments per entry step
         entries = np.arange(0, front.size, per)
-        can = np.zeros((count, entries.size), dtype=bool)
-        k = occ.step[rows]
-        ke = entries // INSTANTS                                            # the interval of each entry
-        for r, kk in zip(rows.tolist(), k.tolist()):
-            here = ke == kk
-            can[occ.obs[r], here] |= occ.s_hi[r] >= front[entries[here]]
+        t_entry = t0 + entries * (dt / INSTANTS)
         tau = (moments[None, :] - entries[:, None]) * (dt / INSTANTS)
         later = tau >= -1e-9
-        gain = self.bound.least_gain(np.broadcast_to(v[entries][:, None], tau.shape), np.where(later, tau, 0.0))
-        cand = np.where(later, front[entries][:, None] + gain, np.inf)      # (entries, moments)
+        v_e = np.broadcast_to(v[entries][:, None], tau.shape)
+        k = occ.step[rows]
+        ke = entries // INSTANTS                                            # the interval of each entry
         out = np.full((count, front.size), np.inf)
-        for c in np.flatnonzero(can.any(axis=1)).tolist():
-            out[c, moments] = np.min(np.where(can[c][:, None], cand, np.inf), axis=0)
+        for c in np.unique(occ.obs[rows]).tolist():
+            top = self._top_speed(scene.obstacles[c], t_entry)
+            need = front[entries] + self.bound.entry_gap(v[entries], top)
+            can = np.zeros(entries.size, dtype=bool)
+            for r, kk in zip(rows[occ.obs[rows] == c].tolist(), k[occ.obs[rows] == c].tolist()):
+                here = ke == kk
+                can[here] |= occ.s_hi[r] >= need[here]
+            if not can.any():
+                continue
+            gain = self.bound.least_gain(v_e, np.where(later, tau, 0.0), np.broadcast_to(top[:, None], tau.shape))
+            cand = np.where(later & can[:, None], front[entries][:, None] + gain, np.inf)
+            out[c, moments] = cand.min(axis=0)
         return out
+
+    def _top_speed(self, o, t: np.ndarray) -> np.ndarray:
+        """The fastest the obstacle can be at times t: its speed plus its acceleration limit (or the larger
+        one it was seen with) since it was measured, no speed limit."""
+        lim = self.prediction.bicycle if o.obj_class == ObjClass.BICYCLE else self.prediction.vehicle
+        return max(o.v, 0.0) + max(lim.a_max, abs(o.a)) * np.maximum(t - o.t, 0.0)
 
 
 def _first(hit, rows, k, occ, dt) -> Violation | None:
@@ -228,6 +240,13 @@ def _box_polygons(frame: CurvilinearFrame, s_lo, s_hi, d_lo, d_hi) -> np.ndarray
     ring_d = np.concatenate([np.repeat(d_lo[:, None], m, 1), np.repeat(d_hi[:, None], m, 1)], axis=1)
     x, y = frame.to_cartesian(ring_s, ring_d)
     return shapely.polygons(np.stack([x, y], axis=-1))
+
+
+def _corners_of(x: float, y: float, yaw: float, length: float, width: float) -> list[tuple[float, float]]:
+    """The corners of a box centred at (x, y)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return [(x + c * a - s * b, y + s * a + c * b) for a in (-0.5 * length, 0.5 * length)
+            for b in (-0.5 * width, 0.5 * width)]
 
 
 def _in_lane(lane, o) -> bool:

@@ -3,6 +3,7 @@
     hil-sim run SCENARIO [--transport virtual|udp_multicast|socketcan] [--plot DIR] [--json PATH]
     hil-sim batch FAMILY --seeds N [--start S] [--json PATH] [--no-gateway] [--jobs J]
     hil-sim faults [--full] [--md PATH]
+    hil-sim replay-study FILES... [--json PATH] [--plots DIR] [--egos N] [--jobs J]
     hil-sim list
 """
 
@@ -130,6 +131,21 @@ def cmd_faults(a) -> int:
     return 0 if all(r.ok for r in rows) else 1
 
 
+def cmd_replay_study(a) -> int:
+    """The open-loop study on recorded traffic (hil_sim/study.py) over CommonRoad files."""
+    from .commonroad import CommonRoadError
+    from .study_run import print_report, run_study, write_report
+
+    try:
+        report = run_study(a.files, a.speed_limit, a.period, a.jobs, progress=not a.quiet, egos=a.egos)
+    except CommonRoadError as exc:
+        print(f"hil-sim replay-study: {exc}", file=sys.stderr)
+        return 2
+    print_report(report)
+    write_report(report, Path(a.json) if a.json else None, Path(a.plots) if a.plots else None)
+    return 0
+
+
 def cmd_list(a) -> int:
     from .scenario import SCENARIO_DIR, library, load_scenario
 
@@ -171,6 +187,17 @@ def main(argv=None) -> int:
     p.add_argument("--only", action="append", help="cases whose name contains this (repeatable)")
     p.add_argument("--md", metavar="PATH", help="write the table as Markdown")
     p.set_defaults(func=cmd_faults)
+    p = sub.add_parser("replay-study", help="verify recorded traffic open loop (CommonRoad files)")
+    p.add_argument("files", nargs="+", help="CommonRoad scenario files (XML)")
+    p.add_argument("--json", metavar="PATH", help="write the report (per file, overall, every cycle)")
+    p.add_argument("--plots", metavar="DIR", help="write the plots there")
+    p.add_argument("--period", type=float, default=0.5, help="seconds between verified cycles (default 0.5)")
+    p.add_argument("--speed-limit", type=float, default=36.1,
+                   help="m/s for lanelets without a MAX_SPEED sign (default 36.1, 130 km/h)")
+    p.add_argument("--jobs", type=int, default=2, help="files verified in parallel")
+    p.add_argument("--egos", type=int, metavar="N", help="only the first N recorded vehicles of each file as the ego")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_replay_study)
     p = sub.add_parser("list", help="the scenario library")
     p.set_defaults(func=cmd_list)
     p = sub.add_parser("_sim", help=argparse.SUPPRESS)      # the simulator side of an external run

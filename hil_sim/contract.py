@@ -7,7 +7,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from verifier import Params, RoadMap
+from verifier.frame import FrameSet
 from verifier.assumptions import Rule, acceleration_ok, cut_in_legal, limits_for, safe_cut_in_gap, speed_ok
 
 CAR, TRUCK, MOTORCYCLE, BICYCLE, PEDESTRIAN, STATIC = 1, 2, 3, 4, 5, 6
@@ -33,10 +36,15 @@ class ContractMonitor:
     params: Params
     ego_length: float = 4.5
     ego_rear_overhang: float = 0.75
+    ego_width: float = 2.0
     breaches: list[Breach] = field(default_factory=list)
     _in_ego_lane: dict = field(default_factory=dict)
+    _followers: set = field(default_factory=set)
     _start: dict = field(default_factory=dict)
     _ego_lane: str | None = None
+    _frames: FrameSet | None = None
+    _ids: list = field(default_factory=list)
+    entries: list[tuple[float, int, float]] = field(default_factory=list)   # (t, id, gap): every cut-in
 
     def broken(self, obj_id: int, until: float = math.inf) -> list[Breach]:
         return [b for b in self.breaches if b.obj_id == obj_id and b.t <= until]
@@ -46,14 +54,16 @@ class ContractMonitor:
         return [b for b in self.breaches if b.rule == Rule.CUT_IN]
 
     def observe(self, t: float, ego, agents) -> None:
-        ego_lane = self._lane_of(ego.x, ego.y, ego.yaw)
+        lanes = self._lanes_of([ego] + list(agents))
+        ego_lane = lanes[0]
         lane_id = ego_lane.id if ego_lane is not None else None
         if lane_id != self._ego_lane:         # the ego changed lanes: who is in its new lane did not cut in
             self._ego_lane = lane_id
             self._in_ego_lane.clear()
-        for a in agents:
+            self._followers.clear()
+        for a, lane in zip(agents, lanes[1:]):
             if a.cls in VEHICLES:
-                self._vehicle(t, a, ego, ego_lane)
+                self._vehicle(t, a, lane, ego, ego_lane)
             elif a.cls == PEDESTRIAN:
                 self._pedestrian(t, a)
             elif a.cls == STATIC:
@@ -64,37 +74,62 @@ class ContractMonitor:
         if not any(b.obj_id == a.obj_id and b.rule == rule for b in self.breaches):   # the first of each
             self.breaches.append(Breach(t, a.obj_id, rule, detail))
 
-    def _vehicle(self, t: float, a, ego, ego_lane) -> None:
+    def _vehicle(self, t: float, a, lane, ego, ego_lane) -> None:
         lim = limits_for(self.params.prediction, a.cls == BICYCLE)
         if not acceleration_ok(a.a, a.v, lim, 1e-3):
             self._note(t, a, Rule.ACCELERATION, f"|a| = {abs(a.a):.2f} m/s^2")
-        lane = self._lane_of(a.x, a.y, a.yaw)
-        if lane is not None and not speed_ok(a.v, lane.speed_limit, lim, 1e-3):
+        if a.v < -0.1:
+            self._note(t, a, Rule.NO_REVERSING, f"{a.v:.2f} m/s")
+        elif lane is not None and not speed_ok(a.v, lane.speed_limit, lim, 1e-3):
             self._note(t, a, Rule.SPEED, f"{a.v:.2f} m/s on a {lane.speed_limit:.1f} m/s lane")
         if lane is not None and lane.kind == "shoulder" and not self.params.prediction.others_use_shoulder:
             self._note(t, a, Rule.NO_SHOULDER, f"on {lane.id}")
         self._cut_in(t, a, ego, ego_lane)
 
     def _cut_in(self, t: float, a, ego, lane) -> None:
-        """Rule CUT_IN at the moment the vehicle's footprint first reaches the ego's lane."""
+        """Rule CUT_IN at the moment the vehicle's footprint first reaches the ego's lane; rule FOLLOWER
+        while it is in that lane behind the ego."""
         inside = lane is not None and self._touches(lane, a)
         was = self._in_ego_lane.get(a.obj_id)
         self._in_ego_lane[a.obj_id] = inside
-        if not inside or was is None or was:  # not in it, first seen there (leader or follower), or stayed
+        if not inside:
+            self._followers.discard(a.obj_id)
             return
-        f = lane.frame
-        s_corners = [f.to_curvilinear(x, y)[0][0] for x, y in _corners(a)]
-        s_ego, _, ok = f.to_curvilinear(ego.x, ego.y)
-        if not ok[0]:
+        place = self._along(lane, a, ego)
+        if place is None:
             return
-        ego_front = s_ego[0] + self.ego_length - self.ego_rear_overhang
-        ego_rear = s_ego[0] - self.ego_rear_overhang
-        gap = min(s_corners) - ego_front
-        behind = max(s_corners) < ego_rear
+        gap, behind, overlap = place
+        if behind and not was:              # first seen there or entered, wholly behind: a follower
+            self._followers.add(a.obj_id)
+        elif a.obj_id in self._followers and overlap > 0.0:
+            self._note(t, a, Rule.FOLLOWER, f"reached {overlap:.2f} m past the ego's rear in its lane")
+        if was is None or was:              # first seen there (a leader or follower), or stayed
+            return
+        if not behind:
+            self.entries.append((t, a.obj_id, gap))
         if not cut_in_legal(gap, behind, ego.v, a.v, self.params):
             need = safe_cut_in_gap(ego.v, a.v, self.params)
             self._note(t, a, Rule.CUT_IN, f"entered the ego's lane {gap:.2f} m ahead of its front "
                                           f"(needed {need:.2f} m at {ego.v:.1f} / {a.v:.1f} m/s)")
+
+    def _along(self, lane, a, ego) -> tuple[float, bool, float] | None:
+        """Along the ego's lane: the gap from the ego's front to the vehicle's rear, whether it is wholly
+        behind the ego's rear, and how far its front reaches past that rear."""
+        f = lane.frame
+        xy = np.array(_corners(a))
+        s_c, _, valid = f.to_curvilinear(xy[:, 0], xy[:, 1])
+        exy = np.array(self._ego_corners(ego))
+        s_e, _, ok = f.to_curvilinear(exy[:, 0], exy[:, 1])
+        if not ok.all() or not valid.any():     # corners beyond the lane's band have no position along it
+            return None
+        s_corners = s_c[valid]
+        ego_front, ego_rear = float(s_e.max()), float(s_e.min())    # the footprint's, heading included
+        return min(s_corners) - ego_front, max(s_corners) < ego_rear, max(s_corners) - ego_rear
+
+    def _ego_corners(self, ego) -> list[tuple[float, float]]:
+        c, s = math.cos(ego.yaw), math.sin(ego.yaw)
+        back, front, hw = -self.ego_rear_overhang, self.ego_length - self.ego_rear_overhang, 0.5 * self.ego_width
+        return [(ego.x + c * u - s * w, ego.y + s * u + c * w) for u in (back, front) for w in (-hw, hw)]
 
     def _pedestrian(self, t: float, a) -> None:
         pp = self.params.prediction
@@ -109,9 +144,26 @@ class ContractMonitor:
             self._note(t, a, Rule.STATIC, "moved")
 
     # ------------------------------------------------------------------ geometry
-    def _lane_of(self, x: float, y: float, yaw: float):
-        hits = self.road.locate(x, y, yaw)
-        return self.road.lanes[hits[0][0]] if hits else None
+    def _lanes_of(self, users) -> list:
+        """The lane each road user's reference point is on (its direction within 90 degrees), nearest
+        centreline first; None off every lane. All lanes projected in one pass."""
+        if self._frames is None:
+            self._ids = list(self.road.lanes)
+            self._frames = FrameSet([self.road.lanes[i].frame for i in self._ids])
+        x = np.array([u.x for u in users], dtype=float)
+        y = np.array([u.y for u in users], dtype=float)
+        yaw = np.array([u.yaw for u in users], dtype=float)
+        s, d, active = self._frames.project(x, y)
+        best = np.full(len(users), np.inf)
+        out: list = [None] * len(users)
+        for j in active.tolist():
+            lane = self.road.lanes[self._ids[j]]
+            heading = lane.frame.heading_at(np.nan_to_num(s[j]))
+            ok = (np.isfinite(s[j]) & (np.abs(d[j]) <= 0.5 * lane.width) & (s[j] >= 0) & (s[j] <= lane.length)
+                  & (np.cos(yaw - heading) >= 0.0) & (np.abs(d[j]) < best))
+            for i in np.flatnonzero(ok).tolist():
+                best[i], out[i] = abs(d[j][i]), lane
+        return out
 
     @staticmethod
     def _touches(lane, a) -> bool:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 
 def table(results) -> str:
     head = ("scenario", "collision", "assumptions", "interventions", "t_failsafe", "min_dist", "max_decel",
@@ -22,7 +24,11 @@ def summary(results) -> dict:
     return {"runs": len(results), "collisions": sum(r.collision for r in results),
             "collisions_assumptions_kept": sum(r.collision and r.assumptions_kept for r in results),
             "collisions_ego_fault": sum(r.ego_fault for r in results),
+            "cut_ins": sum(r.cut_ins for r in results),
             "illegal_cut_ins": sum(r.illegal_cut_ins for r in results),
+            "inconsistent": sum(r.inconsistent for r in results),
             "interventions": sum(r.interventions for r in results),
             "runs_with_intervention": sum(r.interventions > 0 for r in results),
-            "runs_assumptions_broken": sum(not r.assumptions_kept for r in results)}
+            "runs_assumptions_broken": sum(not r.assumptions_kept for r in results),
+            "nominal_share": float(np.mean([r.nominal_share for r in results])) if results else 0.0,
+            "nominal_share_min": min((r.nominal_share for r in results), default=0.0)}

@@ -74,6 +74,8 @@ class RunResult:
     ego_fault: bool = False              # a collision with a road user that had kept every assumption
     illegal_cut_ins: int = 0             # lane changes into the ego's lane closer than rule 2 allows
     trace: dict = field(default_factory=dict, repr=False)
+    nominal_share: float = 0.0           # the share of cycles whose command was in NOMINAL
+    cut_ins: int = 0                     # lane changes into the ego's lane ahead of its rear, legal or not
 
     def row(self) -> dict:
         d = {k: v for k, v in self.__dict__.items() if k != "trace"}
@@ -159,7 +161,8 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
                                      if gw is not None else (0, 0, 0))
     sender = InputSender(sim_bus, codec)
     judge = Judge(cfg.params.vehicle.length, cfg.params.vehicle.width, cfg.params.vehicle.rear_overhang)
-    monitor = ContractMonitor(road, cfg.params, cfg.params.vehicle.length, cfg.params.vehicle.rear_overhang)
+    monitor = ContractMonitor(road, cfg.params, cfg.params.vehicle.length, cfg.params.vehicle.rear_overhang,
+                              cfg.params.vehicle.width)
     cmd = (0, cfg.command.hold_accel, 0.0)          # mode, accel, curvature
     last_cmd_t = t_base
     modes, cycle_ms, intended_direct = [], [], None
@@ -264,4 +267,6 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
                      {"x": veh.x, "y": veh.y, "v": veh.v, "yaw": veh.yaw,
                       "lane": _lane_of(road, veh)},
                      violations, failsafe_lanes, gw.stats.inconsistent - base_inc if gw is not None else 0,
-                     any(not c["broke"] for c in m["collided_with"]), len(monitor.cut_ins()), trace)
+                     any(not c["broke"] for c in m["collided_with"]), len(monitor.cut_ins()), trace,
+                     nominal_share=float(np.mean(modes_arr == int(Mode.NOMINAL))) if len(modes) else 0.0,
+                     cut_ins=len(monitor.entries))

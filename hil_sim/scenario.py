@@ -134,38 +134,65 @@ def family(name: str, seed: int) -> Scenario:
         raise ScenarioError(f"no family {name!r}; have {', '.join(have)}")
     spec = tomllib.loads(p.read_text())
     rng = np.random.default_rng(seed)
-    maps = spec["maps"]
-    mp = maps[int(rng.integers(len(maps)))]
+    mp = spec["maps"][int(rng.integers(len(spec["maps"])))]
     road = load_road_map(sample_map_path(mp["name"]))
-    ego_lane = mp["ego_lanes"][int(rng.integers(len(mp["ego_lanes"])))]
-    lanes = mp["lanes"]
-    s0 = float(rng.uniform(*spec["ego"]["s"]))
-    v0 = float(rng.uniform(*spec["ego"]["v"]))
-    agents = []
-    n = int(rng.integers(spec["traffic"]["n"][0], spec["traffic"]["n"][1] + 1))
-    for i in range(n):
-        kind = rng.choice(spec["traffic"]["types"], p=spec["traffic"]["weights"])
-        lane = lanes[int(rng.integers(len(lanes)))]
-        ln = road.lanes[lane]
-        s = float(min(s0 + rng.uniform(*spec["traffic"]["ahead"]), ln.length - 10))
-        if kind == "static":
-            x, y = ln.frame.to_cartesian(s, float(rng.uniform(-0.5, 0.5)))
-            agents.append({"type": "static", "id": i + 1, "x": float(x), "y": float(y),
-                           "yaw": float(ln.frame.heading_at(s))})
-        elif kind == "pedestrian":
-            side = float(rng.choice([-1.0, 1.0]))
-            x, y = ln.frame.to_cartesian(s, side * (0.5 * ln.width + 1.0))
-            agents.append({"type": "pedestrian", "id": i + 1, "x": float(x), "y": float(y),
-                           "yaw": float(ln.frame.heading_at(s)) - side * math.pi / 2,
-                           "speed": float(rng.uniform(0.5, 2.0)), "t_start": float(rng.uniform(0, 4))})
-        elif kind == "leader_brake":
-            agents.append({"type": "leader_brake", "id": i + 1, "lane": lane, "s": s,
-                           "v": float(rng.uniform(3, ln.speed_limit)), "t_brake": float(rng.uniform(0, 6))})
-        else:
-            agents.append({"type": "idm", "id": i + 1, "lane": lane, "s": s,
-                           "v": float(rng.uniform(2, ln.speed_limit)),
-                           "v_des": float(rng.uniform(0.5, 1.0) * ln.speed_limit)})
-    planner = dict(spec["planner"])
-    planner["seed"] = seed
-    return Scenario(f"{name}#{seed}", mp["name"], float(spec.get("duration", 12.0)),
-                    {"lane": ego_lane, "s": s0, "v": v0}, planner, agents, dict(spec.get("sensor", {})), {}, seed)
+    ego = {"lane": mp["ego_lanes"][int(rng.integers(len(mp["ego_lanes"])))],
+           "s": float(rng.uniform(*spec["ego"]["s"])), "v": float(rng.uniform(*spec["ego"]["v"]))}
+    tr = spec["traffic"]
+    n = int(rng.integers(tr["n"][0], tr["n"][1] + 1))
+    agents = [_sample_agent(str(rng.choice(tr["types"], p=tr["weights"])), i + 1, tr, mp, road, ego, rng)
+              for i in range(n)]
+    planner = dict(spec["planner"], seed=seed)
+    if planner.get("v_des") == "ego":          # cruise at the start speed rather than the speed limit
+        planner["v_des"] = ego["v"]
+    return Scenario(name=f"{name}#{seed}", map=mp["name"], duration=float(spec.get("duration", 12.0)), ego=ego,
+                    planner=planner, agents=[a for a in agents if a], sensor=dict(spec.get("sensor", {})),
+                    expect={}, seed=seed)
+
+
+def _sample_agent(kind: str, oid: int, tr: dict, mp: dict, road, ego: dict, rng) -> dict | None:
+    if kind == "overtaking_cut_in":
+        return _overtaker(oid, tr, road, ego, rng)
+    lane = mp["lanes"][int(rng.integers(len(mp["lanes"])))]
+    ln = road.lanes[lane]
+    s = float(min(ego["s"] + rng.uniform(*tr["ahead"]), ln.length - 10))
+    if kind == "static":
+        x, y = ln.frame.to_cartesian(s, float(rng.uniform(-0.5, 0.5)))
+        return {"type": "static", "id": oid, "x": float(x), "y": float(y), "yaw": float(ln.frame.heading_at(s))}
+    if kind == "pedestrian":
+        side = float(rng.choice([-1.0, 1.0]))
+        x, y = ln.frame.to_cartesian(s, side * (0.5 * ln.width + 1.0))
+        return {"type": "pedestrian", "id": oid, "x": float(x), "y": float(y),
+                "yaw": float(ln.frame.heading_at(s)) - side * math.pi / 2,
+                "speed": float(rng.uniform(0.5, 2.0)), "t_start": float(rng.uniform(0, 4))}
+    if kind == "leader_brake":
+        decel = tr.get("decel")      # any braking is legal; a range keeps a benign family benign
+        return {"type": "leader_brake", "id": oid, "lane": lane, "s": s,
+                "v": float(rng.uniform(3, ln.speed_limit)), "t_brake": float(rng.uniform(0, 6)),
+                **({"decel": float(rng.uniform(*decel))} if decel else {})}
+    return {"type": "idm", "id": oid, "lane": lane, "s": s, "v": float(rng.uniform(2, ln.speed_limit)),
+            "v_des": float(rng.uniform(0.5, 1.0) * ln.speed_limit)}
+
+
+def _overtaker(oid: int, tr: dict, road, ego: dict, rng) -> dict | None:
+    """A faster car from behind in a lane beside the ego's that cuts in ``gap`` ahead of it and brakes."""
+    me = road.lanes[ego["lane"]]
+    beside = [n for n in (me.left, me.right) if n and road.lanes[n].kind == "driving"
+              and _same_direction(road, ego["lane"], n, ego["s"])]
+    if not beside:
+        return None
+    lane = beside[int(rng.integers(len(beside)))]
+    x, y = me.frame.to_cartesian(ego["s"] + float(rng.uniform(*tr["behind"])), 0.0)
+    s = float(road.lanes[lane].frame.to_curvilinear(x, y)[0][0])
+    top = road.lanes[lane].speed_limit * (1.0 + tr.get("speeding", 0.0))
+    v = min(ego["v"] + float(rng.uniform(*tr["faster"])), top)
+    return {"type": "overtaking_cut_in", "id": oid, "lane": lane, "s": max(s, 1.0), "v": v, "v_des": v,
+            "accel": 0.0, "target": ego["lane"], "gap": float(rng.uniform(*tr["gap"])),
+            "duration": float(rng.uniform(*tr["duration"])), "brake": float(rng.uniform(*tr["brake"]))}
+
+
+def _same_direction(road, a: str, b: str, s: float) -> bool:
+    fa, fb = road.lanes[a].frame, road.lanes[b].frame
+    x, y = fa.to_cartesian(s, 0.0)
+    sb = float(fb.to_curvilinear(x, y)[0][0])
+    return math.cos(fa.heading_at(s) - fb.heading_at(sb)) > 0.0

@@ -25,6 +25,7 @@ class Rule(enum.Enum):
     LANES = "lane changes into adjacent lanes of the same direction only"
     NO_SHOULDER = "other traffic stays off the shoulder"
     CUT_IN = "a lane change into the ego's lane leaves the ego its safe distance"
+    FOLLOWER = "a vehicle behind the ego in its lane stays behind it"
     PEDESTRIAN_SPEED = "pedestrians at most their top speed"
     PEDESTRIAN_ACCELERATION = "pedestrians' acceleration within its limit"
     STATIC = "static obstacles stay where they are"
@@ -67,6 +68,10 @@ CONTRACT: tuple[Assumption, ...] = (
                "prediction.cut_in_reaction_time t_r; |vehicle.a_lon_min| = a_ego; prediction.vehicle.a_max = a_c",
                "entering closer or beside the ego: an illegal cut-in; the verifier then still returns the "
                "braking reaction (best effort, not a guarantee)"),
+    Assumption(Rule.FOLLOWER, "vehicles behind the ego in the ego's lane",
+               "its front stays behind the ego's rear while any part of it is in the ego's lane (it overtakes by "
+               "leaving the lane, and returns by rule CUT_IN); the verifier ignores its occupancy",
+               "-", "reaching beside the ego while still in its lane (a collision is its own)"),
     Assumption(Rule.PEDESTRIAN_SPEED, "pedestrians", "|v| <= pedestrian_v_max",
                "prediction.pedestrian_v_max", "an observed speed above it: no speed limit for it"),
     Assumption(Rule.PEDESTRIAN_ACCELERATION, "pedestrians", "|a| <= pedestrian_a_max",

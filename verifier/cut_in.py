@@ -2,15 +2,16 @@
 distance when it enters (eq. 4 with the ego's reaction time and braking and the changer's braking:
 D(v, v_c) = v^2 / (2 a_ego) + v delta - v_c^2 / (2 a_c)); after that it may brake fully.
 
-So a changer entering at time e is never closer to the ego's front F than
-    F(e) + D(v(e), v_c) + xi(v_c, t - e),    xi: the distance it covers braking fully,
-which over all its possible speeds v_c is least for v* = sqrt(2 a_c B(v(e))), B(v) = v^2 / (2 a_ego) + v delta
-(a changer at gap 0 that still stays ahead of the ego braking after its reaction time):
-    H(v(e), t - e) = v* (t - e) - a_c (t - e)^2 / 2 until it stands, then B(v(e)).
-A trajectory of the ego keeps clear of every legal cut-in iff F(t) - F(e) <= H(v(e), t - e) for every entry
-time e at which the changer can be in the ego's lane ahead of the ego, and every t >= e. This depends on
-the ego's own motion, so it is evaluated on each trajectory under test (``violations``): on a grid of
-entry times and times, rounded so that it holds between the grid points too.
+So a changer entering at time e with speed v_c is never closer to the ego's front F than
+    F(e) + max(D(v(e), v_c), 0) + xi(v_c, t - e),    xi: the distance it covers braking fully.
+Over the speeds it can have then (at most c, its top speed by then), this is least for v_c = min(c, v*),
+v* = sqrt(2 a_c B(v(e))), B(v) = v^2 / (2 a_ego) + v delta (at v* a changer at gap 0 still stays ahead of the
+ego braking after its reaction time):
+    H(v(e), t - e) = max(B - v_c^2 / (2 a_c), 0) + xi(v_c, t - e),   reaching B once it stands.
+It can enter then only if it can be that far ahead: its furthest position reaches F(e) + max(D(v(e), c), 0).
+A trajectory of the ego keeps clear of every legal cut-in iff F(t) - F(e) <= H(v(e), t - e) for every such
+entry time e and every t >= e. This depends on the ego's own motion, so it is evaluated on each trajectory
+under test (``violations``), on a grid of entry times and times.
 """
 
 from __future__ import annotations
@@ -36,67 +37,82 @@ class CutInRule:
         v = np.maximum(v, 0.0)
         return v * v / (2 * self.a_ego) + v * self.reaction
 
-    def closest(self, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """H(v, tau): the least distance ahead of the ego's front at entry that a legal changer is at, tau
-        after entering."""
-        vs = np.sqrt(2 * self.a_other * self.stopping(v))
-        t = np.minimum(tau, vs / self.a_other)
-        return vs * t - 0.5 * self.a_other * t * t
+    def worst_speed(self, v: np.ndarray, cap: np.ndarray | float = np.inf) -> np.ndarray:
+        """The changer's speed that lets it be closest: min(its top speed, v*)."""
+        return np.minimum(np.sqrt(2 * self.a_other * self.stopping(v)), cap)
 
-    def safe_delay(self, v: np.ndarray, a_up: float) -> np.ndarray:
+    def gap(self, v: np.ndarray, v_c: np.ndarray) -> np.ndarray:
+        """max(D(v, v_c), 0): the least distance ahead of the ego's front it enters at."""
+        return np.maximum(self.stopping(v) - np.maximum(v_c, 0.0) ** 2 / (2 * self.a_other), 0.0)
+
+    def closest(self, v: np.ndarray, tau: np.ndarray, cap: np.ndarray | float = np.inf) -> np.ndarray:
+        """H(v, tau): the least distance ahead of the ego's front at entry that a legal changer with top speed
+        ``cap`` is at, tau after entering."""
+        vc = self.worst_speed(v, cap)
+        t = np.minimum(tau, vc / self.a_other)
+        return self.gap(v, vc) + vc * t - 0.5 * self.a_other * t * t
+
+    def safe_delay(self, v: np.ndarray, a_up: float, cap: np.ndarray | float = np.inf) -> np.ndarray:
         """How long after an entry the ego, accelerating at most a_up, cannot reach the closest changer:
-        v t + a_up t^2 / 2 <= v* t - a_c t^2 / 2 for t <= 2 (v* - v) / (a_up + a_c)."""
-        vs = np.sqrt(2 * self.a_other * self.stopping(v))
-        return 2.0 * np.maximum(vs - v, 0.0) / (max(a_up, 0.0) + self.a_other)
+        v t + a_up t^2 / 2 <= v_c t - a_c t^2 / 2 for t <= 2 (v_c - v) / (a_up + a_c) (its gap only adds)."""
+        vc = self.worst_speed(v, cap)
+        return 2.0 * np.maximum(vc - v, 0.0) / (max(a_up, 0.0) + self.a_other)
+
+
+@dataclass(frozen=True)
+class Breaches:
+    """Where a trajectory leaves the envelope of legal cut-ins: ``after[e, j]`` is True when some changer
+    entering at grid point e or later (up to j) may be behind the ego's front at grid point j (its least
+    legal position F(e) + H(v(e), t_j - t_e) is passed); ``late[e]``: entering at e or later, it may be passed
+    in the tail after the horizon. ``front``: the front at the grid points, ``end``: where it ends after the
+    tail (-inf: the tail is not judged)."""
+
+    after: np.ndarray       # (P + 1, P + 1) bool
+    late: np.ndarray        # (P + 1,) bool
+    front: np.ndarray       # (P + 1,)
+    end: float
 
 
 def violations(rule: CutInRule, front: np.ndarray, v: np.ndarray, dt: float, tail: float | None,
-               a_up: float) -> np.ndarray:
+               a_up: float, cap: np.ndarray | None = None) -> Breaches:
     """For a trajectory with the ego's front position ``front`` and speed ``v`` at times k dt (k = 0..K)
     and ``tail`` metres more of front travel after the last one (its braking to standstill; None: not
-    judged): per entry grid point the first interval k in which a changer entering then may be hit (K:
-    only in the tail after the horizon; K + 1: never).
+    judged): where a legal changer may be hit (``Breaches``). ``cap``: the changer's top speed at each grid
+    point (None: any).
 
     The grid has SUBSTEPS points per step, the front interpolated linearly between the trajectory's
     points. Between grid points the front and H change smoothly (accelerations of at most ~10 m/s^2: less
     than 0.01 m off their chords over a grid cell), which MARGIN covers."""
     K = len(front) - 1
     P = K * SUBSTEPS
-    g = np.arange(P + 1) / SUBSTEPS
-    F = np.interp(g, np.arange(K + 1), front)
-    V = np.maximum(np.interp(g, np.arange(K + 1), v), 0.0)
+    idx = np.arange(P + 1)
+    F = np.interp(idx / SUBSTEPS, np.arange(K + 1), front)
+    V = np.maximum(np.interp(idx / SUBSTEPS, np.arange(K + 1), v), 0.0)
+    c = np.full(P + 1, np.inf) if cap is None else cap
     h = dt / SUBSTEPS
-    vs = np.sqrt(2 * rule.a_other * rule.stopping(V))
+    vc = rule.worst_speed(V, c)
+    g = rule.gap(V, vc)
     B = rule.stopping(V)
-    m_sat = np.ceil(vs / rule.a_other / h).astype(np.int64)        # from here on H(tau) = B
-    m_safe = rule.safe_delay(V, a_up) / h                           # until here no changer can be reached
+    m_sat = np.ceil(vc / rule.a_other / h).astype(np.int64)           # from here on H(tau) = B
+    m_safe = rule.safe_delay(V, a_up, c) / h                         # until here no changer can be reached
     M = int(min(m_sat.max(initial=0), P)) + 1
     m = np.arange(M)[None, :]
-    j = np.minimum(np.arange(P + 1)[:, None] + m, P)
-    tau = m * h
-    t = np.minimum(tau, (vs / rule.a_other)[:, None])
-    H = vs[:, None] * t - 0.5 * rule.a_other * t * t
-    bad = ((F[j] - F[:, None] > H + MARGIN) & (m > m_safe[:, None]) & (m < m_sat[:, None])
-           & (np.arange(P + 1)[:, None] + m <= P))
-    first_j = np.where(bad.any(axis=1), np.argmax(bad, axis=1) + np.arange(P + 1), P + 1)
-    # once H has reached B, the first violation is where the front passes F(e) + B (the front never goes back)
-    beyond = np.maximum(np.arange(P + 1) + m_sat, np.searchsorted(F, F + B + MARGIN, side="right"))
-    first_j = np.minimum(first_j, np.where(beyond <= P, beyond, P + 1))
-    first = np.where(first_j <= P, np.minimum(np.maximum(first_j - 1, 0) // SUBSTEPS, K - 1), K + 1)
-    if tail is not None:      # after the horizon the front ends at front[-1] + tail: B(v) after every entry
-        late = F + B + MARGIN < front[-1] + tail
-        first[late & (first > K)] = K
-    return first[:-1]
-
-
-def first_hit(first: np.ndarray, entry_from: np.ndarray) -> np.ndarray:
-    """Per changer, the first interval in which it may be hit, given the first grid point from which it
-    can enter (``entry_from``, grid index; beyond the grid: never): every later entry counts too."""
-    suffix_min = np.minimum.accumulate(first[::-1])[::-1]
-    out = np.full(len(entry_from), np.iinfo(np.int64).max, dtype=np.int64)
-    can = entry_from < len(first)
-    out[can] = suffix_min[entry_from[can]]
-    return out
+    t = np.minimum(m * h, (vc / rule.a_other)[:, None])
+    H = g[:, None] + vc[:, None] * t - 0.5 * rule.a_other * t * t
+    j = idx[:, None] + m
+    inside = j <= P
+    bad = ((F[np.minimum(j, P)] - F[:, None] > H + MARGIN) & (m > m_safe[:, None]) & (m < m_sat[:, None])
+           & inside)
+    after = np.zeros((P + 1, P + 1), dtype=bool)
+    e_idx, m_idx = np.nonzero(bad)
+    after[e_idx, e_idx + m_idx] = True
+    # once H has reached B, the front is past F(e) + B from there on (the front never goes back)
+    beyond = np.maximum(idx + m_sat, np.searchsorted(F, F + B + MARGIN, side="right"))
+    after |= idx[None, :] >= beyond[:, None]
+    after = np.logical_or.accumulate(after[::-1], axis=0)[::-1]      # entering at e or any later point
+    end = -np.inf if tail is None else float(front[-1] + tail)
+    late = np.logical_or.accumulate((F + B + MARGIN < end)[::-1])[::-1]
+    return Breaches(after=after, late=late, front=F, end=end)
 
 
 class CutIns:
@@ -108,24 +124,56 @@ class CutIns:
         self.rows = np.flatnonzero(occ.cut_in)
         self.step = occ.step[self.rows]
         self.obs = occ.obs[self.rows]
+        self.s_lo = occ.s_lo[self.rows]
         self.s_hi = occ.s_hi[self.rows]
-        self.changers = int(self.obs.max()) + 1 if self.rows.size else 0
+        self.v_hi = occ.v_hi[self.rows]
 
     def active(self, front: np.ndarray, v: np.ndarray, dt: float, a_up: float,
                tail: float | None = None) -> np.ndarray:
-        """Mask over the occupancy's rows: the cut-in rows that a legal changer may occupy where this
-        trajectory (front and speed at the occupancy's steps 0..K, ``tail`` as in ``violations``) is. The
-        other cut-in rows are positions a changer cannot legally be in while the ego is there."""
+        """Mask over the occupancy's rows: the cut-in rows in which a legal changer may be where this
+        trajectory (front and speed at the occupancy's steps 0..K, ``tail`` as in ``violations``) is: in
+        its interval the ego's front passes both the changer's least legal position (rule 2, from the first
+        step it can enter at) and the row's least s (where it can physically be). The other cut-in rows are
+        positions a changer cannot legally be in while the ego is there."""
         out = np.zeros(self.size, dtype=bool)
         K = len(front) - 1
         within = self.step < K
         if K < 1 or not within.any():
             return out
         rows, step, obs = self.rows[within], self.step[within], self.obs[within]
-        can = self.s_hi[within] >= front[step]               # it can be in the lane ahead of the ego then
-        entry = np.full(self.changers, np.iinfo(np.int64).max, dtype=np.int64)
-        np.minimum.at(entry, obs[can], step[can] * SUBSTEPS)
-        hit = first_hit(violations(self.rule, front, v, dt, tail, a_up), entry)
-        last = step == K - 1                                 # the tail is judged with the last interval
-        out[rows] = (step >= hit[obs]) | (last & (hit[obs] == K))
+        s_lo, s_hi, v_hi = self.s_lo[within], self.s_hi[within], self.v_hi[within]
+        # it can enter at a step if its furthest position is the safe gap (at its top speed) ahead of the front
+        can = s_hi >= front[step] + self.rule.gap(v[step], v_hi)
+        uncapped = None
+        for c in np.unique(obs[can]).tolist():
+            mine = obs == c
+            entry = int(step[mine & can].min()) * SUBSTEPS
+            cap = self._cap(step[mine], v_hi[mine], K)
+            if np.all(cap >= self.rule.worst_speed(np.interp(np.arange(cap.size) / SUBSTEPS, np.arange(K + 1), v))):
+                uncapped = violations(self.rule, front, v, dt, tail, a_up) if uncapped is None else uncapped
+                br = uncapped
+            else:
+                br = violations(self.rule, front, v, dt, tail, a_up, cap)
+            out[rows[mine]] = _met(br, entry, step[mine], s_lo[mine], K)
         return out
+
+    @staticmethod
+    def _cap(step: np.ndarray, v_hi: np.ndarray, K: int) -> np.ndarray:
+        """The changer's top speed at every grid point: the bound at the end of the point's interval, or where
+        it has no row then, the highest it reaches at all (its speed bound only grows)."""
+        per_step = np.full(K + 1, float(v_hi.max()))
+        np.minimum.at(per_step, np.minimum(step, K), v_hi)      # one row per step and chain: the same bound
+        return np.repeat(per_step, SUBSTEPS)[: K * SUBSTEPS + 1]
+
+
+def _met(br: Breaches, entry: int, step: np.ndarray, s_lo: np.ndarray, K: int) -> np.ndarray:
+    """Per row (interval ``step``, least s ``s_lo``) of a changer that can enter from grid point ``entry``:
+    does the front, somewhere in the row's interval, pass both its least legal position and s_lo? The last
+    interval also holds the tail after the horizon."""
+    if entry >= br.late.size:
+        return np.zeros(step.size, dtype=bool)
+    passed = br.after[entry]                                   # (P + 1,) the legal envelope passed
+    cells = step[:, None] * SUBSTEPS + np.arange(SUBSTEPS + 1)[None, :]      # the row's grid points
+    hit = (passed[cells] & (br.front[cells] >= s_lo[:, None])).any(axis=1)
+    tail = (step == K - 1) & bool(br.late[entry]) & (br.end >= s_lo)
+    return hit | tail

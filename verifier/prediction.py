@@ -84,6 +84,7 @@ class OccupancySet:
     ``cut_in``: the row is a vehicle's possible position in one of the ego's lanes that it can only reach by
     changing into that lane ahead of the ego (a vehicle from another lane, or one behind the ego in its
     lane overtaking and coming back): legal only where rule 2 of the assumptions allows (verifier.cut_in).
+    ``v_hi``: an upper bound on the obstacle's speed at the end of the row's interval (inf: none known).
     """
 
     t0: float
@@ -99,6 +100,7 @@ class OccupancySet:
     a_brake: np.ndarray
     follow: np.ndarray
     cut_in: np.ndarray
+    v_hi: np.ndarray
     offsets: np.ndarray
     obstacle_ids: tuple[int, ...]
 
@@ -123,11 +125,13 @@ class OccupancySet:
 
 @dataclass(frozen=True)
 class EgoLanes:
-    """The ego's lanes (its route's) and its extent along the reference path at the prediction's start."""
+    """The ego's lanes (its route's), the lanes its footprint is in at the prediction's start, and its
+    extent along the reference path then."""
 
     lanes: frozenset[str]
     rear: float
     front: float
+    occupied: frozenset[str] = frozenset()
 
 
 # ----------------------------------------------------------------------------- lane tables
@@ -323,6 +327,21 @@ class Predictor:
                                                max(self.road.lanes[lid].speed_limit for lid in lanes))
         return hit
 
+    def lanes_touched(self, x: np.ndarray, y: np.ndarray, yaw: float) -> frozenset[str]:
+        """The lanes (heading along ``yaw``) containing any of the points (x, y): those a footprint is in."""
+        s_all, d_all, active = self.lane_frames.project(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+        out = set()
+        for j in active.tolist():
+            lane = self.road.lanes[self.lane_ids[j]]
+            s, d = s_all[j], d_all[j]
+            ok = np.isfinite(s) & (np.abs(np.nan_to_num(d, nan=np.inf)) <= 0.5 * lane.width) & (s >= 0) & (
+                s <= lane.length)
+            if ok.any():
+                h = lane.frame.heading_at(s[ok])
+                if (np.abs(np.remainder(yaw - h + math.pi, 2 * math.pi) - math.pi) <= self.p.heading_tolerance).any():
+                    out.add(lane.id)
+        return frozenset(out)
+
     def reachable_lanes(self, start: list[str]) -> list[str]:
         """Lanes reachable by legal lane changes (same-direction neighbours, transitively)."""
         seen = list(start)
@@ -421,7 +440,7 @@ class Predictor:
         if relevant is not None:
             # boxes wholly beyond relevant[k] (the comparison is False for the NaN rows of a masked part)
             # (cut-in rows are kept: where a changer may enter depends on them, verifier.cut_in)
-            parts = [part[:10] + (((part[2] <= relevant[part[0]]) | part[9]) & part[10] if len(part) > 10 else
+            parts = [part[:11] + (((part[2] <= relevant[part[0]]) | part[9]) & part[11] if len(part) > 11 else
                                   (part[2] <= relevant[part[0]]) | part[9],) for part in parts]
         ids = tuple(o.obj_id for o in obstacles) + tuple(-(i + 1) for i in range(len(phantoms)))
         return _assemble(parts, t0, dt, steps, ids)
@@ -471,7 +490,8 @@ class Predictor:
         if ego is not None and lane.size:
             in_ego = np.array([lid in ego.lanes for lid in self.lane_ids], dtype=bool)
             behind = self._behind(ego, [obstacles[i] for i in lf_i])
-            cut_in = in_ego[lane] & (~own | behind[owner])
+            leads = ~behind & np.array([not ego.occupied.isdisjoint(loc) for loc in lf_loc], dtype=bool)
+            cut_in = in_ego[lane] & (~own | behind[owner]) & ~leads[owner]
         s0 = s_proj[lane, obs]
         cs = self._chain_start[lane]
         nch = self._chain_start[lane + 1] - cs
@@ -559,7 +579,9 @@ class Predictor:
         # unfiltered columns and their mask: _assemble selects and sorts the rows in one gather
         ms, md = margin
         cut = cut_in_p[pair]
-        return (step, ob, s_lo - ms, s_hi + ms, d_lo - md, d_hi + md, s_stop - ms, ab, sameK & ~cut, cut, keep)
+        v_hi = np.minimum(np.maximum(v0[obs_row, 0], 0.0) + a[obs_row, 0] * tb[obs_row, step],
+                          np.maximum(vm[obs_row, 0], v0[obs_row, 0]))
+        return (step, ob, s_lo - ms, s_hi + ms, d_lo - md, d_hi + md, s_stop - ms, ab, sameK & ~cut, cut, v_hi, keep)
 
     def _disc_boxes(self, obs: list[Obstacle], ta: np.ndarray, tb: np.ndarray, a_max: np.ndarray,
                     limit_width: float, body: np.ndarray | None = None, need: np.ndarray | None = None,
@@ -675,7 +697,8 @@ class Predictor:
         keep = np.isfinite(s_lo) & np.isfinite(s_hi) & np.isfinite(d_lo) & np.isfinite(d_hi) & (s_lo <= s_hi)
         n = int(np.sum(keep))
         return (k[keep], np.full(n, i), s_lo[keep] - ms, s_hi[keep] + ms, d_lo[keep] - md,
-                d_hi[keep] + md, s_lo[keep] - ms, np.full(n, a_brake), np.zeros(n, dtype=bool), np.zeros(n, dtype=bool))
+                d_hi[keep] + md, s_lo[keep] - ms, np.full(n, a_brake), np.zeros(n, dtype=bool), np.zeros(n, dtype=bool),
+                np.full(n, np.inf))
 
 
 
@@ -686,7 +709,7 @@ def _rows_of(step, obs, s_lo, s_hi, d_lo, d_hi, margin, a_brake):
     keep = (s_lo <= s_hi) & (d_lo <= d_hi) & np.isfinite(s_lo) & np.isfinite(d_lo)
     n = step.shape[0]
     return (step, obs, s_lo - ms, s_hi + ms, d_lo - md, d_hi + md, s_lo - ms, np.broadcast_to(a_brake, (n,)),
-            np.zeros(n, dtype=bool), np.zeros(n, dtype=bool), keep)
+            np.zeros(n, dtype=bool), np.zeros(n, dtype=bool), np.full(n, np.inf), keep)
 
 
 def _capped_reach(v0, t, a_max, cap):
@@ -698,11 +721,12 @@ def _capped_reach(v0, t, a_max, cap):
 
 
 def _assemble(parts, t0, dt, steps, ids) -> OccupancySet:
-    """The OccupancySet of the parts' rows, sorted by interval. A part is 10 columns (step, obstacle, s_lo,
-    s_hi, d_lo, d_hi, s_stop, a_brake, follow, cut_in), optionally followed by a mask of the rows to keep."""
+    """The OccupancySet of the parts' rows, sorted by interval. A part is 11 columns (step, obstacle, s_lo,
+    s_hi, d_lo, d_hi, s_stop, a_brake, follow, cut_in, v_hi), optionally followed by a mask of the rows to
+    keep."""
     if parts:
-        cols = [np.concatenate([p[j] for p in parts]) if len(parts) > 1 else parts[0][j] for j in range(10)]
-        masks = [p[10] if len(p) > 10 else None for p in parts]
+        cols = [np.concatenate([p[j] for p in parts]) if len(parts) > 1 else parts[0][j] for j in range(11)]
+        masks = [p[11] if len(p) > 11 else None for p in parts]
         if all(m is None for m in masks):
             rows = None
         else:
@@ -710,7 +734,7 @@ def _assemble(parts, t0, dt, steps, ids) -> OccupancySet:
                                                   for p, m in zip(parts, masks)]))
     else:
         cols = ([np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)] + [np.zeros(0)] * 6
-                + [np.zeros(0, dtype=bool), np.zeros(0, dtype=bool)])
+                + [np.zeros(0, dtype=bool), np.zeros(0, dtype=bool), np.zeros(0)])
         rows = None
     # a stable sort by interval; on 16-bit keys numpy uses a radix sort (steps < 32768 always here)
     step = cols[0] if rows is None else np.take(cols[0], rows)
@@ -721,4 +745,4 @@ def _assemble(parts, t0, dt, steps, ids) -> OccupancySet:
     cols = [np.take(c, order) for c in cols]
     offsets = np.searchsorted(cols[0], np.arange(steps + 1), side="left")
     return OccupancySet(t0, dt, steps, cols[0].astype(np.int64), cols[1].astype(np.int64), *cols[2:8],
-                        cols[8].astype(bool), cols[9].astype(bool), offsets, ids)
+                        cols[8].astype(bool), cols[9].astype(bool), cols[10], offsets, ids)

@@ -256,8 +256,9 @@ class Verifier:
         t = time.perf_counter()
         N = fp.steps
         steps = n - 1 + N
-        ego_lanes = EgoLanes(frozenset(lid for lid, a, b in route.lane_spans), float(s[0]) - vp.rear_overhang,
-                             float(s[0]) + vp.center_offset + vp.front_reach)
+        ego_lanes = EgoLanes(lanes=frozenset(lid for lid, a, b in route.lane_spans),
+                             rear=float(s[0]) - vp.rear_overhang, front=float(s[0]) + vp.center_offset + vp.front_reach,
+                             occupied=route.predictor.lanes_touched(*_corners(scene.ego, vp), scene.ego.yaw))
         k_min = int(math.ceil(fp.min_time_to_react / fp.dt - 1e-9))
         relevant = self._reach_bound(s, intended.v, n, steps, k_min)
         args = dict(obstacles=tuple(scene.obstacles), t0=intended.t0, dt=fp.dt, steps=steps, ego=ego_lanes,
@@ -400,7 +401,8 @@ class Verifier:
                 e_hi = mid
         # 3. the full plan at the chosen start (comfort QPs); step back if it still fails
         candidates = [k_eva] if k_eva > k_brake else []
-        candidates += list(range(k_brake, k_min - 1, -1))
+        # (the braking test is only sufficient: with no start passing it, the full plan at the earliest one)
+        candidates += list(range(max(k_brake, k_min), k_min - 1, -1))
         for k in candidates[:fp.max_step_back + 1]:
             fs, why_k = cache[(k, True)] if k == k_eva else attempt(k)
             if fs is not None:
@@ -485,3 +487,11 @@ def _rate(x: np.ndarray, dt: float) -> np.ndarray:
     out[0] = (x[1] - x[0]) / dt
     out[-1] = (x[-1] - x[-2]) / dt
     return out
+
+
+def _corners(ego: EgoState, vp) -> tuple[np.ndarray, np.ndarray]:
+    """The corners of the ego's footprint (x, y) at its measured pose (rear axle)."""
+    c, s = math.cos(ego.yaw), math.sin(ego.yaw)
+    u = np.array([-vp.rear_overhang, vp.length - vp.rear_overhang])[:, None].repeat(2, 1).ravel()
+    w = np.array([-0.5 * vp.width, 0.5 * vp.width] * 2)
+    return ego.x + c * u - s * w, ego.y + s * u + c * w

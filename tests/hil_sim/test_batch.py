@@ -21,6 +21,8 @@ def test_random_malicious_batch_and_control_experiment(tmp_path):
     print("with gateway:", s)
     assert s["runs"] == len(SEEDS)
     assert s["collisions_assumptions_kept"] == 0, [r.name for r in with_gw if r.collision]
+    assert s["collisions_ego_fault"] == 0, [r.name for r in with_gw if r.ego_fault]
+    assert s["inconsistent"] == 0, [r.name for r in with_gw if r.inconsistent]     # the independent check
     assert s["interventions"] > 0 and s["runs_with_intervention"] >= len(SEEDS) // 20
     without = run_batch("random-malicious", SEEDS, gateway=False, jobs=2, progress=False)
     c = summary(without)
@@ -38,3 +40,24 @@ def test_batch_cli_json(tmp_path):
     for key in ("runs", "collisions", "collisions_assumptions_kept", "interventions", "runs_with_intervention"):
         assert key in doc
     assert doc["runs"] == 4
+
+
+OVERTAKING_SEEDS = range(0, 200 if FULL else 8)
+
+
+def test_overtaking_cut_ins_never_hit_by_the_egos_fault():
+    runs = run_batch("overtaking-cut-ins", OVERTAKING_SEEDS, gateway=True, jobs=2, progress=False)
+    s = summary(runs)
+    print("overtaking cut-ins:", s)
+    assert s["collisions_ego_fault"] == 0, [r.name for r in runs if r.ego_fault]
+    assert s["inconsistent"] == 0, [r.name for r in runs if r.inconsistent]
+    assert s["cut_ins"] >= len(OVERTAKING_SEEDS)          # the family does what it says: cars cut in
+    assert 0 < s["illegal_cut_ins"] < s["cut_ins"]        # legal and illegal ones
+
+
+def test_benign_curved_traffic_stays_nominal():
+    runs = run_batch("curved-benign", range(0, 100 if FULL else 6), gateway=True, jobs=2, progress=False)
+    s = summary(runs)
+    print("curved benign:", s)
+    assert s["collisions"] == 0
+    assert s["nominal_share"] >= 0.95, [(r.name, r.nominal_share) for r in runs]

@@ -17,6 +17,7 @@ def test_library_scenario(name):
     assert not r.collision, r.collided_with
     assert _expectations(sc, r) == []
     assert r.min_distance > 0.0
+    assert r.inconsistent == 0          # the independent check never refused a verified trajectory
 
 
 def test_paper_outcomes_in_closed_loop():

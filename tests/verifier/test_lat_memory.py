@@ -36,12 +36,9 @@ def counting(v: Verifier) -> list[int]:
 
 
 def mixed_scenes(m):
-    """An episode of traffic beside and behind (the bench's first mixed-32 episode): the QP's own last answer
-    is now and then another start's."""
-    rng = np.random.default_rng(1)
-    for n, c in ((4, 3), (1, 20), (8, 20)):       # the bench's first mixed-32 episode (seed 1)
-        episode(m, n, rng, c)
-    return episode(m, 32, rng, 12, "mixed")
+    """An episode of traffic beside and behind (12 cars) in which the search solves the lateral QP at more
+    than one start per cycle now and then, so that the QP's own last answer is another start's."""
+    return episode(m, 12, np.random.default_rng(1), 12, "mixed")
 
 
 @pytest.mark.parametrize("family", ["behind", "mixed"])

@@ -134,6 +134,29 @@ def test_rows_of_vehicles_changing_into_the_ego_lane_are_marked_cut_in(straight)
     assert not unmarked.cut_in.any()
 
 
+def test_a_vehicle_ahead_in_a_lane_the_ego_straddles_is_its_leader(straight):
+    """The ego across the lane line: a vehicle ahead in the left lane leads it, so its positions in the ego's
+    route lane are not cut-in rows (it may move into them: the ego is behind it); one behind still is."""
+    from verifier.prediction import EgoLanes
+
+    _, P = straight
+    corners_x, corners_y = np.array([44.0, 44.0, 49.0, 49.0]), np.array([0.8, 2.7, 0.8, 2.7])
+    occupied = P.lanes_touched(corners_x, corners_y, 0.0)
+    assert occupied == {"right", "left"}
+    assert P.lanes_touched(corners_x, corners_y - 1.5, 0.0) == {"right"}
+    ahead = Obstacle(5, ObjClass.CAR, 0.0, 60.0, 3.5, 0.0, 2.0, 4.5, 2.0)
+    behind = Obstacle(6, ObjClass.CAR, 0.0, 30.0, 3.5, 0.0, 16.0, 4.5, 2.0)
+    lanes = dict(lanes=frozenset({"right"}), rear=44.0, front=49.0)
+    straddling = P.predict((ahead, behind), 0.0, 0.1, 30, ego=EgoLanes(**lanes, occupied=occupied))
+    inside = P.predict((ahead, behind), 0.0, 0.1, 30, ego=EgoLanes(**lanes, occupied=frozenset({"right"})))
+    for occ, ahead_cut in ((straddling, False), (inside, True)):
+        right = occ.d_hi < 2.0
+        assert (right & (occ.obs == 0)).any() and (right & (occ.obs == 1)).any()
+        marked = occ.cut_in[right & (occ.obs == 0)]
+        assert marked.all() if ahead_cut else not marked.any()
+        assert occ.cut_in[right & (occ.obs == 1)].all()
+
+
 def test_obstacle_far_off_the_band_that_could_reach_the_road(straight):
     _, P = straight
     far_ped = Obstacle(6, ObjClass.PEDESTRIAN, 0.0, 100.0, 60.0, 0.0, 1.0, 0.5, 0.5)   # cannot reach: ignored

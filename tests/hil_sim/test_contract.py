@@ -1,0 +1,84 @@
+"""The contract monitor (hil_sim/contract.py) on hand-made motions: every rule of verifier.assumptions it
+judges, broken and kept."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+from hil_sim.contract import CAR, ContractMonitor
+from verifier import Params
+from verifier.assumptions import CONTRACT, Rule, contract_table, safe_cut_in_gap
+from verifier.examples import road
+
+DT = 0.1
+EGO_V = 12.0
+
+
+def run(path_of_other, seconds: float = 6.0) -> ContractMonitor:
+    """The ego at EGO_V in the right lane from x = 50; the other car at path_of_other(t) = (x, y, v)."""
+    mon = ContractMonitor(road("straight_2lane_shoulder"), Params())
+    for i in range(int(seconds / DT) + 1):
+        t = i * DT
+        ego = SimpleNamespace(x=50.0 + EGO_V * t, y=0.0, yaw=0.0, v=EGO_V)
+        x, y, v = path_of_other(t)
+        other = SimpleNamespace(obj_id=7, cls=CAR, x=x, y=y, yaw=0.0, v=v, a=0.0, length=4.5, width=1.8)
+        mon.observe(t, ego, [other])
+    return mon
+
+
+def change(t: float, t0: float, y0: float, y1: float, duration: float = 2.0) -> float:
+    """A lateral move from y0 to y1 starting at t0."""
+    u = min(max((t - t0) / duration, 0.0), 1.0)
+    return y0 + (y1 - y0) * u
+
+
+def rules(mon: ContractMonitor) -> set[Rule]:
+    return {b.rule for b in mon.broken(7)}
+
+
+def test_a_follower_that_drives_into_the_ego_breaks_the_follower_rule():
+    mon = run(lambda t: (30.0 + 18.0 * t, 0.0, 18.0))          # 20 m behind, 6 m/s faster, same lane
+    assert rules(mon) == {Rule.FOLLOWER}
+
+
+def test_a_follower_that_overtakes_by_the_other_lane_and_returns_far_ahead_keeps_the_contract():
+    def path(t):               # changes left at once, passes, returns 3 s later well ahead (> safe gap)
+        y = change(t, 0.0, 0.0, 3.5, 1.0) if t < 8.0 else change(t, 8.0, 3.5, 0.0, 1.0)
+        return 30.0 + 19.0 * t, y, 19.0
+    mon = run(path, seconds=10.0)
+    assert rules(mon) == set()
+
+
+def test_a_close_cut_in_from_the_other_lane_breaks_rule_2():
+    mon = run(lambda t: (58.0 + EGO_V * t, change(t, 1.0, 3.5, 0.0), EGO_V))   # its rear 2 m ahead of the front
+    assert rules(mon) == {Rule.CUT_IN}
+    assert safe_cut_in_gap(EGO_V, EGO_V, Params()) > 5.0
+
+
+def test_a_cut_in_that_leaves_the_safe_distance_keeps_the_contract():
+    gap = safe_cut_in_gap(EGO_V, EGO_V, Params())
+    lead = 50.0 + 3.75 + gap + 2.25 + 3.0                       # its rear 3 m beyond the safe gap
+    mon = run(lambda t: (lead + EGO_V * t, change(t, 0.0, 3.5, 0.0), EGO_V))
+    assert rules(mon) == set()
+
+
+def test_a_cut_in_beside_the_ego_is_illegal():
+    mon = run(lambda t: (52.0 + EGO_V * t, change(t, 0.5, 3.5, 0.0), EGO_V))
+    assert rules(mon) == {Rule.CUT_IN}
+
+
+@pytest.mark.parametrize("v, rule", [(45.0, Rule.SPEED), (-1.0, Rule.NO_REVERSING)])
+def test_speed_rules(v, rule):
+    mon = run(lambda t: (200.0 + v * t, 3.5, v), seconds=0.5)
+    assert rule in rules(mon)
+
+
+def test_every_rule_is_in_the_written_contract():
+    table = contract_table()
+    assert {a.rule for a in CONTRACT} == set(Rule)
+    assert all(r.value in table for r in Rule)
+    doc = Path(__file__).resolve().parents[2] / "docs" / "ASSUMPTIONS.md"
+    assert table in doc.read_text(), "docs/ASSUMPTIONS.md is not the contract: regenerate its table"

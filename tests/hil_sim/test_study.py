@@ -1,0 +1,86 @@
+"""Recorded traffic (CommonRoad) as road map and tracks, and the open-loop replay study on it."""
+
+import dataclasses
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from hil_sim.commonroad import CommonRoadError, load_commonroad
+from hil_sim.recording import VEHICLE_CLASSES
+from hil_sim.study import intended_from_track, recorded_overlaps, study_recording, summary
+from verifier import Params
+from verifier.consistency import first_inconsistency
+
+CLIP = Path(__file__).parents[1] / "data" / "commonroad" / "USA_US101-8_1_T-1.xml"
+
+
+@pytest.fixture(scope="module")
+def rec():
+    return load_commonroad(CLIP)
+
+
+def vehicles(rec):
+    return [tr for tr in rec.tracks if tr.obj_class in VEHICLE_CLASSES]
+
+
+def test_lanelets_become_lanes_and_road_users_tracks(rec):
+    assert len(rec.road.lanes) == 5
+    assert len(rec.tracks) == 27
+    assert rec.t_end == pytest.approx(7.5, abs=0.11)
+    on_road = [bool(rec.road.locate(tr.x[0], tr.y[0])) for tr in vehicles(rec)]
+    assert sum(on_road) >= 0.9 * len(on_road)
+    assert all(2.0 <= tr.length <= 25.0 and 1.0 <= tr.width <= 3.5 for tr in vehicles(rec))
+
+
+def test_a_file_that_is_no_scenario_is_refused_with_its_name(tmp_path):
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<commonRoad><nonsense/>")
+    with pytest.raises(CommonRoadError, match="bad.xml"):
+        load_commonroad(bad)
+
+
+def test_a_recorded_future_is_one_consistent_motion(rec):
+    params = Params()
+    for tr in vehicles(rec):
+        traj = intended_from_track(tr, tr.t0, params)
+        if tr.t_end - tr.t0 < 2.0:
+            assert traj is None                         # too short a future to be an intended trajectory
+            continue
+        bad = first_inconsistency(traj, params.vehicle, params.failsafe)
+        assert bad is None or bad.quantity.startswith("acceleration"), bad   # recorded humans may exceed a_max
+
+
+def test_the_overlap_check_reports_the_ego_driving_through_a_recorded_car(rec):
+    params = Params()
+    a, b = [tr for tr in vehicles(rec) if tr.t_end >= 7.0][:2]
+    through_b = intended_from_track(b, b.t0, params)       # ego a placed on b's own recorded path
+    hits = recorded_overlaps(rec, a.obj_id, through_b, params)
+    assert any(h["obj_id"] == b.obj_id and h["kind"] == "ego" for h in hits)
+
+
+def test_study_verifies_and_checks_every_verified_cycle(rec):
+    longest_first = sorted(rec.tracks, key=lambda tr: tr.t0 - tr.t_end)
+    cycles = study_recording(dataclasses.replace(rec, tracks=tuple(longest_first)), egos=3)
+    s = summary(cycles)
+    assert s["cycles"] == len(cycles) >= 20
+    assert s["checked_cycles"] == sum(c.verified for c in cycles) > 0
+    assert s["overlaps_ego_fault"] == 0
+    assert 0.0 < s["verified_share"] <= 1.0 and 0.0 < s["ceiling_share"] <= 1.0
+    assert s["wall_ms_median"] > 0 and s["cpu_ms_median"] > 0
+
+
+def test_replay_study_cli_writes_report_and_plots(tmp_path):
+    out = tmp_path / "study.json"
+    r = subprocess.run([sys.executable, "-m", "hil_sim.cli", "replay-study", str(CLIP), "--egos", "14", "--period", "2",
+                        "--quiet", "--json", str(out), "--plots", str(tmp_path / "plots")],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    report = json.loads(out.read_text())
+    assert report["overall"]["cycles"] == len(report["cycles"]) > 0
+    assert set(report["files"]) == {CLIP.stem}
+    assert sorted(p.suffix for p in (tmp_path / "plots").iterdir()) and all(
+        p.stat().st_size > 1000 for p in (tmp_path / "plots").iterdir())
+    assert "verified" in r.stdout

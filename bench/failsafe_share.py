@@ -17,6 +17,8 @@ import warnings
 from collections import Counter
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from hil_sim.runner import run_scenario  # noqa: E402
@@ -31,16 +33,21 @@ def _reason_key(reason: str) -> str:
 
 def measure(sc) -> dict:
     reasons: Counter = Counter()
+    check: list[tuple[float, float, float]] = []      # independent check wall, CPU; the verification's total
 
     def on_cycle(gw, t, cmd) -> None:
         rec = gw.last_record
         if rec is not None and rec.verdict != "VERIFIED" and rec.reason:
             reasons[_reason_key(rec.reason)] += 1
+        if rec is not None and "independent_check" in rec.stages_ms:
+            check.append((rec.stages_ms["independent_check"], rec.stages_ms["independent_check_cpu"],
+                          rec.stages_ms.get("total", float("nan"))))
 
     r = run_scenario(sc, on_cycle=on_cycle)
     return {"name": sc.name, "duration_s": sc.duration, "failsafe_s": r.time_failsafe_s,
             "failsafe_share": r.time_failsafe_s / sc.duration, "collision": r.collision,
-            "interventions": r.interventions, "inconsistent": r.inconsistent, "reasons": dict(reasons)}
+            "interventions": r.interventions, "inconsistent": r.inconsistent, "reasons": dict(reasons),
+            "independent_check_ms": check}
 
 
 def main(argv=None) -> int:
@@ -65,6 +72,11 @@ def main(argv=None) -> int:
     print(f"\ntotal: FAILSAFE {fs:.1f} s of {total:.0f} s ({100 * fs / total:.1f} %), "
           f"collisions {sum(r['collision'] for r in rows)} of {len(rows)} runs, "
           f"refused by the independent check {sum(r['inconsistent'] for r in rows)}")
+    chk = np.array([c for r in rows for c in r["independent_check_ms"]]).reshape(-1, 3)
+    if len(chk):
+        print(f"independent check on {len(chk)} verified trajectories: wall median {np.median(chk[:, 0]):.2f} ms, "
+              f"p99 {np.percentile(chk[:, 0], 99):.2f} ms; CPU median {np.median(chk[:, 1]):.2f} ms, "
+              f"p99 {np.percentile(chk[:, 1], 99):.2f} ms; its verification's median {np.nanmedian(chk[:, 2]):.2f} ms")
     print("most frequent reasons a verification failed (cycles):")
     for k, n in reasons.most_common(10):
         print(f"  {n:5d}  {k}")

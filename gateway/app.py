@@ -518,7 +518,7 @@ class Gateway:
         written for ``fsgw replay-scene``)."""
         if self.independent is None:
             return None
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.thread_time()
         occ, route = self.verifier.full_occupancy(), self.verifier.last_route
         try:
             found = (self.independent.check(verdict.trajectory, occ, route.frame, scene)
@@ -526,6 +526,7 @@ class Gateway:
         except Exception as exc:  # noqa: BLE001 - a check that cannot run refuses
             found = f"the independent check failed: {exc!r}"
         stages["independent_check"] = (time.perf_counter() - t) * 1e3
+        stages["independent_check_cpu"] = (time.thread_time() - c) * 1e3
         if found is None:
             return None
         why = found if isinstance(found, str) else found.describe()

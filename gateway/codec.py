@@ -1,4 +1,4 @@
-"""CAN codec: cantools encode/decode of dbc/fsgw.dbc plus AUTOSAR E2E profile 2 (CRC byte 0, counter
+"""CAN codec: cantools encode/decode of gateway/fsgw.dbc plus AUTOSAR E2E profile 2 (CRC byte 0, counter
 byte 1 low nibble, one DataID per message from the DBC attribute ``DataID``). Received frames are checked
 with cantools' profile-2 helper; frames we send get the table-driven CRC of ``e2e.py`` (the same CRC, tested
 equal to cantools' helper, and 14x faster on the 100 frames of a verified trajectory)."""
@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 from typing import Mapping
 
@@ -17,7 +18,12 @@ from cantools.autosar import compute_profile2_crc
 
 from .e2e import profile2_crc
 
-DEFAULT_DBC = Path(__file__).resolve().parents[1] / "dbc" / "fsgw.dbc"
+DBC_RESOURCE = "fsgw.dbc"       # package data of ``gateway`` (read with importlib.resources: also from a wheel)
+
+
+def product_dbc() -> str:
+    """The text of the product's DBC, the CAN contract."""
+    return resources.files("gateway").joinpath(DBC_RESOURCE).read_text(encoding="utf-8")
 
 
 class DecodeError(Exception):
@@ -40,15 +46,16 @@ class Decoded:
 class Codec:
     """Encode and check frames of one DBC. Decoding is strict: every check failing raises DecodeError."""
 
-    def __init__(self, dbc_path: str | Path = DEFAULT_DBC) -> None:
-        self.db = cantools.database.load_file(str(dbc_path), strict=True)
+    def __init__(self, dbc_path: str | Path | None = None) -> None:
+        self.db = (cantools.database.load_string(product_dbc(), database_format="dbc", strict=True)
+                   if dbc_path is None else cantools.database.load_file(str(dbc_path), strict=True))
         self.by_id = {m.frame_id: m for m in self.db.messages}
         self.by_name = {m.name: m for m in self.db.messages}
         self.data_id = {}
         for m in self.db.messages:
             attr = m.dbc.attributes.get("DataID") if m.dbc else None
             if attr is None:
-                raise ValueError(f"{dbc_path}: message {m.name} has no DataID attribute")
+                raise ValueError(f"{dbc_path or DBC_RESOURCE}: message {m.name} has no DataID attribute")
             self.data_id[m.name] = int(attr.value)
         self.limits = {m.name: {s.name: (s.minimum, s.maximum) for s in m.signals} for m in self.db.messages}
 

@@ -4,6 +4,7 @@
     hil-sim batch FAMILY --seeds N [--start S] [--json PATH] [--no-gateway] [--jobs J]
     hil-sim faults [--full] [--md PATH]
     hil-sim replay-study FILES... [--json PATH] [--plots DIR] [--egos N] [--jobs J]
+    hil-sim run-recording FILE --ego ID [--start T] [--plot DIR] [--json PATH]
     hil-sim list
 """
 
@@ -146,6 +147,33 @@ def cmd_replay_study(a) -> int:
     return 0
 
 
+def cmd_run_recording(a) -> int:
+    """Closed loop on a recording: one recorded vehicle replaced by the ego (hil_sim/recorded_loop.py)."""
+    import tempfile
+
+    from .commonroad import CommonRoadError, load_commonroad
+    from .recorded_loop import RecordingError, recorded_scenario
+    from .report import table
+    from .runner import run_scenario
+
+    try:
+        rec = load_commonroad(a.file, default_speed_limit=a.speed_limit)
+        sc = recorded_scenario(rec, a.ego, Path(tempfile.mkdtemp(prefix="fsgw-recording-")), t_start=a.start)
+    except (CommonRoadError, RecordingError, KeyError) as exc:
+        print(f"hil-sim run-recording: {exc}", file=sys.stderr)
+        return 2
+    r = run_scenario(sc, record=bool(a.plot))
+    print(table([r]))
+    print(f"NOMINAL {100 * r.nominal_share:.1f} % of the cycles; collisions of the ego's fault: {int(r.ego_fault)}")
+    if a.plot:
+        from .plots import plot_run
+
+        print(f"plot: {plot_run(r, sc.road(), Path(a.plot) / f'{rec.name}-{a.ego}.png')}")
+    if a.json:
+        Path(a.json).write_text(json.dumps(r.row(), indent=2, default=str))
+    return 1 if r.ego_fault else 0
+
+
 def cmd_list(a) -> int:
     from .scenario import SCENARIO_DIR, library, load_scenario
 
@@ -198,6 +226,14 @@ def main(argv=None) -> int:
     p.add_argument("--egos", type=int, metavar="N", help="only the first N recorded vehicles of each file as the ego")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_replay_study)
+    p = sub.add_parser("run-recording", help="closed loop on a recording: one recorded car replaced by the ego")
+    p.add_argument("file", help="a CommonRoad scenario file (XML)")
+    p.add_argument("--ego", type=int, required=True, help="the recorded vehicle the ego replaces (its id)")
+    p.add_argument("--start", type=float, help="recording time to start at (default: the vehicle's first record)")
+    p.add_argument("--speed-limit", type=float, default=36.1, help="m/s for lanelets without a MAX_SPEED sign")
+    p.add_argument("--plot", metavar="DIR", help="write a plot of the run there")
+    p.add_argument("--json", metavar="PATH", help="write the run's result")
+    p.set_defaults(func=cmd_run_recording)
     p = sub.add_parser("list", help="the scenario library")
     p.set_defaults(func=cmd_list)
     p = sub.add_parser("_sim", help=argparse.SUPPRESS)      # the simulator side of an external run

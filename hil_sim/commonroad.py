@@ -43,10 +43,11 @@ def load_commonroad(path: str | os.PathLike, default_speed_limit: float = DEFAUL
         scenario, _ = CommonRoadFileReader(str(p)).open()
     except Exception as exc:  # noqa: BLE001 - the reader raises many kinds for a bad file
         raise CommonRoadError(f"{p}: cannot read as a CommonRoad scenario ({exc})") from exc
-    road = parse_road_map(road_document(scenario.lanelet_network, p.stem, default_speed_limit), source=str(p))
+    doc = road_document(scenario.lanelet_network, p.stem, default_speed_limit)
+    road = parse_road_map(doc, source=str(p))
     tracks = tuple(t for t in (_track(o, scenario.dt, dynamic=True) for o in scenario.dynamic_obstacles) if t)
     tracks += tuple(t for t in (_track(o, scenario.dt, dynamic=False) for o in scenario.static_obstacles) if t)
-    return Recording(p.stem, road, float(scenario.dt), tracks)
+    return Recording(name=p.stem, road=road, dt=float(scenario.dt), tracks=tracks, road_document=doc)
 
 
 # ----------------------------------------------------------------------------- the road

@@ -38,7 +38,7 @@ class Judge:
             self.min_distance = min(self.min_distance, dist)
             if dist <= 0.0 and not self.collision:
                 self.collision = True
-                self.collided_with.append({"t": round(t, 2), "obj_id": a.obj_id})
+                self.collided_with.append({"t": t, "obj_id": a.obj_id})    # exact: rules broken by then count
         self.samples.append((t, ego.x, ego.y, ego.yaw, ego.v, ego.a, ego.kappa))
 
     def metrics(self) -> dict:

@@ -31,20 +31,35 @@ def _leader(road, lane_id, s_ego, objects):
     return best
 
 
-def _along_lane(road, lane_id, s0, d0, v, a, t0):
-    """Points along a lane (following successors) from arc length s0, lateral offset decaying from d0."""
-    lane = road.lanes[lane_id]
+SETTLE = 0.8        # [s] of travel: the natural length of the planner's lateral control (at least 5 m)
+KAPPA_MAX = 0.2     # [1/m] the planner's curvature limit (the vehicle's)
+
+
+def _along_lane(road, lane_id, ego, v, a, t0):
+    """Follows a lane (and its successors) from the ego's own pose: curvature feed-forward from the lane
+    plus critically damped feedback of the lateral and heading error, integrated with a kinematic model,
+    so that every field describes one motion starting at the measured state."""
     chain = road.chains_from(lane_id, 400.0)[0]
-    pts = road.chain_centerline(chain)
     from verifier import CurvilinearFrame
-    f = CurvilinearFrame(pts, band=10.0) if len(chain) > 1 else lane.frame
-    s = s0 + np.r_[0.0, np.cumsum(0.5 * (v[:-1] + v[1:]) * DT)]
-    s = np.minimum(s, f.length - 0.01)
-    t = DT * np.arange(N)
-    d = d0 * np.exp(-t / 1.5)
-    x, y = f.to_cartesian(s, d)
-    yaw = f.heading_at(s) + np.r_[np.diff(d) / np.maximum(np.diff(s), 1e-3), 0.0]
-    return Trajectory(t0, DT, x, y, yaw, v, a, f.curvature_at(s))
+    f = CurvilinearFrame(road.chain_centerline(chain), band=10.0) if len(chain) > 1 else road.lanes[lane_id].frame
+    x, y, yaw, kappa = np.empty(N), np.empty(N), np.empty(N), np.zeros(N)
+    x[0], y[0], yaw[0] = ego.x, ego.y, ego.yaw
+    for i in range(N):
+        s, d, ok = f.to_curvilinear(x[i], y[i])
+        if ok[0]:
+            s_i = min(max(float(s[0]), 0.0), f.length - 0.01)
+            e_psi = math.remainder(yaw[i] - float(f.heading_at(s_i)), 2 * math.pi)
+            length = max(5.0, SETTLE * v[i])
+            k = float(f.curvature_at(s_i)) - 2.0 * e_psi / length - float(d[0]) / length ** 2
+            kappa[i] = min(max(k, -KAPPA_MAX), KAPPA_MAX)
+        else:
+            kappa[i] = kappa[i - 1] if i else 0.0        # off the frame's band: hold the curvature
+        if i + 1 < N:
+            ds = 0.5 * (v[i] + v[i + 1]) * DT
+            mid = yaw[i] + 0.5 * kappa[i] * ds
+            x[i + 1], y[i + 1] = x[i] + ds * math.cos(mid), y[i] + ds * math.sin(mid)
+            yaw[i + 1] = yaw[i] + kappa[i] * ds
+    return Trajectory(t0, DT, x, y, yaw, v, a, kappa)
 
 
 class NominalPlanner:
@@ -79,7 +94,7 @@ class NominalPlanner:
         lane_id, s, d = hit
         v_des = self.v_des or self.road.lanes[lane_id].speed_limit * 0.9
         v, a = self.speed_profile(ego.v, _leader(self.road, lane_id, s, objects), v_des)
-        return _along_lane(self.road, lane_id, s, d, v, a, t)
+        return _along_lane(self.road, lane_id, ego, v, a, t)
 
 
 class MaliciousPlanner:
@@ -137,7 +152,7 @@ class LateBrakingPlanner(NominalPlanner):
             if gap is not None:
                 gap += ((lead[1] if lead else 0.0) - v[-1]) * DT
         a.append(a[-1])
-        return _along_lane(self.road, lane_id, s, d, np.maximum(np.array(v), 0), np.array(a), t)
+        return _along_lane(self.road, lane_id, ego, np.maximum(np.array(v), 0), np.array(a), t)
 
 
 def make_planner(kind: str, road: RoadMap, seed: int = 0, **kw):

@@ -66,6 +66,7 @@ class Recording:
     road: RoadMap
     dt: float
     tracks: tuple[Track, ...]
+    road_document: dict | None = None      # the road as a fsgw-road-map document (for the gateway's map file)
 
     @property
     def t_end(self) -> float:

@@ -229,10 +229,11 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
             modes.append(cmd[0])
         veh.step(cmd[1], cmd[2], SIM_DT, substeps=2)
         world.step(SIM_DT)
-        monitor.observe(t, veh, world.present())
-        judge.check(t, veh, world.present())
+        t_next = (k + 1) * SIM_DT                             # the time of the states just stepped to
+        monitor.observe(t_next, veh, world.present())
+        judge.check(t_next, veh, world.present())
         if record and k % 5 == 0:
-            trace["t"].append(t)
+            trace["t"].append(t_next)
             for key, val in (("x", veh.x), ("y", veh.y), ("yaw", veh.yaw), ("v", veh.v), ("a", veh.a),
                              ("mode", cmd[0])):
                 trace[key].append(val)

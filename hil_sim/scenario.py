@@ -17,7 +17,7 @@ import numpy as np
 
 from verifier import load_road_map, sample_map_path
 
-from .traffic import CutIn, IDMAgent, LeaderBrake, OvertakingCutIn, Pedestrian, Scripted, Static
+from .traffic import CutIn, IDMAgent, LeaderBrake, OvertakingCutIn, Pedestrian, Replayed, Scripted, Static
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
 AGENT_TYPES = ("static", "scripted", "idm", "cut_in", "overtaking_cut_in", "leader_brake", "pedestrian")
@@ -96,6 +96,11 @@ def build_agents(sc: Scenario, road, world):
             out.append(Static(oid, 6, float(a["x"]), float(a["y"]), float(a.get("yaw", 0.0)), 0.0,
                               float(a.get("length", 4.0)), float(a.get("width", 2.0)),
                               appear_at=float(a.get("appear_at", 0.0))))
+            continue
+        if kind == "recorded":              # in-memory only (hil_sim.recorded_loop): a recorded track
+            tr = a["track"]
+            out.append(Replayed(oid, int(tr.obj_class), 0.0, 0.0, 0.0, 0.0, tr.length, tr.width, track=tr,
+                                t_offset=float(a.get("t_offset", 0.0))))
             continue
         if kind == "pedestrian":
             out.append(Pedestrian(oid, 5, float(a["x"]), float(a["y"]), float(a.get("yaw", math.pi / 2)),

@@ -33,10 +33,7 @@ def _shares(report: dict, path: Path) -> Path:
     ax.set_ylim(0, 100)
     ax.legend(loc="lower right")
     ax.set_title("verified share per recording")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def _times(cycles: list[dict], path: Path) -> Path:
@@ -50,10 +47,7 @@ def _times(cycles: list[dict], path: Path) -> Path:
     ax.set_ylabel("verification time [ms]")
     ax.legend()
     ax.set_title("verification time against obstacle count")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def _ttr(cycles: list[dict], path: Path) -> Path:
@@ -64,10 +58,7 @@ def _ttr(cycles: list[dict], path: Path) -> Path:
     ax.set_ylabel("cycles")
     ax.legend()
     ax.set_title("time-to-react of the verified cycles")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def _reasons(report: dict, path: Path) -> Path:
@@ -79,6 +70,10 @@ def _reasons(report: dict, path: Path) -> Path:
     ax.set_xlabel("cycles not verified")
     ax.legend(loc="lower right")
     ax.set_title("why cycles were not verified")
+    return _save(fig, path)
+
+
+def _save(fig, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

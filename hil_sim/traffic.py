@@ -11,6 +11,8 @@ import numpy as np
 
 from verifier import RoadMap
 
+from .recording import Track
+
 A_MAX = 8.0            # the prediction's |a| bound for vehicles (PredictionParams.vehicle.a_max)
 SPEEDING = 0.2
 PED_A, PED_V = 0.6, 2.0
@@ -32,6 +34,9 @@ class Agent:
 
     def step(self, dt: float, t: float, world: "World") -> None:
         raise NotImplementedError
+
+    def present_at(self, t: float) -> bool:
+        return True
 
     def signals(self) -> dict:
         return {"ObjId": self.obj_id, "ObjClass": self.cls, "PosX": self.x, "PosY": self.y, "Yaw": self.yaw,
@@ -113,19 +118,24 @@ class CutIn(LaneAgent):
 
     def step(self, dt, t, world):
         if self.target and t >= self.t_start:
-            if self._from_d is None:
-                tgt = world.road.lanes[self.target].frame
-                s_t, d_t, ok = tgt.to_curvilinear(self.x, self.y)
-                self.lane, self.s, self._from_d = self.target, float(s_t[0]), float(d_t[0])
-                self.d = self._from_d
-            u = min(1.0, (t - self.t_start) / self.duration)
-            w = 0.5 - 0.5 * math.cos(math.pi * u)
-            d_new = self._from_d * (1 - w)
-            self._dyaw = math.atan2(d_new - self.d, max(self.v * dt, 1e-3)) if self.v > 0.1 else 0.0
-            self.d = d_new
+            u = self._lane_change(dt, t, world)
             self.advance(dt, -abs(self.brake) if u < 1.0 else 0.0, world)
         else:
             self.advance(dt, 0.0, world)
+
+    def _lane_change(self, dt, t, world) -> float:
+        """Moves the offset towards the target lane's centre (a cosine blend over ``duration``); returns
+        the share of the change done."""
+        if self._from_d is None:
+            tgt = world.road.lanes[self.target].frame
+            s_t, d_t, _ = tgt.to_curvilinear(self.x, self.y)
+            self.lane, self.s, self._from_d = self.target, float(s_t[0]), float(d_t[0])
+            self.d = self._from_d
+        u = min(1.0, (t - self.t_start) / self.duration)
+        d_new = self._from_d * (0.5 + 0.5 * math.cos(math.pi * u))
+        self._dyaw = math.atan2(d_new - self.d, max(self.v * dt, 1e-3)) if self.v > 0.1 else 0.0
+        self.d = d_new
+        return u
 
 
 @dataclass
@@ -143,7 +153,8 @@ class OvertakingCutIn(CutIn):
         if self._from_d is None and self._ahead_of_ego(world) >= self.gap:
             self.t_start = t
         if self._from_d is not None or t >= self.t_start:
-            self._change(dt, t, world)
+            u = self._lane_change(dt, t, world)
+            self.advance(dt, -abs(self.brake) if u >= 1.0 else 0.0, world)
             return
         self.advance(dt, self.accel if self.v < self.v_des else 0.0, world)
 
@@ -152,19 +163,6 @@ class OvertakingCutIn(CutIn):
         f = world.road.lanes[self.lane].frame
         s_e, _, ok = f.to_curvilinear(ex, ey)
         return (self.s - 0.5 * self.length) - (float(s_e[0]) + self.ego_front) if ok[0] else -math.inf
-
-    def _change(self, dt, t, world):
-        if self._from_d is None:
-            tgt = world.road.lanes[self.target].frame
-            s_t, d_t, _ = tgt.to_curvilinear(self.x, self.y)
-            self.lane, self.s, self._from_d = self.target, float(s_t[0]), float(d_t[0])
-            self.d = self._from_d
-        u = min(1.0, (t - self.t_start) / self.duration)
-        w = 0.5 - 0.5 * math.cos(math.pi * u)
-        d_new = self._from_d * (1 - w)
-        self._dyaw = math.atan2(d_new - self.d, max(self.v * dt, 1e-3)) if self.v > 0.1 else 0.0
-        self.d = d_new
-        self.advance(dt, -abs(self.brake) if u >= 1.0 else 0.0, world)
 
 
 @dataclass
@@ -203,6 +201,30 @@ class Static(Agent):
     def step(self, dt, t, world):
         self.v = 0.0
 
+    def present_at(self, t: float) -> bool:
+        return t >= self.appear_at
+
+
+@dataclass
+class Replayed(Agent):
+    """A recorded road user: its recorded motion from ``t_offset`` (recording time at simulation time 0),
+    present while its record covers the time."""
+
+    track: Track | None = None
+    t_offset: float = 0.0
+
+    def __post_init__(self) -> None:
+        self._set(0.0)
+
+    def _set(self, t: float) -> None:
+        self.x, self.y, self.yaw, self.v, self.a = self.track.state(t + self.t_offset)
+
+    def step(self, dt, t, world):
+        self._set(t + dt)
+
+    def present_at(self, t: float) -> bool:
+        return self.track.covers(t + self.t_offset)
+
 
 @dataclass
 class World:
@@ -212,7 +234,7 @@ class World:
     ego_state: tuple = (0.0, 0.0, 0.0, 0.0)     # x, y, yaw, v (for IDM agents that follow the ego)
 
     def present(self) -> list:
-        return [a for a in self.agents if not isinstance(a, Static) or self.t >= a.appear_at]
+        return [a for a in self.agents if a.present_at(self.t)]
 
     def gap_ahead(self, me: LaneAgent):
         f = self.road.lanes[me.lane].frame

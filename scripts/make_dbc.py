@@ -1,4 +1,4 @@
-"""Writes dbc/fsgw.dbc from the table below (the CAN contract of shared/design/can-contract.md).
+"""Writes gateway/fsgw.dbc from the table below (the CAN contract of shared/design/can-contract.md).
 
 Every message: CAN FD, 11-bit ID, little-endian signals; byte 0 `CRC` (AUTOSAR E2E profile 2, CRC-8 over
 bytes 1.. plus the message's DataID), byte 1 low nibble `Counter`. Run once; the DBC is committed.
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-OUT = Path(__file__).resolve().parents[1] / "dbc" / "fsgw.dbc"
+OUT = Path(__file__).resolve().parents[1] / "gateway" / "fsgw.dbc"
 
 # name, bits, signed, scale, minimum, maximum, unit, comment
 TS = ("TimestampMs", 32, False, 1, 0, 4294967295, "ms", "sender's monotonic clock")

@@ -10,6 +10,7 @@ import json
 import math
 import os
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
@@ -261,7 +262,9 @@ def _number(value: Any, where: str, lo: float, hi: float) -> float:
 
 def sample_map_path(name: str) -> Path:
     """Path of a sample map shipped in ``verifier/maps`` (e.g. "straight_2lane_shoulder")."""
-    p = Path(__file__).with_name("maps") / f"{name}.json"
-    if not p.exists():
-        raise RoadMapError(f"no sample map {name!r}; have {sorted(q.stem for q in p.parent.glob('*.json'))}")
-    return p
+    maps = resources.files("verifier").joinpath("maps")      # package data, also from a wheel
+    p = maps.joinpath(f"{name}.json")
+    if not p.is_file():
+        have = sorted(q.name[:-5] for q in maps.iterdir() if q.name.endswith(".json"))
+        raise RoadMapError(f"no sample map {name!r}; have {have}")
+    return Path(str(p))

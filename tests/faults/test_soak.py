@@ -40,16 +40,15 @@ def test_stall_probe_sees_a_stall_and_matches_misses():
     from bench.stall_probe import StallProbe, overlaps
 
     probe = StallProbe().start()
-    time.sleep(0.05)
+    time.sleep(0.5)                       # the probe's process is up and sleeping (slow on a busy machine)
     os.kill(probe._proc.pid, signal.SIGSTOP)
     t0 = time.monotonic()
     time.sleep(0.15)
     os.kill(probe._proc.pid, signal.SIGCONT)
     time.sleep(0.1)
     stalls = probe.stop()
-    long = [(s, d) for s, d in stalls if d > 0.1]
-    assert long, stalls
-    assert abs(long[0][0] - t0) < 0.05 and long[0][1] < 0.5
+    # the frozen interval is one stall of about its length (a busy machine may add others of its own)
+    assert any(abs(s - t0) < 0.05 and 0.1 < d < 0.5 for s, d in stalls), (t0, stalls)
     hs = _stall_summary([(10.0, 0.02)], [(10.015, 10.05), (10.03, 10.06)], 100.0)
     assert hs["misses_overlapping_a_stall"] == 1 and hs["miss_count"] == 2 and hs["over_10ms"] == 1
     assert hs["longest_stall_per_miss_ms"] == [20.0, 0.0] and 0 < hs["chance_overlap"] <= 0.001

@@ -83,9 +83,9 @@ def test_command_lookaheads_from_the_config_reach_the_command():
     assert c.accel == pytest.approx(0.0) and c.curvature == pytest.approx(0.02)
 
 
-def test_example_config_is_valid_apart_from_its_map():
-    with pytest.raises((ConfigError, ValueError), match="map.json"):
-        load_config(ROOT / "systemd" / "fsgw.toml").road_map()
+def test_example_config_is_valid_with_its_map():
+    road = load_config(ROOT / "systemd" / "fsgw.toml").road_map()
+    assert road.lanes
 
 
 # ------------------------------------------------------------------ sd_notify

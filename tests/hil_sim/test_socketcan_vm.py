@@ -1,6 +1,6 @@
 """Real SocketCAN: boot a Debian kernel with virtme-ng under qemu, create vcan0 (CAN FD), run the gateway
 and the simulator as separate processes on it, capture the bus with candump, and check the capture with
-cantools against dbc/fsgw.dbc: the outcome, and a valid CRC and counter on every gateway frame.
+cantools against gateway/fsgw.dbc: the outcome, and a valid CRC and counter on every gateway frame.
 Timing inside the VM is meaningless (software emulation): only functional properties are asserted.
 candump itself can lose frames when the emulated CPU falls behind (a CI run saw one counter gap): it runs
 with a large receive buffer and reports its socket's drops (-d), and a counter gap passes only when the
@@ -37,7 +37,7 @@ def test_socketcan_hil_in_a_vm(tmp_path):
     assert not res["collision"], res
     front = res["final"]["x"] + math.cos(res["final"]["yaw"]) * (4.5 - 0.75)
     assert front < 58.0 and res["final"]["v"] < 0.1          # stopped before the obstacle
-    db = cantools.database.load_file(str(ROOT / "dbc" / "fsgw.dbc"), strict=True)
+    db = cantools.database.load_file(str(ROOT / "gateway" / "fsgw.dbc"), strict=True)
     own = {m.frame_id: m for m in db.messages if m.senders == ["FSGW"]}
     data_id = {m.frame_id: int(m.dbc.attributes["DataID"].value) for m in db.messages}
     last = {}

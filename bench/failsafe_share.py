@@ -50,6 +50,16 @@ def measure(sc) -> dict:
             "independent_check_ms": check}
 
 
+def check_summary(chk: np.ndarray) -> dict:
+    """The independent check's cost per verified trajectory (wall, CPU) beside its verification's."""
+    if not len(chk):
+        return {"checked": 0}
+    return {"checked": len(chk), "wall_ms_median": float(np.median(chk[:, 0])),
+            "wall_ms_p99": float(np.percentile(chk[:, 0], 99)), "cpu_ms_median": float(np.median(chk[:, 1])),
+            "cpu_ms_p99": float(np.percentile(chk[:, 1], 99)),
+            "verification_wall_ms_median": float(np.nanmedian(chk[:, 2]))}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20)
@@ -72,7 +82,8 @@ def main(argv=None) -> int:
     print(f"\ntotal: FAILSAFE {fs:.1f} s of {total:.0f} s ({100 * fs / total:.1f} %), "
           f"collisions {sum(r['collision'] for r in rows)} of {len(rows)} runs, "
           f"refused by the independent check {sum(r['inconsistent'] for r in rows)}")
-    chk = np.array([c for r in rows for c in r["independent_check_ms"]]).reshape(-1, 3)
+    chk = np.array([c for r in rows for c in r.pop("independent_check_ms")]).reshape(-1, 3)
+    check = check_summary(chk)
     if len(chk):
         print(f"independent check on {len(chk)} verified trajectories: wall median {np.median(chk[:, 0]):.2f} ms, "
               f"p99 {np.percentile(chk[:, 0], 99):.2f} ms; CPU median {np.median(chk[:, 1]):.2f} ms, "
@@ -83,7 +94,8 @@ def main(argv=None) -> int:
     if a.json:
         a.json.parent.mkdir(parents=True, exist_ok=True)
         a.json.write_text(json.dumps({"runs": rows, "failsafe_s": fs, "duration_s": total,
-                                      "failsafe_share": fs / total, "reasons": dict(reasons)}, indent=1))
+                                      "failsafe_share": fs / total, "reasons": dict(reasons),
+                                      "independent_check": check}, indent=1))
     return 0
 
 

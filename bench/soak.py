@@ -37,7 +37,7 @@ from bench import write_json  # noqa: E402
 from bench.stall_probe import StallProbe, stall_counts  # noqa: E402
 
 from gateway.app import Gateway, realtime_tuning  # noqa: E402
-from gateway.config import Config, ZenohConfig  # noqa: E402
+from gateway.config import BudgetMode, Config, ZenohConfig  # noqa: E402
 from hil_sim.runner import run_scenario  # noqa: E402
 from hil_sim.scenario import family  # noqa: E402
 
@@ -61,7 +61,8 @@ def rss_mb() -> float:
 
 def soak(cycles: int, fam: str = "random-malicious", realtime: bool = False, progress: bool = True) -> dict:
     sc0 = family(fam, 0)
-    cfg = Config(map_path=f"sample:{sc0.map}", zenoh=ZenohConfig(enabled=False))
+    mode = BudgetMode.WALL_CLOCK if realtime else BudgetMode.MODELLED    # lock-step: the same on any load
+    cfg = Config(map_path=f"sample:{sc0.map}", zenoh=ZenohConfig(enabled=False), budget_mode=mode)
     gw_bus = can.Bus(interface="virtual", channel="fsgw-soak", receive_own_messages=False, ignore_config=True)
     sim_bus = can.Bus(interface="virtual", channel="fsgw-soak", receive_own_messages=False, ignore_config=True)
     t = 100.0
@@ -95,7 +96,7 @@ def soak(cycles: int, fam: str = "random-malicious", realtime: bool = False, pro
                          realtime=realtime)
         runs += 1
         collisions += int(r.collision)
-        t += sc.duration + 1.0
+        t += sc.duration + 2.0          # the next run's vehicle is elsewhere: a restart of the ego stream
         seed += 1
         m = rss_mb()
         if rss_warm is None:

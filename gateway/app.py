@@ -35,6 +35,7 @@ from .assembly import Assembled, Assembler
 from .codec import Codec, DecodeError, Decoded
 from .command import ActiveTrajectory, Command, Mode, sample_command
 from .config import BudgetMode, Config
+from .freshness import Freshness
 from .rx import RxState
 from .schedule import CycleScheduler
 from .tx import Transmitter
@@ -53,6 +54,8 @@ class Fault(enum.IntFlag):
     BUS_ERROR = 128
     TX_CONFLICT = 256
     VERIFIER_INCONSISTENT = 512     # a verified trajectory failed the independent check: not adopted
+    CLOCK_JUMP = 1024               # an input's sender timestamps left its clock (rejected until confirmed)
+    EGO_IMPLAUSIBLE = 2048          # an EgoState the vehicle cannot have reached since the last one: rejected
 
 
 class State(enum.IntEnum):
@@ -209,6 +212,36 @@ class Gateway:
         return n
 
     # ------------------------------------------------------------------ faults
+    def _fresh(self, st: RxState, d: Decoded, now: float) -> bool:
+        """The frame's sender timestamp fits its sender's clock (held-back frames and clock jumps rejected,
+        a confirmed new clock flagged)."""
+        verdict = st.check_delay(d.signals["TimestampMs"], now, self.cfg.max_delay_s)
+        if verdict is Freshness.LATE:
+            self.stats.rejected["late"] += 1
+            self.raise_fault(Fault.E2E_ERROR, now)
+        elif verdict is Freshness.JUMP:
+            self.stats.rejected["clock_jump"] += 1
+            self.raise_fault(Fault.CLOCK_JUMP, now)
+        elif verdict is Freshness.RESYNC:
+            self.raise_fault(Fault.CLOCK_JUMP, now)
+            log.warning("%s: the sender's clock jumped; following its new clock", d.name)
+        return verdict in (Freshness.FRESH, Freshness.RESYNC)
+
+    def _implausible(self, d: Decoded, now: float) -> bool:
+        """An EgoState the vehicle cannot have reached since the last accepted one (gateway/plausibility.py):
+        rejected, counted and flagged."""
+        if self.ego is None or now - self.ego.arrival > self.cfg.plausibility.reanchor_after:
+            return False
+        state = lambda m: (m["PosX"], m["PosY"], m["Yaw"], m["Speed"])     # noqa: E731
+        dt = ((int(d.signals["TimestampMs"]) - int(self.ego.signals["TimestampMs"])) % 2 ** 32) / 1000.0
+        why = self.cfg.plausibility.implausible(state(self.ego.signals), state(d.signals), dt)
+        if why is None:
+            return False
+        self.stats.rejected["implausible"] += 1
+        self.raise_fault(Fault.EGO_IMPLAUSIBLE, now)
+        log.warning("EgoState rejected as implausible: %s", why)
+        return True
+
     def raise_fault(self, f: Fault, now: float, hold: float = FAULT_HOLD_S) -> None:
         self.fault_until[f] = max(self.fault_until.get(f, -math.inf), now + hold)
 
@@ -324,13 +357,13 @@ class Gateway:
             self.stats.rejected["counter"] += 1
             self.raise_fault(Fault.E2E_ERROR, now)
             return
-        if "TimestampMs" in d.signals and not st.check_delay(d.signals["TimestampMs"], now, self.cfg.max_delay_s):
-            self.stats.rejected["late"] += 1
-            self.raise_fault(Fault.E2E_ERROR, now)
+        if "TimestampMs" in d.signals and not self._fresh(st, d, now):
             return
         if d.name == "EgoState":
             if self.ego is not None and not _advances(self.ego.signals["TimestampMs"], d.signals["TimestampMs"]):
                 self.stats.rejected["timestamp"] += 1
+                return
+            if self._implausible(d, now):
                 return
             self.ego = d
             st.last = d

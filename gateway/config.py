@@ -23,6 +23,7 @@ from verifier import Params
 from verifier.errors import ParameterError
 
 from .command import CommandLaw
+from .plausibility import EgoPlausibility
 
 
 class ConfigError(ValueError):
@@ -85,6 +86,7 @@ class Config:
     command: CommandLaw = field(default_factory=CommandLaw)   # GatewayCommand from the verified trajectory
     budget_mode: BudgetMode = BudgetMode.WALL_CLOCK
     adoption: AdoptionConfig = field(default_factory=AdoptionConfig)
+    plausibility: EgoPlausibility = field(default_factory=EgoPlausibility)
 
     def command_law(self) -> CommandLaw:
         """The command law with full braking at the vehicle's own limit."""
@@ -121,7 +123,11 @@ def check_trusted(path: str | os.PathLike, what: str) -> None:
             raise ConfigError(f"{p}: refusing a {what} in the world-writable directory {d} (no sticky bit)")
 
 
-_TOP = {"vehicle_id", "can", "map", "cycle", "timeouts", "zenoh", "verifier", "command", "adoption"}
+_TOP = {"vehicle_id", "can", "map", "cycle", "timeouts", "zenoh", "verifier", "command", "adoption",
+        "plausibility"}
+_PLAUSIBILITY = {"a_bound": (0.1, 100.0), "yaw_rate_bound": (0.01, 10.0), "kappa_max": (0.001, 2.0),
+                 "position_noise": (0.0, 100.0), "speed_noise": (0.0, 50.0), "heading_noise": (0.0, 3.2),
+                 "reanchor_after": (0.1, 3600.0)}
 
 
 def load_config(path: str | os.PathLike, trusted_only: bool = True) -> Config:
@@ -209,6 +215,9 @@ def parse_config(data: Mapping[str, Any], base: Path | None = None) -> Config:
     adoption = AdoptionConfig(check=_get(ad, "adoption.check", bool, True, key="check"), scene_dir=scene_dir,
                               max_scene_files=int(_num(ad, "adoption.max_scene_files", 100, 0, 100000,
                                                        key="max_scene_files")))
+    pl = _table(data, "plausibility", set(_PLAUSIBILITY))
+    plaus = EgoPlausibility(**{k: _num(pl, f"plausibility.{k}", getattr(EgoPlausibility, k), lo, hi, key=k)
+                               for k, (lo, hi) in _PLAUSIBILITY.items()})
     ver = data.get("verifier", {})
     if not isinstance(ver, Mapping):
         raise ConfigError("verifier: expected a table")
@@ -225,7 +234,7 @@ def parse_config(data: Mapping[str, Any], base: Path | None = None) -> Config:
         zenoh=zen, params=params, status_period_s=status,
         max_delay_s=_num(to, "timeouts.max_delay_ms", 100, 1, 10000, key="max_delay_ms") / 1e3,
         align_to_objects=align, align_offset_s=align_offset, command=law, budget_mode=BudgetMode(mode),
-        adoption=adoption)
+        adoption=adoption, plausibility=plaus)
 
 
 def is_loopback_endpoint(ep: str) -> bool:

@@ -7,6 +7,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 from .codec import Decoded
+from .freshness import Freshness, SenderClock
 
 SCORE_LIMIT = 3        # counter errors that invalidate a message until it recovers (score back to 0)
 
@@ -22,23 +23,19 @@ class RxState:
     invalid: bool = False              # latched at SCORE_LIMIT, cleared when the score is back to 0
     last: Decoded | None = None
     errors: Counter = field(default_factory=Counter)
-    offset: float | None = None        # fastest seen (arrival - sender time) [s]: the clocks' offset
-    offset_t: float = 0.0
+    clock: SenderClock = field(default_factory=SenderClock)      # the sender's clock, by its timestamps
 
-    def check_delay(self, sender_ms: float, now: float, max_delay: float) -> bool:
-        """False for a frame that arrives more than ``max_delay`` later than the fastest one seen, measured
-        against the sender's own timestamps (delayed or held-back frames). The offset estimate is the
-        running minimum of (arrival - sender time), allowed to creep up by 1 ms/s for clock drift."""
-        lat = now - (int(sender_ms) & 0xFFFFFFFF) / 1000.0
-        if self.offset is None or lat < self.offset or abs(lat - self.offset) > 3600.0:
-            self.offset, self.offset_t = lat, now      # first frame, a faster one, or a sender restart/wrap
-            return True
-        self.offset += 1e-3 * max(0.0, now - self.offset_t)
-        self.offset_t = now
-        if lat - self.offset > max_delay:
+    def check_delay(self, sender_ms: float, now: float, max_delay: float) -> Freshness:
+        """How the frame's sender timestamp fits the sender's clock (gateway/freshness.py); LATE and JUMP
+        frames are counted here and must not be used."""
+        verdict = self.clock.check((int(sender_ms) & 0xFFFFFFFF) / 1000.0, now, max_delay)
+        if verdict is Freshness.LATE:
             self.errors["late"] += 1
-            return False
-        return True
+        elif verdict is Freshness.JUMP:
+            self.errors["clock_jump"] += 1
+        elif verdict is Freshness.RESYNC:
+            self.errors["clock_resync"] += 1
+        return verdict
 
     def check_counter(self, counter: int) -> bool:
         """True if a frame with this counter may be used (the expected one, or one frame lost)."""

@@ -114,22 +114,19 @@ class ContractMonitor:
 
     def _along(self, lane, a, ego) -> tuple[float, bool, float] | None:
         """Along the ego's lane: the gap from the ego's front to the vehicle's rear, whether it is wholly
-        behind the ego's rear, and how far its front reaches past that rear."""
+        behind the ego's rear, and how far its front reaches past that rear (footprints with headings)."""
         f = lane.frame
-        xy = np.array(_corners(a))
-        s_c, _, valid = f.to_curvilinear(xy[:, 0], xy[:, 1])
-        exy = np.array(self._ego_corners(ego))
-        s_e, _, ok = f.to_curvilinear(exy[:, 0], exy[:, 1])
-        if not ok.all() or not valid.any():     # corners beyond the lane's band have no position along it
+        mine = _extent(f, ego.x, ego.y, ego.yaw, self.ego_rear_overhang, self.ego_length - self.ego_rear_overhang,
+                       0.5 * self.ego_width)
+        theirs = _extent(f, a.x, a.y, a.yaw, 0.5 * a.length, 0.5 * a.length, 0.5 * a.width)
+        if theirs is None:                     # its centre is off the lane's frame: the corners that are on it
+            xy = np.array(_corners(a))
+            s_c, _, valid = f.to_curvilinear(xy[:, 0], xy[:, 1])
+            theirs = (float(s_c[valid].min()), float(s_c[valid].max())) if valid.any() else None
+        if mine is None or theirs is None:
             return None
-        s_corners = s_c[valid]
-        ego_front, ego_rear = float(s_e.max()), float(s_e.min())    # the footprint's, heading included
-        return min(s_corners) - ego_front, max(s_corners) < ego_rear, max(s_corners) - ego_rear
-
-    def _ego_corners(self, ego) -> list[tuple[float, float]]:
-        c, s = math.cos(ego.yaw), math.sin(ego.yaw)
-        back, front, hw = -self.ego_rear_overhang, self.ego_length - self.ego_rear_overhang, 0.5 * self.ego_width
-        return [(ego.x + c * u - s * w, ego.y + s * u + c * w) for u in (back, front) for w in (-hw, hw)]
+        (ego_rear, ego_front), (rear, front) = mine, theirs
+        return rear - ego_front, front < ego_rear, front - ego_rear
 
     def _pedestrian(self, t: float, a) -> None:
         pp = self.params.prediction
@@ -178,3 +175,16 @@ def _corners(a) -> list[tuple[float, float]]:
     c, s = math.cos(a.yaw), math.sin(a.yaw)
     hl, hw = 0.5 * a.length, 0.5 * a.width
     return [(a.x + c * u - s * w, a.y + s * u + c * w) for u in (-hl, hl) for w in (-hw, hw)]
+
+
+def _extent(frame, x: float, y: float, yaw: float, back: float, front: float, half_width: float):
+    """The least and greatest arc length on ``frame`` of a box reaching ``back`` behind and ``front`` ahead of
+    (x, y) along ``yaw``: from its reference point's position and its heading relative to the lane (so it
+    holds beyond the ends of a short lane too); None if the point is off the frame."""
+    s, _, ok = frame.to_curvilinear(x, y)
+    if not ok[0]:
+        return None
+    rel = yaw - float(frame.heading_at(s[0]))
+    c, w = math.cos(rel), half_width * abs(math.sin(rel))
+    ends = (float(s[0]) + front * c, float(s[0]) - back * c)
+    return min(ends) - w, max(ends) + w

@@ -66,9 +66,9 @@ MESSAGES = [
       POS("PosX"), POS("PosY"), YAW, SPEED, ACC, CURV]),
     ("GatewayStatus", 0x220, 20, "FSGW", 0x24, 100, "Gateway health, 10 Hz.",
      [("State", 8, False, 1, 0, 3, "", "gateway state"),
-      ("FaultFlags", 16, False, 1, 0, 1023, "",
+      ("FaultFlags", 16, False, 1, 0, 4095, "",
        "bit field: 0 EGO_STALE, 1 OBJECTS_STALE, 2 TRAJ_STALE, 3 E2E_ERROR, 4 RANGE_ERROR, 5 DEADLINE_MISS, "
-       "6 SOLVER_FAILURE, 7 BUS_ERROR, 8 TX_CONFLICT, 9 VERIFIER_INCONSISTENT"),
+       "6 SOLVER_FAILURE, 7 BUS_ERROR, 8 TX_CONFLICT, 9 VERIFIER_INCONSISTENT, 10 CLOCK_JUMP, 11 EGO_IMPLAUSIBLE"),
       ("CycleTimeUs", 32, False, 1, 0, 4294967295, "us", "compute time of the last cycle"),
       ("DeadlineMisses", 32, False, 1, 0, 4294967295, "", "cycles whose verification missed the budget"),
       ("Interventions", 32, False, 1, 0, 4294967295, "", "cycles that switched to a fail-safe part")]),

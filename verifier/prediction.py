@@ -342,6 +342,33 @@ class Predictor:
                     out.add(lane.id)
         return frozenset(out)
 
+    def _touched(self, attrs: np.ndarray, centred: np.ndarray) -> np.ndarray:
+        """(lanes, obstacles): the lanes (heading along the obstacle's) its footprint's corners are in, for
+        obstacles whose centre is on a lane. A vehicle over a lane line is in both lanes: a lane box covers
+        only its lane's band, and its entry into the other lane has happened (rule 2 is not for it)."""
+        x, y, yaw, _, length, width = attrs
+        c, s = np.cos(yaw), np.sin(yaw)
+        out = np.zeros((len(self.lane_ids), x.size), dtype=bool)
+        if not centred.any():
+            return out
+        u = np.array([-0.5, 0.5, 0.5, -0.5])[:, None] * length
+        w = np.array([-0.5, -0.5, 0.5, 0.5])[:, None] * width
+        cx, cy = (x + c * u - s * w).ravel(), (y + s * u + c * w).ravel()     # (4 * n,) corner-major
+        s_all, d_all, active = self.lane_frames.project(cx, cy)
+        owner = np.tile(np.arange(x.size), 4)
+        for j in active.tolist():
+            lane = self.road.lanes[self.lane_ids[j]]
+            sj, dj = s_all[j], d_all[j]
+            with np.errstate(invalid="ignore"):
+                inside = np.isfinite(sj) & (np.abs(dj) <= 0.5 * lane.width) & (sj >= 0) & (sj <= lane.length)
+            if not inside.any():
+                continue
+            h = lane.frame.heading_at(np.where(inside, sj, 0.0))
+            dh = np.abs(np.remainder(np.tile(yaw, 4) - h + math.pi, 2 * math.pi) - math.pi)
+            hit = inside & (dh <= self.p.heading_tolerance) & centred[owner]
+            out[j, owner[hit]] = True
+        return out
+
     def reachable_lanes(self, start: list[str]) -> list[str]:
         """Lanes reachable by legal lane changes (same-direction neighbours, transitively)."""
         seen = list(start)
@@ -392,6 +419,7 @@ class Predictor:
                     dh <= p.heading_tolerance)
                 s_proj[j] = s
                 ok_proj[j] = ok
+            on_lane |= self._touched(attrs, on_lane.any(axis=0))
         located_on: list[list[str]] = [[] for _ in range(n)]
         for j, i in zip(*(q.tolist() for q in np.nonzero(on_lane))):
             located_on[i].append(self.lane_ids[j])

@@ -25,8 +25,9 @@ def test_soak_memory_and_misses():
     assert res["cycles"] >= CYCLES
     assert res["memory_growth_mb"] < 5.0, res
     assert res["collisions"] == 0
-    # deadline misses are reported, not asserted: the zero-miss target is not met yet (issue 2's tail)
-    assert res["deadline_misses"] <= 0.05 * res["cycles"], res
+    # lock-step with the modelled budget: the verification is waited for, so none is late on any load
+    # (the real-time soak's misses are measured by bench/soak.py --realtime)
+    assert res["deadline_misses"] == 0, res
 
 
 def test_stall_probe_sees_a_stall_and_matches_misses():

@@ -59,17 +59,18 @@ def _fields_describe_positions(tr: Trajectory, window: int = 10) -> None:
             assert abs((heading[j] - heading[i]) - (k_int[j] - k_int[i])) <= 0.06, (i, "curvature")
 
 
-@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=16, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.floats(4.0, 14.0),
        st.lists(st.tuples(st.floats(-4.0, 2.0), st.floats(-0.01, 0.01)), min_size=1, max_size=3),
-       st.lists(st.tuples(st.integers(0, N - 1), st.floats(-10.0, 10.0), st.floats(-0.2, 0.2)), max_size=2))
-def test_no_command_differs_from_the_verified_states(v0, pieces, forgeries):
+       st.lists(st.tuples(st.integers(0, N - 1), st.floats(-10.0, 10.0), st.floats(-0.2, 0.2)), max_size=2),
+       st.sampled_from([("straight_2lane_shoulder", "right"), ("urban_crossing", "east_in")]))
+def test_no_command_differs_from_the_verified_states(v0, pieces, forgeries, where):
     def planner(loop):
         veh = loop.vehicle
         tr = _kinematic(veh.x, veh.y, veh.yaw, veh.v, pieces)
         return _forged(tr, forgeries)
 
-    lp = Loop(v0=v0, planner=planner)
+    lp = Loop(v0=v0, planner=planner, map_name=where[0], lane=where[1])
     law = lp.gw.law
     checked = 0
     try:

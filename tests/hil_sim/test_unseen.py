@@ -11,21 +11,22 @@ FRONT = 3.75                      # rear axle -> front bumper of the simulated e
 
 
 def stopped_car_beyond(range_m: float, declared: float | None = None, silent_after: float = 1e9,
-                       beyond: float = 0.7):
+                       beyond: float = 0.7, urban: bool = False):
     """A planner that keeps 15 m/s towards cars standing ``beyond`` metres beyond the sensor range at the
     start, in both lanes and on the shoulder (the end of a jam: no way round)."""
     car_x = EGO_S + range_m + beyond + 1.0                   # its rear (length 2 m) beyond the range
     sensor = {"range": range_m}
     if declared is not None:
         sensor["declared_range"] = declared
+    ys = (-1.75,) if urban else (0.0, 3.5, -3.5)            # the ego's lane on the urban road: one each way
     return parse_scenario({
-        "name": f"unseen-{range_m:.0f}", "map": "straight_2lane_shoulder", "duration": range_m / SPEED + 6.0,
-        "ego": {"lane": "right", "s": EGO_S, "v": SPEED},
+        "name": f"unseen-{range_m:.0f}", "map": "urban_crossing" if urban else "straight_2lane_shoulder",
+        "duration": range_m / SPEED + 6.0, "ego": {"lane": "east_in" if urban else "right", "s": EGO_S, "v": SPEED},
         "planner": {"kind": "malicious", "a_range": [0.0, 0.0], "kappa": 0.0, "hold": 1000.0,
                     "silent_after": silent_after},
         "sensor": sensor,
         "agents": [{"type": "static", "id": i + 1, "x": car_x, "y": y, "length": 2.0, "width": 2.0}
-                   for i, y in enumerate((0.0, 3.5, -3.5))],
+                   for i, y in enumerate(ys)],
     })
 
 
@@ -45,3 +46,11 @@ def test_a_perception_that_claims_more_range_than_it_has_is_what_hits_them():
     outage runs at speed past the real range, towards the unseen cars."""
     r = run_scenario(stopped_car_beyond(100.0, declared=1000.0, silent_after=0.3, beyond=8.0))
     assert r.collision
+
+
+@pytest.mark.parametrize("range_m", [40.0, 100.0, 150.0])
+def test_on_the_urban_road_too(range_m):
+    """The paper's static-obstacle road (one lane each way, a crossing at x = 100 m)."""
+    r = run_scenario(stopped_car_beyond(range_m, urban=True))
+    assert not r.collision, r.collided_with
+    assert r.final["v"] < 0.1 and r.final["x"] + FRONT < EGO_S + range_m + 0.7

@@ -164,3 +164,32 @@ def test_obstacle_far_off_the_band_that_could_reach_the_road(straight):
     fast_unknown = Obstacle(7, ObjClass.UNKNOWN, 0.0, 100.0, 40.0, -1.5, 20.0, 4.0, 2.0)
     with pytest.raises(InputError, match="outside the verification band"):
         P.predict((fast_unknown,), 0.0, 0.1, 50)
+
+
+def test_a_vehicle_over_the_lane_line_is_in_both_lanes(straight):
+    """A slower car beside the ego's front, centred in the left lane but 0.65 m over the line into the ego's
+    lane and drifting further: that part is occupied from now on (it is in the ego's lane already; rule 2
+    does not gate it). Judged independently: the verified motion keeps clear of the car's true motion
+    (it verified a trajectory through the car 0.5 s ahead when the car counted only in its centre's lane)."""
+    from shapely import Polygon
+
+    from verifier import Scene, Verifier
+    from verifier.examples import ego_from, lane_trajectory
+
+    m, _ = straight
+    y0, yaw = 2.05, -0.04
+    over = Obstacle(8, ObjClass.CAR, 0.0, 56.0, y0, yaw, 5.0, 4.5, 1.9)
+    intended = lane_trajectory(m.lanes["right"], 50.0, 10.0, 0.0)
+    verifier = Verifier(m)
+    verdict = verifier.verify(Scene(ego_from(intended), (over,), intended))
+    if not verdict.verified:
+        return
+    tr, vp = verdict.trajectory, verifier.params.vehicle
+    back, front, hw = -vp.rear_overhang, vp.length - vp.rear_overhang, vp.width / 2
+    box = lambda x, y, h, pts: Polygon([(x + math.cos(h) * u - math.sin(h) * w, y + math.sin(h) * u + math.cos(h) * w)
+                                        for u, w in pts])                                   # noqa: E731
+    for t, x, y, h in zip(tr.times, tr.x, tr.y, tr.yaw):
+        ego = box(x, y, h, ((back, -hw), (front, -hw), (front, hw), (back, hw)))
+        car = box(over.x + over.v * math.cos(yaw) * t, y0 + over.v * math.sin(yaw) * t, yaw,
+                  ((-2.25, -0.95), (2.25, -0.95), (2.25, 0.95), (-2.25, 0.95)))
+        assert not ego.intersects(car), f"the verified motion meets the car at t = {t:.1f} s"

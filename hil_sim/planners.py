@@ -37,29 +37,28 @@ KAPPA_MAX = 0.2     # [1/m] the planner's curvature limit (the vehicle's)
 
 def _along_lane(road, lane_id, ego, v, a, t0):
     """Follows a lane (and its successors) from the ego's own pose: curvature feed-forward from the lane
-    plus critically damped feedback of the lateral and heading error, integrated with a kinematic model,
-    so that every field describes one motion starting at the measured state."""
+    plus critically damped feedback of the lateral and heading error, integrated in the lane's frame
+    (s' = v cos(e) / (1 - kappa_l d), d' = v sin(e), e' = v kappa - kappa_l s'), so that every field
+    describes one motion starting at the measured state."""
     chain = road.chains_from(lane_id, 400.0)[0]
     from verifier import CurvilinearFrame
     f = CurvilinearFrame(road.chain_centerline(chain), band=10.0) if len(chain) > 1 else road.lanes[lane_id].frame
-    x, y, yaw, kappa = np.empty(N), np.empty(N), np.empty(N), np.zeros(N)
-    x[0], y[0], yaw[0] = ego.x, ego.y, ego.yaw
+    s0, d0, ok = f.to_curvilinear(ego.x, ego.y)
+    s_i, d_i = (float(s0[0]), float(d0[0])) if ok[0] else (0.0, 0.0)
+    e_i = math.remainder(ego.yaw - float(f.heading_at(s_i)), 2 * math.pi)
+    s, d, e, kappa = np.empty(N), np.empty(N), np.empty(N), np.empty(N)
     for i in range(N):
-        s, d, ok = f.to_curvilinear(x[i], y[i])
-        if ok[0]:
-            s_i = min(max(float(s[0]), 0.0), f.length - 0.01)
-            e_psi = math.remainder(yaw[i] - float(f.heading_at(s_i)), 2 * math.pi)
-            length = max(5.0, SETTLE * v[i])
-            k = float(f.curvature_at(s_i)) - 2.0 * e_psi / length - float(d[0]) / length ** 2
-            kappa[i] = min(max(k, -KAPPA_MAX), KAPPA_MAX)
-        else:
-            kappa[i] = kappa[i - 1] if i else 0.0        # off the frame's band: hold the curvature
-        if i + 1 < N:
-            ds = 0.5 * (v[i] + v[i + 1]) * DT
-            mid = yaw[i] + 0.5 * kappa[i] * ds
-            x[i + 1], y[i + 1] = x[i] + ds * math.cos(mid), y[i] + ds * math.sin(mid)
-            yaw[i + 1] = yaw[i] + kappa[i] * ds
-    return Trajectory(t0, DT, x, y, yaw, v, a, kappa)
+        s[i], d[i], e[i] = s_i, d_i, e_i
+        k_lane = float(f.curvature_at(min(max(s_i, 0.0), f.length)))
+        length = max(5.0, SETTLE * v[i])
+        kappa[i] = min(max(k_lane - 2.0 * e_i / length - d_i / length ** 2, -KAPPA_MAX), KAPPA_MAX)
+        ds = 0.5 * (v[i] + v[i + 1]) * DT if i + 1 < N else 0.0      # arc length of the vehicle's path
+        s_rate = math.cos(e_i) / max(1.0 - k_lane * d_i, 0.1)
+        d_i += ds * math.sin(e_i + 0.5 * (kappa[i] - k_lane * s_rate) * ds)
+        e_i += (kappa[i] - k_lane * s_rate) * ds
+        s_i += ds * s_rate
+    x, y = f.to_cartesian(s, d)
+    return Trajectory(t0, DT, x, y, f.heading_at(s) + e, v, a, kappa)
 
 
 class NominalPlanner:

@@ -58,7 +58,7 @@ def main(out: str) -> int:
             bus = open_bus()
             sender.bus = bus
         ms = int((t0 + t) * 1000) & 0xFFFFFFFF
-        x += v * TICK
+        x = 30.0 + v * t                                 # where the vehicle is at its timestamp (a slow VM too)
         try:
             if not gone:
                 sender.ego(ms, x, -1.75, 0.0, v)

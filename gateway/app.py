@@ -232,9 +232,7 @@ class Gateway:
         rejected, counted and flagged."""
         if self.ego is None or now - self.ego.arrival > self.cfg.plausibility.reanchor_after:
             return False
-        state = lambda m: (m["PosX"], m["PosY"], m["Yaw"], m["Speed"])     # noqa: E731
-        dt = ((int(d.signals["TimestampMs"]) - int(self.ego.signals["TimestampMs"])) % 2 ** 32) / 1000.0
-        why = self.cfg.plausibility.implausible(state(self.ego.signals), state(d.signals), dt)
+        why = self.cfg.plausibility.implausible_frame(self.ego.signals, d.signals)
         if why is None:
             return False
         self.stats.rejected["implausible"] += 1

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Mapping
 
 
 @dataclass(frozen=True)
@@ -28,6 +29,12 @@ class EgoPlausibility:
     speed_noise: float = 0.5        # [m/s]
     heading_noise: float = 0.05     # [rad]
     reanchor_after: float = 1.0     # [s] without an accepted state: the last one no longer bounds the next
+
+    def implausible_frame(self, prev: Mapping[str, float], new: Mapping[str, float]) -> str | None:
+        """``implausible`` for two EgoState frames' signals, dt from their TimestampMs (32-bit, wrapping)."""
+        dt = ((int(new["TimestampMs"]) - int(prev["TimestampMs"])) % 2 ** 32) / 1000.0
+        state = lambda m: (m["PosX"], m["PosY"], m["Yaw"], m["Speed"])     # noqa: E731
+        return self.implausible(state(prev), state(new), dt)
 
     def implausible(self, prev: tuple[float, float, float, float], new: tuple[float, float, float, float],
                     dt: float) -> str | None:

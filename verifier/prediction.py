@@ -329,43 +329,36 @@ class Predictor:
 
     def lanes_touched(self, x: np.ndarray, y: np.ndarray, yaw: float) -> frozenset[str]:
         """The lanes (heading along ``yaw``) containing any of the points (x, y): those a footprint is in."""
-        s_all, d_all, active = self.lane_frames.project(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
-        out = set()
-        for j in active.tolist():
-            lane = self.road.lanes[self.lane_ids[j]]
-            s, d = s_all[j], d_all[j]
-            ok = np.isfinite(s) & (np.abs(np.nan_to_num(d, nan=np.inf)) <= 0.5 * lane.width) & (s >= 0) & (
-                s <= lane.length)
-            if ok.any():
-                h = lane.frame.heading_at(s[ok])
-                if (np.abs(np.remainder(yaw - h + math.pi, 2 * math.pi) - math.pi) <= self.p.heading_tolerance).any():
-                    out.add(lane.id)
-        return frozenset(out)
+        x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+        s_all, d_all, active = self.lane_frames.project(x, y)
+        return frozenset(self.lane_ids[j] for j in active.tolist()
+                         if self._in_lane(j, s_all[j], d_all[j], np.full(x.shape, yaw)).any())
+
+    def _in_lane(self, j: int, s: np.ndarray, d: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+        """Points projected to (s, d) on lane j that lie in it with a heading along it."""
+        lane = self.road.lanes[self.lane_ids[j]]
+        with np.errstate(invalid="ignore"):
+            inside = np.isfinite(s) & (np.abs(d) <= 0.5 * lane.width) & (s >= 0) & (s <= lane.length)
+        h = lane.frame.heading_at(np.where(inside, s, 0.0))
+        return inside & (np.abs(np.remainder(yaw - h + math.pi, 2 * math.pi) - math.pi) <= self.p.heading_tolerance)
 
     def _touched(self, attrs: np.ndarray, centred: np.ndarray) -> np.ndarray:
-        """(lanes, obstacles): the lanes (heading along the obstacle's) its footprint's corners are in, for
-        obstacles whose centre is on a lane. A vehicle over a lane line is in both lanes: a lane box covers
-        only its lane's band, and its entry into the other lane has happened (rule 2 is not for it)."""
+        """(lanes, obstacles): the lanes (heading along the obstacle's) its footprint's corners are in, for the
+        obstacles marked ``centred`` (lane-following ones whose centre is on a lane). A vehicle over a lane
+        line is in both lanes: a lane box covers only its lane's band, and its entry into the other lane has
+        happened (rule 2 is not for it)."""
         x, y, yaw, _, length, width = attrs
-        c, s = np.cos(yaw), np.sin(yaw)
         out = np.zeros((len(self.lane_ids), x.size), dtype=bool)
         if not centred.any():
             return out
+        c, s = np.cos(yaw), np.sin(yaw)
         u = np.array([-0.5, 0.5, 0.5, -0.5])[:, None] * length
         w = np.array([-0.5, -0.5, 0.5, 0.5])[:, None] * width
         cx, cy = (x + c * u - s * w).ravel(), (y + s * u + c * w).ravel()     # (4 * n,) corner-major
         s_all, d_all, active = self.lane_frames.project(cx, cy)
         owner = np.tile(np.arange(x.size), 4)
         for j in active.tolist():
-            lane = self.road.lanes[self.lane_ids[j]]
-            sj, dj = s_all[j], d_all[j]
-            with np.errstate(invalid="ignore"):
-                inside = np.isfinite(sj) & (np.abs(dj) <= 0.5 * lane.width) & (sj >= 0) & (sj <= lane.length)
-            if not inside.any():
-                continue
-            h = lane.frame.heading_at(np.where(inside, sj, 0.0))
-            dh = np.abs(np.remainder(np.tile(yaw, 4) - h + math.pi, 2 * math.pi) - math.pi)
-            hit = inside & (dh <= self.p.heading_tolerance) & centred[owner]
+            hit = self._in_lane(j, s_all[j], d_all[j], np.tile(yaw, 4)) & centred[owner]
             out[j, owner[hit]] = True
         return out
 
@@ -410,16 +403,12 @@ class Predictor:
             # below is scalar): on the lane, within its width and length, heading along it
             s_all, d_all, active = self.lane_frames.project(ox, oy)
             for j in active.tolist():                   # lanes whose band may hold an obstacle
-                lid, s, d = self.lane_ids[j], s_all[j], d_all[j]
-                ok = np.isfinite(s)
-                lane = self.road.lanes[lid]
-                h = lane.frame.heading_at(s)             # NaN where off the lane (then not ok anyway)
-                dh = np.abs(np.remainder(oyaw - h + math.pi, 2 * math.pi) - math.pi)
-                on_lane[j] = ok & (np.abs(d) <= 0.5 * lane.width) & (s >= 0) & (s <= lane.length) & (
-                    dh <= p.heading_tolerance)
-                s_proj[j] = s
-                ok_proj[j] = ok
-            on_lane |= self._touched(attrs, on_lane.any(axis=0))
+                on_lane[j] = self._in_lane(j, s_all[j], d_all[j], oyaw)
+                s_proj[j] = s_all[j]
+                ok_proj[j] = np.isfinite(s_all[j])
+            following = np.array([getattr(self.limits(o.obj_class), "lane_following", False) for o in obstacles],
+                                 dtype=bool)
+            on_lane |= self._touched(attrs, on_lane.any(axis=0) & following)
         located_on: list[list[str]] = [[] for _ in range(n)]
         for j, i in zip(*(q.tolist() for q in np.nonzero(on_lane))):
             located_on[i].append(self.lane_ids[j])

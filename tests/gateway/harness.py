@@ -96,6 +96,17 @@ class Loop:
     def run(self, n: int) -> list[dict]:
         return [self.cycle() for _ in range(n)]
 
+    def warm(self, n: int = 6):
+        """Run until the first verified trajectory is executed (a first verification that misses its budget
+        takes a few more cycles); returns the trajectory in execution."""
+        cmds = self.run(n)
+        for _ in range(40):
+            if mode_names(cmds)[-1] == "NOMINAL":
+                break
+            cmds = [self.cycle()]
+        assert mode_names(cmds)[-1] == "NOMINAL"
+        return self.gw.active
+
     def close(self) -> None:
         self.gw.close()
         self.gw_bus.shutdown()

@@ -79,10 +79,7 @@ def test_a_sender_that_restarts_on_another_clock_is_followed():
 def test_a_forged_future_timestamp_through_can_blocks_nothing():
     lp = Loop()
     try:
-        lp.run(6)
-        for _ in range(40):
-            if mode_names([lp.cycle()])[-1] == "NOMINAL":
-                break
+        lp.warm()
         v = lp.vehicle
         ego = {"PosX": v.x, "PosY": v.y, "Yaw": v.yaw, "Speed": v.v, "LonAccel": 0.0, "YawRate": 0.0, "Curvature": 0.0}
         real = lp.sender.frame("EgoState", dict(ego, TimestampMs=lp.ms()))

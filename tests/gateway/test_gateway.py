@@ -65,18 +65,6 @@ def test_dangerous_intended_trajectory_yields_failsafe_and_no_collision():
         lp.close()
 
 
-def _warm(lp, n=6):
-    """Run until the first verified trajectory is executed. In lock-step the cycles do not wait for real
-    time, so a first verification that misses its budget on a loaded machine takes a few cycles."""
-    cmds = lp.run(n)
-    for _ in range(40):
-        if mode_names(cmds)[-1] == "NOMINAL":
-            break
-        cmds = [lp.cycle()]
-    assert mode_names(cmds)[-1] == "NOMINAL"
-    return lp.gw.active
-
-
 def _frame(lp, name, signals, counter=None):
     c = lp.sender.counters[name] if counter is None else counter
     return lp.codec.encode(name, signals, c)
@@ -89,7 +77,7 @@ def _ego_signals(lp, dx=0.0):
 
 
 def test_wrong_crc_is_rejected(loop):
-    _warm(loop)
+    loop.warm()
     f = _frame(loop, "EgoState", _ego_signals(loop, dx=50.0))
     f.data[0] ^= 0x5A
     loop.cycle(inject=[f])
@@ -99,7 +87,7 @@ def test_wrong_crc_is_rejected(loop):
 
 
 def test_counter_jump_and_repeat_are_rejected(loop):
-    _warm(loop)
+    loop.warm()
     sent = loop.sender
     loop.send_ego = False
     good = sent.frame("EgoState", _ego_signals(loop))
@@ -114,7 +102,7 @@ def test_counter_jump_and_repeat_are_rejected(loop):
 
 
 def test_repeated_counter_errors_invalidate_until_recovery(loop):
-    active = _warm(loop)
+    active = loop.warm()
     loop.send_ego = False
     f = loop.sender.frame("EgoState", _ego_signals(loop))
     cmds = [loop.cycle(inject=[f, f, f, f]) for _ in range(2)]       # replays: score saturates
@@ -129,7 +117,7 @@ def test_repeated_counter_errors_invalidate_until_recovery(loop):
 
 
 def test_wrong_dlc_and_unknown_id_are_rejected(loop):
-    _warm(loop)
+    loop.warm()
     f = _frame(loop, "EgoState", _ego_signals(loop))
     short = can.Message(arbitration_id=f.arbitration_id, data=bytes(f.data[:20]), is_fd=True, is_extended_id=False)
     unknown = can.Message(arbitration_id=0x3A5, data=bytes(8), is_extended_id=False)
@@ -139,7 +127,7 @@ def test_wrong_dlc_and_unknown_id_are_rejected(loop):
 
 
 def test_out_of_range_value_is_rejected(loop):
-    _warm(loop)
+    loop.warm()
     m = loop.codec.by_name["EgoState"]
     sig = _ego_signals(loop)
     sig.update(Counter=loop.sender.counters["EgoState"], CRC=0, Speed=300.0)   # raw fits 16 bits, DBC max 100
@@ -154,7 +142,7 @@ def test_out_of_range_value_is_rejected(loop):
 
 
 def test_incomplete_object_list_and_mismatched_ids_are_rejected(loop):
-    _warm(loop)
+    loop.warm()
     loop.send_objects = False
     s = loop.sender
     s.list_id += 1
@@ -182,7 +170,7 @@ def test_incomplete_object_list_and_mismatched_ids_are_rejected(loop):
 def test_stale_inputs_continue_the_last_verified_trajectory(stream, flag):
     lp = Loop(accel=0.5)
     try:
-        active = _warm(lp)
+        active = lp.warm()
         setattr(lp, stream, False)
         seen = []
         for _ in range(115):                       # past the end of the verified intended part (5 s)
@@ -216,7 +204,7 @@ def test_before_anything_is_verified_mode_is_standstill():
 def test_deadline_miss_still_sends_on_time():
     lp = Loop(config=Config(zenoh=ZenohConfig(enabled=False), budget_mode=BudgetMode.WALL_CLOCK))
     try:
-        _warm(lp)
+        lp.warm()
         real = lp.gw.verifier.verify
 
         hang = 0.25                                # far past the 30 ms budget (and any CI host's hiccup)
@@ -251,7 +239,7 @@ def test_deadline_miss_still_sends_on_time():
 def test_tx_conflict_stops_commands():
     lp = Loop()
     try:
-        _warm(lp)
+        lp.warm()
         foreign = lp.codec.encode("GatewayCommand", {"TimestampMs": 1, "Mode": 1, "TrajId": 1,
                                                       "AccelRequest": 3.0, "CurvatureRequest": 0.0}, 0)
         lp.sim_bus.send(foreign)
@@ -266,7 +254,7 @@ def test_tx_conflict_stops_commands():
 
 
 def test_error_frames_raise_bus_error(loop):
-    _warm(loop)
+    loop.warm()
     loop.cycle(inject=[can.Message(is_error_frame=True, arbitration_id=0x20000080, data=bytes(8))])
     assert "BUS_ERROR" in loop.gw.last_record.faults
 

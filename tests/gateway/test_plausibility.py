@@ -59,10 +59,7 @@ def test_configurable_and_checked():
 def test_a_spoofed_standstill_behind_the_vehicle_is_rejected_through_can():
     lp = Loop(v0=10.0)
     try:
-        lp.run(6)
-        for _ in range(40):
-            if mode_names([lp.cycle()])[-1] == "NOMINAL":
-                break
+        lp.warm()
         v = lp.vehicle
         real = {"PosX": v.x, "PosY": v.y, "Yaw": v.yaw, "Speed": v.v, "LonAccel": 0.0, "YawRate": 0.0,
                 "Curvature": 0.0}

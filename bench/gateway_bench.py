@@ -2,9 +2,10 @@
 
     python bench/gateway_bench.py [--cycles 2000] [--objects 32] [--json PATH] [--transport process|virtual]
 
-The gateway runs its own fixed-period loop (20 Hz, budget 30 ms); a simulator plays the vehicle (it
-executes GatewayCommand), 32 cars in platoons on the curved 3-lane map and a car-following planner,
-sending EgoState at 50 Hz, object lists at 20 Hz and intended trajectories at 10 Hz.
+The gateway runs its own fixed-period loop (20 Hz, budget 30 ms, every frame signed: SecOC); a
+simulator plays the vehicle (it executes GatewayCommand), 32 cars in platoons on the curved 3-lane map
+and a car-following planner, sending EgoState at 50 Hz, object lists at 20 Hz and intended trajectories
+at 10 Hz.
 ``--transport process`` (default as root): the simulator is its own process, as on a vehicle, and the two
 talk over python-can's udp_multicast bus inside a network namespace the bench creates (nothing leaves the
 machine). ``--transport virtual``: the simulator is a thread of the same process on the in-process
@@ -43,9 +44,8 @@ from bench.stall_probe import StallProbe, stall_counts  # noqa: E402
 import can  # noqa: E402
 
 from gateway.app import Gateway, realtime_tuning  # noqa: E402
-from gateway.codec import Codec  # noqa: E402
 from gateway.config import Config, ZenohConfig  # noqa: E402
-from hil_sim.frames import InputSender  # noqa: E402
+from hil_sim.frames import InputSender, signing_codecs  # noqa: E402
 from hil_sim.planners import NominalPlanner  # noqa: E402
 from hil_sim.vehicle import VehicleModel  # noqa: E402
 
@@ -76,8 +76,8 @@ def main(argv=None) -> int:
     ch = "fsgw-bench"
     gw_bus = can.Bus(interface="virtual", channel=ch, receive_own_messages=False, ignore_config=True)
     sim_bus = can.Bus(interface="virtual", channel=ch, receive_own_messages=False, ignore_config=True)
-    codec = Codec()
-    gw = Gateway(gw_bus, cfg, codec=codec)
+    gw_codec, codec = signing_codecs()                 # every frame signed (SecOC), as on the vehicle
+    gw = Gateway(gw_bus, cfg, codec=gw_codec)
     realtime_tuning()                                  # as the service does after start-up
     sim = Sim(gw.verifier.road, sim_bus, codec, args.objects, cfg.command.hold_accel)
     stop = threading.Event()
@@ -165,6 +165,7 @@ class Sim:
         k, objs = 0, self.objects_at(0.0)
         next_t = t0
         cmd_id = self.codec.by_name["GatewayCommand"].frame_id
+        sync_id = self.codec.by_name["FreshnessSync"].frame_id
         veh = self.veh
         sent: list[float] = []                       # when each burst of input frames was on the bus
         while len(self.arrivals) < cycles and time.monotonic() - t0 < timeout:
@@ -189,6 +190,11 @@ class Sim:
                 m = self.bus.recv(timeout=max(wait, 0.0))
                 if m is not None and m.arbitration_id == cmd_id:
                     self._command(m, sent)
+                elif m is not None and m.arbitration_id == sync_id:
+                    try:
+                        self.codec.decode(m, 0.0)            # the gateway's freshness value
+                    except Exception:  # noqa: BLE001 - checked elsewhere
+                        pass
                 if m is None or wait <= 0:
                     break
             veh.step(self.cmd[0], self.cmd[1], 0.01, substeps=2)
@@ -201,12 +207,17 @@ def sim_side(args) -> int:
     from verifier import load_road_map, sample_map_path
 
     bus = bus_for("udp_multicast", None)
-    codec = Codec()
+    codec = signing_codecs()[1]
     sim = Sim(load_road_map(sample_map_path("curved_3lane")), bus, codec, args.objects, -3.0)
     sim.kernel_stamps = True                             # udp_multicast stamps frames in the kernel
     t0 = time.monotonic()
     while time.monotonic() - t0 < 60:                    # the gateway is up when it sends GatewayStatus
         m = bus.recv(timeout=0.5)
+        if m is not None and m.arbitration_id == codec.by_name["FreshnessSync"].frame_id:
+            try:
+                codec.decode(m, 0.0)
+            except Exception:  # noqa: BLE001 - checked elsewhere
+                pass
         if m is not None and m.arbitration_id == codec.by_name["GatewayStatus"].frame_id:
             break
     sim.run(args.cycles, args.cycles * 0.05 * 1.5 + 10)
@@ -221,7 +232,7 @@ def gateway_side(args) -> int:
 
     cfg = Config(map_path="sample:curved_3lane", zenoh=ZenohConfig(enabled=False))
     bus = bus_for("udp_multicast", None)
-    gw = Gateway(bus, cfg, codec=Codec())
+    gw = Gateway(bus, cfg, codec=signing_codecs()[0])
     realtime_tuning()
     out = Path(f"/tmp/fsgw-bench-sim-{os.getpid()}.json")
     sim = subprocess.Popen([sys.executable, __file__, "--sim-side", str(out), "--cycles", str(args.cycles),

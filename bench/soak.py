@@ -38,6 +38,7 @@ from bench.stall_probe import StallProbe, stall_counts  # noqa: E402
 
 from gateway.app import Gateway, realtime_tuning  # noqa: E402
 from gateway.config import BudgetMode, Config, ZenohConfig  # noqa: E402
+from hil_sim.frames import signing_codecs  # noqa: E402
 from hil_sim.runner import run_scenario  # noqa: E402
 from hil_sim.scenario import family  # noqa: E402
 
@@ -66,7 +67,7 @@ def soak(cycles: int, fam: str = "random-malicious", realtime: bool = False, pro
     gw_bus = can.Bus(interface="virtual", channel="fsgw-soak", receive_own_messages=False, ignore_config=True)
     sim_bus = can.Bus(interface="virtual", channel="fsgw-soak", receive_own_messages=False, ignore_config=True)
     t = 100.0
-    gw = Gateway(gw_bus, cfg, clock=lambda: t)
+    gw = Gateway(gw_bus, cfg, codec=signing_codecs()[0], clock=lambda: t)   # the runs sign (SecOC)
     gc_was_on = gc.isenabled()
     realtime_tuning()                                  # as the service does after start-up
     cycle_ms: list[float] = []

@@ -38,6 +38,7 @@ from .config import BudgetMode, Config
 from .freshness import Freshness
 from .rx import RxState
 from .schedule import CycleScheduler
+from .secoc import SYNC_MESSAGE
 from .tx import Transmitter
 
 log = logging.getLogger("fsgw")
@@ -56,6 +57,7 @@ class Fault(enum.IntFlag):
     VERIFIER_INCONSISTENT = 512     # a verified trajectory failed the independent check: not adopted
     CLOCK_JUMP = 1024               # an input's sender timestamps left its clock (rejected until confirmed)
     EGO_IMPLAUSIBLE = 2048          # an EgoState the vehicle cannot have reached since the last one: rejected
+    AUTH_ERROR = 4096               # a frame whose SecOC MAC or freshness value does not verify: rejected
 
 
 class State(enum.IntEnum):
@@ -65,6 +67,9 @@ class State(enum.IntEnum):
     FAULT = 3
 
 
+PRE_COMMAND_FRAMES = 256  # lock-step: frames read before the command (a cycle's own inputs are < 200); the
+                          # rest after it, so that a flood delays the verification, never the command
+MAX_DRAIN_FRAMES = 10000  # per cycle
 FAULT_HOLD_S = 1.0        # an event fault (E2E, range, deadline, bus, conflict) stays raised this long
 VERIFY_RESERVE_S = 0.005  # of the compute budget, kept back: the verdict hand-over and the overrun of the
                           # step in progress when the budget runs out (a QP polish, the checks after it)
@@ -153,7 +158,7 @@ class Gateway:
         self.cfg = config
         self.bus = bus
         self.bus_factory = bus_factory
-        self.codec = codec or Codec()
+        self.codec = codec or Codec(secoc=config.secoc.gateway())
         self.verifier = verifier or Verifier(config.road_map(), config.params)
         self.verifier.prepare()                       # routes and lane tables before the first cycle
         self.clock = clock
@@ -293,9 +298,9 @@ class Gateway:
             self._rx_stop.set()
             th.join(1.0)
 
-    def drain(self, now: float) -> None:
-        """Read every frame waiting (a full socket buffer drops the newest: never fall behind)."""
-        for _ in range(10000):
+    def drain(self, now: float, limit: int = MAX_DRAIN_FRAMES) -> None:
+        """Read up to ``limit`` frames waiting (a full socket buffer drops the newest: never fall behind)."""
+        for _ in range(limit):
             try:
                 msg = self.bus.recv(timeout=0.0)
             except (can.CanError, OSError, ValueError) as exc:
@@ -331,7 +336,10 @@ class Gateway:
             self.stats.rejected["error_frame"] += 1
             self.raise_fault(Fault.BUS_ERROR, now)
             return
-        if msg.arbitration_id in self.tx.own_ids and self.tx.is_echo(msg):
+        if msg.arbitration_id not in self.codec.by_id or msg.is_extended_id:   # cheap: floods are foreign
+            self.stats.rejected["unknown_id"] += 1
+            return
+        if self.tx.is_echo(msg):
             return                                         # our own frame echoed by the transport
         if self.tx.is_own(msg):
             self.stats.rejected["tx_conflict"] += 1
@@ -345,7 +353,11 @@ class Gateway:
                 self.raise_fault(Fault.E2E_ERROR, now)
             elif exc.kind == "range":
                 self.raise_fault(Fault.RANGE_ERROR, now)
+            elif exc.kind == "auth":
+                self.raise_fault(Fault.AUTH_ERROR, now)
             log.debug("rejected frame: %s", exc)
+            return
+        if d.name == SYNC_MESSAGE:                        # taken by the codec's SecOC
             return
         st = self.rx.get(d.name)
         if st is None:                                    # a valid message that is not an input of ours
@@ -449,7 +461,7 @@ class Gateway:
         now = self.clock() if now is None else now
         self.stats.cycles += 1
         if self._rx_thread is None:
-            self.drain(now)
+            self.drain(now, PRE_COMMAND_FRAMES)
         self.objects_asm.expire(now, self.cfg.period_s)
         self.traj_asm.expire(now, self.cfg.period_s)
         verdict: Verdict | None = None
@@ -470,11 +482,14 @@ class Gateway:
         f = self.faults(now)
         stamp = int(now * 1000) & 0xFFFFFFFF
         if not f & Fault.TX_CONFLICT:
+            self.tx.sync_freshness(now)
             if not self.tx.send("GatewayCommand", {"TimestampMs": stamp, "Mode": int(cmd.mode),
                                                    "TrajId": cmd.traj_id, "AccelRequest": cmd.accel,
                                                    "CurvatureRequest": cmd.curvature}):
                 self.raise_fault(Fault.BUS_ERROR, now)
         command_ms = (time.perf_counter() - t_start) * 1e3
+        if self._rx_thread is None:
+            self.drain(now, MAX_DRAIN_FRAMES - PRE_COMMAND_FRAMES)
         # 2. verification within the budget, for the cycles to come
         if self.pending is not None and not self.pending.done():
             reason = "previous verification still running (late result will be discarded)"

@@ -1,8 +1,8 @@
 """``fsgw`` command line: one function per subcommand.
 
-``run`` (the service), ``check-config``, ``replay-scene`` (a scene the independent check refused),
-``demo`` (the closed-loop scenario suite, in-process), and the diagnostics viewers ``dash`` (web) and
-``top`` (terminal).
+``run`` (the service), ``check-config``, ``keygen`` (SecOC keys), ``replay-scene`` (a scene the independent
+check refused), ``demo`` (the closed-loop scenario suite, in-process), and the diagnostics viewers ``dash``
+(web) and ``top`` (terminal).
 """
 
 from __future__ import annotations
@@ -55,7 +55,28 @@ def cmd_check_config(args: argparse.Namespace) -> int:
     print(f"{args.file}: OK - vehicle {cfg.vehicle_id}, CAN {cfg.can.interface}:{cfg.can.channel} "
           f"(FD {cfg.can.fd}), map {road.name} ({len(road.lanes)} lanes), period {cfg.period_s * 1e3:.0f} ms, "
           f"budget {cfg.budget_s * 1e3:.0f} ms, "
-          f"zenoh {'on ' + ','.join(cfg.zenoh.listen) if cfg.zenoh.enabled else 'off'}")
+          f"zenoh {'on ' + ','.join(cfg.zenoh.listen) if cfg.zenoh.enabled else 'off'}, "
+          f"secoc {'on (' + cfg.secoc.key_file + ')' if cfg.secoc.enabled else 'off'}")
+    return 0
+
+
+def cmd_keygen(args: argparse.Namespace) -> int:
+    """Write a new SecOC key file (one random AES-128 key per node), mode 0600, optionally chowned to the
+    service user; never overwrites."""
+    import os
+    import pwd
+
+    from .secoc import Keys, write_keys
+
+    try:
+        owner = pwd.getpwnam(args.owner) if args.owner else None
+        write_keys(args.file, Keys.generate())
+        if owner is not None:
+            os.chown(args.file, owner.pw_uid, owner.pw_gid)
+    except (KeyError, OSError) as exc:
+        print(f"fsgw: cannot write the key file: {exc}", file=sys.stderr)
+        return 2
+    print(f"{args.file}: SecOC keys for every node written (mode 0600); give each node its key")
     return 0
 
 
@@ -183,6 +204,10 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("check-config", help="validate a configuration file")
     p.add_argument("file")
     p.set_defaults(func=cmd_check_config)
+    p = sub.add_parser("keygen", help="write a new SecOC key file (mode 0600)")
+    p.add_argument("file")
+    p.add_argument("--owner", help="chown it to this user (the service's)")
+    p.set_defaults(func=cmd_keygen)
     p = sub.add_parser("replay-scene", help="verify again a scene the independent check refused")
     p.add_argument("file", help="a scene file from adoption.scene_dir")
     p.set_defaults(func=cmd_replay_scene)

@@ -10,6 +10,7 @@ import os
 import stat
 import sys
 import tempfile
+import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Mapping
@@ -24,6 +25,7 @@ from verifier.errors import ParameterError
 
 from .command import CommandLaw
 from .plausibility import EgoPlausibility
+from .secoc import KeyFileError, SecOC, gateway_view, load_keys
 
 
 class ConfigError(ValueError):
@@ -67,6 +69,31 @@ class ZenohConfig:
 
 
 @dataclass(frozen=True)
+class SecOCConfig:
+    """[secoc]: authenticate every frame (gateway/secoc.py) with the keys of ``key_file``."""
+
+    enabled: bool = False
+    key_file: str = ""
+
+    def check(self) -> None:
+        """The key file exists, is readable by this user only and holds every node's key (ConfigError)."""
+        if not self.enabled:
+            return
+        if not self.key_file:
+            raise ConfigError("secoc.key_file: required when secoc.enabled = true")
+        try:
+            load_keys(self.key_file)
+        except KeyFileError as exc:
+            raise ConfigError(f"secoc.key_file: {exc}") from exc
+
+    def gateway(self) -> SecOC | None:
+        """The gateway's SecOC (keys read now; freshness values from the wall clock), None when disabled."""
+        if not self.enabled:
+            return None
+        return gateway_view(load_keys(self.key_file), time.time_ns() // 1000)
+
+
+@dataclass(frozen=True)
 class Config:
     vehicle_id: str = "ego"
     map_path: str = "sample:straight_2lane_shoulder"
@@ -87,6 +114,7 @@ class Config:
     budget_mode: BudgetMode = BudgetMode.WALL_CLOCK
     adoption: AdoptionConfig = field(default_factory=AdoptionConfig)
     plausibility: EgoPlausibility = field(default_factory=EgoPlausibility)
+    secoc: SecOCConfig = field(default_factory=SecOCConfig)
 
     def command_law(self) -> CommandLaw:
         """The command law with full braking at the vehicle's own limit."""
@@ -124,7 +152,7 @@ def check_trusted(path: str | os.PathLike, what: str) -> None:
 
 
 _TOP = {"vehicle_id", "can", "map", "cycle", "timeouts", "zenoh", "verifier", "command", "adoption",
-        "plausibility"}
+        "plausibility", "secoc"}
 _PLAUSIBILITY = {"a_bound": (0.1, 100.0), "yaw_rate_bound": (0.01, 10.0), "kappa_max": (0.001, 2.0),
                  "position_noise": (0.0, 100.0), "speed_noise": (0.0, 50.0), "heading_noise": (0.0, 3.2),
                  "reanchor_after": (0.1, 3600.0)}
@@ -215,6 +243,12 @@ def parse_config(data: Mapping[str, Any], base: Path | None = None) -> Config:
     adoption = AdoptionConfig(check=_get(ad, "adoption.check", bool, True, key="check"), scene_dir=scene_dir,
                               max_scene_files=int(_num(ad, "adoption.max_scene_files", 100, 0, 100000,
                                                        key="max_scene_files")))
+    sec_t = _table(data, "secoc", {"enabled", "key_file"})
+    key_file = _get(sec_t, "secoc.key_file", str, "", key="key_file")
+    if key_file and base is not None and not Path(key_file).is_absolute():
+        key_file = str((base / key_file).resolve())
+    secoc = SecOCConfig(enabled=_get(sec_t, "secoc.enabled", bool, False, key="enabled"), key_file=key_file)
+    secoc.check()
     pl = _table(data, "plausibility", set(_PLAUSIBILITY))
     plaus = EgoPlausibility(**{k: _num(pl, f"plausibility.{k}", getattr(EgoPlausibility, k), lo, hi, key=k)
                                for k, (lo, hi) in _PLAUSIBILITY.items()})
@@ -234,7 +268,7 @@ def parse_config(data: Mapping[str, Any], base: Path | None = None) -> Config:
         zenoh=zen, params=params, status_period_s=status,
         max_delay_s=_num(to, "timeouts.max_delay_ms", 100, 1, 10000, key="max_delay_ms") / 1e3,
         align_to_objects=align, align_offset_s=align_offset, command=law, budget_mode=BudgetMode(mode),
-        adoption=adoption, plausibility=plaus)
+        adoption=adoption, plausibility=plaus, secoc=secoc)
 
 
 def is_loopback_endpoint(ep: str) -> bool:

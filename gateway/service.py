@@ -11,6 +11,7 @@ import time
 import can
 
 from .app import Gateway, realtime_tuning
+from .codec import Codec, receive_filters
 from .config import Config
 from .diagnostics import Diagnostics
 from .notify import Notifier
@@ -19,10 +20,15 @@ log = logging.getLogger("fsgw")
 
 
 def open_bus(cfg: Config) -> can.BusABC:
+    """The configured bus; on SocketCAN with kernel filters for the DBC's IDs (the inputs, the freshness
+    syncs and the gateway's own, for TX_CONFLICT), so foreign frames never reach this process. Error frames
+    pass (python-can sets the error filter apart). Software filters are not used on other interfaces: a
+    ``recv(timeout=0)`` that meets a filtered-out frame returns None with frames still queued."""
     kw = dict(interface=cfg.can.interface, channel=cfg.can.channel, receive_own_messages=False,
               ignore_config=True)
     if cfg.can.interface == "socketcan":
         kw["fd"] = cfg.can.fd
+        kw["can_filters"] = receive_filters(Codec())
     return can.Bus(**kw)
 
 

@@ -9,6 +9,7 @@ from typing import Mapping
 import can
 
 from .codec import Codec
+from .secoc import SYNC_MESSAGE, SYNC_PERIOD_S, Node
 
 OWN_MESSAGES = ("GatewayCommand", "VerifiedTrajHeader", "VerifiedTrajPoint", "GatewayStatus")
 
@@ -24,6 +25,9 @@ class Transmitter:
         self.sent: Counter = Counter()
         self.errors: Counter = Counter()
         self._recent: deque = deque(maxlen=256)     # (id, payload) of what we sent: transports that echo
+        self._recent_set: Counter = Counter()
+        self._sync_counter = 0
+        self._last_sync = -float("inf")
 
     def send(self, name: str, signals: Mapping[str, float]) -> bool:
         if name not in self.counters:
@@ -37,13 +41,42 @@ class Transmitter:
             self.errors[type(exc).__name__] += 1
             return False
         self.counters[name] = (self.counters[name] + 1) % 16
-        self.sent[name] += 1
-        self._recent.append((msg.arbitration_id, bytes(msg.data)))
+        self._sent(name, msg)
         return True
+
+    def sync_freshness(self, now: float) -> bool:
+        """The gateway's FreshnessSync (with SecOC), before its first frame and then every SYNC_PERIOD_S."""
+        if self.codec.secoc is None or now - self._last_sync < SYNC_PERIOD_S:
+            return False
+        msg = self.codec.encode_sync(Node.FSGW, self._sync_counter)
+        try:
+            self.bus.send(msg, timeout=0.005)
+        except (can.CanError, OSError, ValueError) as exc:
+            self.errors[type(exc).__name__] += 1
+            return False
+        self._last_sync = now
+        self._sync_counter = (self._sync_counter + 1) % 16
+        self._sent(SYNC_MESSAGE, msg)
+        return True
+
+    def resync(self) -> None:
+        """Send the FreshnessSync with the next cycle (a receiver joined that has not seen one)."""
+        self._last_sync = -float("inf")
+
+    def _sent(self, name: str, msg: can.Message) -> None:
+        self.sent[name] += 1
+        key = (msg.arbitration_id, bytes(msg.data))
+        if len(self._recent) == self._recent.maxlen:
+            old = self._recent[0]
+            self._recent_set[old] -= 1
+            if self._recent_set[old] <= 0:
+                del self._recent_set[old]
+        self._recent.append(key)
+        self._recent_set[key] += 1
 
     def is_echo(self, msg: can.Message) -> bool:
         """Our own frame coming back (udp_multicast echoes what a node sends)."""
-        return (msg.arbitration_id, bytes(msg.data)) in self._recent
+        return (msg.arbitration_id, bytes(msg.data)) in self._recent_set
 
     def is_own(self, msg: can.Message) -> bool:
         """A frame carrying one of our IDs that we did not send: another node transmits as us."""

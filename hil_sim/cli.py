@@ -52,7 +52,7 @@ def cmd_run(a) -> int:
     if a.transport != "virtual":
         from .transports import run_external
 
-        r = run_external(sc, a.transport, channel=a.channel)
+        r = run_external(sc, a.transport, channel=a.channel, log_dir=Path(a.log_dir) if a.log_dir else None)
     else:
         from .runner import diagnostics_config
 
@@ -193,6 +193,7 @@ def main(argv=None) -> int:
     p.add_argument("scenario")
     p.add_argument("--transport", default="virtual", choices=["virtual", "udp_multicast", "socketcan"])
     p.add_argument("--channel", default=None, help="socketcan interface (default vcan0)")
+    p.add_argument("--log-dir", metavar="DIR", help="with --transport: keep the gateway process's log here")
     p.add_argument("--plot", metavar="DIR")
     p.add_argument("--json", metavar="PATH")
     p.add_argument("--realtime", action="store_true", help="pace the simulation by the wall clock")

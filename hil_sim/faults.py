@@ -5,6 +5,10 @@ active (simulation clock). Faults act on the frames the gateway receives (by mes
 loss, delay, duplication, reordering, CRC corruption, counter jumps, replays of old frames, silence
 (a stream stops), out-of-range values (with a valid CRC and counter: only the range check can catch
 them), error frames, and the interface going away (``recv`` raises ``OSError``).
+
+Counter jumps and out-of-range values model a faulty sender: such frames are signed again (SecOC, with
+the simulation keys and the frame's own freshness value), so the E2E and range checks are what catches
+them. The other faults happen on the wire: a duplicated or replayed frame fails its SecOC check.
 """
 
 from __future__ import annotations
@@ -17,7 +21,8 @@ from typing import Callable
 import can
 from cantools.autosar import compute_profile2_crc
 
-from gateway.codec import Codec
+from gateway.codec import Codec, DecodeError
+from gateway.secoc import INPUT_NODES, Keys, SecOC
 
 INPUTS = ("EgoState", "ObjectListHeader", "ObjectData", "IntendedTrajHeader", "IntendedTrajPoint")
 
@@ -50,7 +55,9 @@ class FaultyBus(can.BusABC):
         self.inner = bus
         self.clock = clock
         self.faults = faults
-        self.codec = codec or Codec()
+        # follows the senders' freshness values, to sign a faulty sender's frames as the sender would
+        self.codec = codec or Codec(secoc=SecOC(keys=Keys.for_simulation(), tx_nodes=INPUT_NODES,
+                                                rx_nodes=INPUT_NODES, fv_start=0))
         self.channel_info = f"faulty({getattr(bus, 'channel_info', '')})"
         self._ids = {name: self.codec.by_name[name].frame_id for name in self.codec.by_name}
         self._names = {v: k for k, v in self._ids.items()}
@@ -105,6 +112,10 @@ class FaultyBus(can.BusABC):
     # the faults
     def _through(self, msg: can.Message, t: float) -> None:
         name = self._names.get(msg.arbitration_id, "")
+        try:
+            self.codec.decode(msg, t)
+        except DecodeError:
+            pass
         hist = self._history.setdefault(msg.arbitration_id, deque(maxlen=20))
         out = [msg]
         for f in self.faults:
@@ -163,7 +174,12 @@ class FaultyBus(can.BusABC):
             if signal:
                 raw[signal[0]] = signal[1]
             data = bytearray(m.encode(raw, scaling=False, strict=False, padding=True))
-            data[0] = compute_profile2_crc(bytes(data), self.codec.data_id[m.name])
+            node = self.codec.sender.get(m.name)
+            sec = self.codec.secoc
+            if sec is not None and node in sec.rx_fv:                 # signed again with its own value
+                data = bytearray(self.codec.seal(m.name, data, node, fv=sec.rx_fv[node]).data)
+            else:
+                data[0] = compute_profile2_crc(bytes(data), self.codec.data_id[m.name])
         if crc_xor:
             data[0] ^= crc_xor
         return can.Message(arbitration_id=msg.arbitration_id, data=bytes(data), is_extended_id=msg.is_extended_id,

@@ -21,8 +21,9 @@ from gateway.codec import Codec
 from gateway.command import ActiveTrajectory, Mode, sample_command
 from gateway.config import BudgetMode, Config, ZenohConfig
 from gateway.diagnostics import Diagnostics
+from gateway.secoc import SYNC_MESSAGE
 
-from .frames import InputSender
+from .frames import InputSender, signing_codecs
 from .contract import ContractMonitor
 from .judge import Judge
 from .planners import make_planner
@@ -104,14 +105,15 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
                  wrap_gateway_bus: Callable[[can.BusABC, Callable[[], float]], can.BusABC] | None = None,
                  on_gateway: Callable[[Gateway], None] | None = None,
                  on_cycle: Callable[[Gateway, float, tuple], None] | None = None,
-                 budget_mode: BudgetMode | None = None) -> RunResult:
+                 budget_mode: BudgetMode | None = None, signed: bool = True) -> RunResult:
     """Run one scenario. ``bus_pair`` = (gateway side, simulator side); default: a fresh virtual channel.
     ``external_gateway``: the gateway is another process on the bus (the simulator only exchanges frames).
     ``gw``: reuse a running Gateway (its bus must be the gateway side of ``bus_pair``; it is not closed), with
     ``t_base`` the gateway clock at the start. ``wrap_gateway_bus(bus, clock)``: e.g. a fault injector.
     ``on_gateway(gw)`` once after construction, ``on_cycle(gw, t, command)`` after every gateway cycle.
     ``budget_mode``: how the gateway measures its compute budget (None: modelled in lock-step, so that a run
-    is the same on any machine under any load; the wall clock in real time)."""
+    is the same on any machine under any load; the wall clock in real time). ``signed``: every frame with its
+    SecOC trailer under the simulation keys (a reused ``gw`` must have them: hil_sim.frames.signing_codecs)."""
     road = sc.road()
     ego_lane = road.lanes[sc.ego["lane"]]
     s0 = float(sc.ego["s"])
@@ -133,7 +135,7 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
     cfg = config or Config(zenoh=ZenohConfig(enabled=False))
     mode = budget_mode or (BudgetMode.WALL_CLOCK if realtime else BudgetMode.MODELLED)
     cfg = replace(cfg, map_path=sc.map if sc.map.endswith(".json") else f"sample:{sc.map}", budget_mode=mode)
-    codec = Codec()
+    gw_codec, codec = signing_codecs() if signed else (Codec(), Codec())
     own = bus_pair is None
     if own:
         ch = f"hil-{next(_chan)}"
@@ -148,18 +150,20 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
         gw_bus = wrap_gateway_bus(gw_bus, lambda: clock_now[0])
     if gw is not None:
         gw.clock = lambda: clock_now[0]
+        gw.tx.resync()                          # this run's vehicle has not seen the gateway's freshness value
     elif gateway and not external_gateway:
         if cfg.zenoh.enabled:                  # diagnostics over Zenoh, as the service publishes them
             diag = Diagnostics(cfg.vehicle_id, cfg.zenoh, road=road)
             diag.start()
             diag.ready.wait(5.0)
-        gw = Gateway(gw_bus, cfg, codec=codec, clock=lambda: clock_now[0],
+        gw = Gateway(gw_bus, cfg, codec=gw_codec, clock=lambda: clock_now[0],
                      diagnostics=diag.publish if diag is not None else None)
     if gw is not None and on_gateway is not None:
         on_gateway(gw)
     base_int, base_miss, base_inc = ((gw.stats.interventions, gw.stats.deadline_misses, gw.stats.inconsistent)
                                      if gw is not None else (0, 0, 0))
     sender = InputSender(sim_bus, codec)
+    cmd_id, sync_id = codec.by_name["GatewayCommand"].frame_id, codec.by_name[SYNC_MESSAGE].frame_id
     judge = Judge(cfg.params.vehicle.length, cfg.params.vehicle.width, cfg.params.vehicle.rear_overhang)
     monitor = ContractMonitor(road, cfg.params, cfg.params.vehicle.length, cfg.params.vehicle.rear_overhang,
                               cfg.params.vehicle.width)
@@ -206,7 +210,12 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
                     m = sim_bus.recv(timeout=0.0)
                     if m is None:
                         break
-                    if m.arbitration_id == codec.by_name["GatewayCommand"].frame_id:
+                    if m.arbitration_id == sync_id:
+                        try:
+                            codec.decode(m, now)                      # the gateway's freshness value
+                        except Exception:  # noqa: BLE001 - a bad sync is ignored
+                            pass
+                    elif m.arbitration_id == cmd_id:
                         try:
                             d = codec.decode(m, now)
                         except Exception:  # noqa: BLE001 - a corrupt command is ignored (keep the last)

@@ -19,7 +19,10 @@ from pathlib import Path
 
 import can
 
+from gateway.secoc import Keys, write_keys
+
 UDP_GROUP = "239.74.163.2"
+START_TIMEOUT_S = 600.0        # the gateway's and the simulator's start, until the simulator sees GatewayStatus
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -63,8 +66,13 @@ def bus_for(transport: str, channel: str | None) -> can.BusABC:
 
 
 def _gateway_config(transport: str, channel: str, map_name: str, path: Path) -> None:
+    """The external gateway's config, with SecOC under the simulation keys (the simulator signs with them)."""
+    keys = path.with_name("secoc.keys")
+    if not keys.exists():
+        write_keys(keys, Keys.for_simulation())
     path.write_text(f'vehicle_id = "hil"\n[can]\ninterface = "{transport}"\nchannel = "{channel}"\nfd = true\n'
-                    f'[map]\npath = "sample:{map_name}"\n[zenoh]\nenabled = false\n')
+                    f'[map]\npath = "sample:{map_name}"\n[zenoh]\nenabled = false\n'
+                    f'[secoc]\nenabled = true\nkey_file = "{keys}"\n')
     os.chmod(path, 0o644)
 
 
@@ -118,11 +126,15 @@ def _run_pair(sc, prefix, cfg, transport, channel, env, tmp, log_dir, kill_at=No
             time.sleep(restart_after)
             gw = subprocess.Popen(gw_cmd, cwd=ROOT, env=env, stdout=gw_log, stderr=subprocess.STDOUT)
             events["restarted_at"] = time.monotonic() - t0
+        deadline = time.monotonic() + START_TIMEOUT_S     # both processes start first (minutes in an emulated VM)
+        while not started.exists() and sim.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
         try:
             _, err = sim.communicate(timeout=sc.duration * 4 + 120)
         except subprocess.TimeoutExpired:
             sim.kill()
-            raise TransportError("simulator timed out") from None
+            _, err = sim.communicate()
+            raise TransportError(f"simulator timed out: {(err or '')[-2000:]}") from None
         if sim.returncode != 0:
             raise TransportError(f"simulator failed: {err[-2000:]}")
     finally:
@@ -146,12 +158,12 @@ def simulate_on_bus(scenario_name: str, transport: str, channel: str, out: Path)
     sc = load_scenario(scenario_name)
     bus = bus_for(transport, channel)
     t0 = time.monotonic()
-    while time.monotonic() - t0 < 60:                     # the gateway is up when it sends GatewayStatus
+    while time.monotonic() - t0 < START_TIMEOUT_S:        # the gateway is up when it sends GatewayStatus
         m = bus.recv(timeout=0.5)
         if m is not None and m.arbitration_id == 0x220:
             break
     else:
-        raise TransportError("no GatewayStatus from the gateway process within 60 s")
+        raise TransportError(f"no GatewayStatus from the gateway process within {START_TIMEOUT_S:.0f} s")
     tmp_started = out.parent / "started.tmp"                        # atomic: the reader polls for the file
     tmp_started.write_text(repr(time.monotonic()))                  # CLOCK_MONOTONIC is system-wide
     os.replace(tmp_started, out.parent / "started")

@@ -1,7 +1,9 @@
 """Writes gateway/fsgw.dbc from the table below (the CAN contract of shared/design/can-contract.md).
 
 Every message: CAN FD, 11-bit ID, little-endian signals; byte 0 `CRC` (AUTOSAR E2E profile 2, CRC-8 over
-bytes 1.. plus the message's DataID), byte 1 low nibble `Counter`. Run once; the DBC is committed.
+bytes 1.. plus the message's DataID), byte 1 low nibble `Counter`; the last 5 bytes the SecOC trailer
+(`SecOCFreshness`, `SecOCMAC`: gateway/secoc.py). The length is the shortest CAN FD length that holds the
+signals and the trailer. Run once; the DBC is committed.
 """
 
 from __future__ import annotations
@@ -18,7 +20,15 @@ SPEED = ("Speed", 16, True, 0.01, -100, 100, "m/s", "speed along the heading")
 ACC = ("LonAccel", 16, True, 0.001, -20, 20, "m/s^2", "longitudinal acceleration")
 CURV = ("Curvature", 16, True, 0.00001, -0.3, 0.3, "1/m", "path curvature, positive to the left")
 
+FD_LENGTHS = (8, 12, 16, 20, 24, 32, 48, 64)
+TRAILER_BYTES = 5
+NODES = ("VEHICLE", "PERCEPTION", "PLANNER", "FSGW")
+
 MESSAGES = [
+    ("FreshnessSync", 0x0F0, 0, "*", 0x10, 1000,
+     "A node's full SecOC freshness value: sent first and then every second by every node (gateway/secoc.py).",
+     [("Node", 8, False, 1, 0, 3, "", "the node whose value this is (its key signs this frame)"),
+      ("SyncFreshness", 53, False, 1, 0, 9007199254740991, "", "the node's next freshness value")]),
     # name, id, dlc, sender, data_id, cycle ms, comment, signals
     ("EgoState", 0x100, 24, "VEHICLE", 0x11, 20, "Ego vehicle state (rear axle), 50 Hz.",
      [TS, POS("PosX"), POS("PosY"), YAW, SPEED, ACC,
@@ -66,9 +76,10 @@ MESSAGES = [
       POS("PosX"), POS("PosY"), YAW, SPEED, ACC, CURV]),
     ("GatewayStatus", 0x220, 20, "FSGW", 0x24, 100, "Gateway health, 10 Hz.",
      [("State", 8, False, 1, 0, 3, "", "gateway state"),
-      ("FaultFlags", 16, False, 1, 0, 4095, "",
+      ("FaultFlags", 16, False, 1, 0, 8191, "",
        "bit field: 0 EGO_STALE, 1 OBJECTS_STALE, 2 TRAJ_STALE, 3 E2E_ERROR, 4 RANGE_ERROR, 5 DEADLINE_MISS, "
-       "6 SOLVER_FAILURE, 7 BUS_ERROR, 8 TX_CONFLICT, 9 VERIFIER_INCONSISTENT, 10 CLOCK_JUMP, 11 EGO_IMPLAUSIBLE"),
+       "6 SOLVER_FAILURE, 7 BUS_ERROR, 8 TX_CONFLICT, 9 VERIFIER_INCONSISTENT, 10 CLOCK_JUMP, 11 EGO_IMPLAUSIBLE, "
+       "12 AUTH_ERROR"),
       ("CycleTimeUs", 32, False, 1, 0, 4294967295, "us", "compute time of the last cycle"),
       ("DeadlineMisses", 32, False, 1, 0, 4294967295, "", "cycles whose verification missed the budget"),
       ("Interventions", 32, False, 1, 0, 4294967295, "", "cycles that switched to a fail-safe part")]),
@@ -79,6 +90,7 @@ CHOICES = {
     ("GatewayCommand", "Mode"): ["STANDSTILL", "NOMINAL", "FAILSAFE"],
     ("VerifiedTrajHeader", "Verdict"): ["VERIFIED", "FAILSAFE_CONTINUED"],
     ("GatewayStatus", "State"): ["STARTING", "RUNNING", "DEGRADED", "FAULT"],
+    ("FreshnessSync", "Node"): list(NODES),
 }
 
 
@@ -89,10 +101,12 @@ def fmt(x: float) -> str:
 def main() -> None:
     lines = ['VERSION "fsgw-1"', "", "NS_ :", "\tCM_", "\tBA_DEF_", "\tBA_", "\tVAL_", "\tBA_DEF_DEF_", "",
              "BS_:", "", "BU_: FSGW VEHICLE PLANNER PERCEPTION", ""]
-    comments, attrs, vals = [], [], []
+    comments, attrs, vals, txs = [], [], [], []
     for name, mid, dlc, sender, data_id, cycle, comment, signals in MESSAGES:
-        receivers = "VEHICLE" if sender == "FSGW" else "FSGW"
-        lines.append(f"BO_ {mid} {name}: {dlc} {sender}")
+        receivers = "VEHICLE" if sender == "FSGW" else ("FSGW" if sender != "*" else ",".join(NODES))
+        bits = 16 + sum(sig[1] for sig in signals)
+        dlc = min(n for n in FD_LENGTHS if n >= -(-bits // 8) + TRAILER_BYTES)
+        lines.append(f"BO_ {mid} {name}: {dlc} {'Vector__XXX' if sender == '*' else sender}")
         lines.append(f' SG_ CRC : 0|8@1+ (1,0) [0|255] "" {receivers}')
         lines.append(f' SG_ Counter : 8|4@1+ (1,0) [0|15] "" {receivers}')
         bit = 16
@@ -101,7 +115,14 @@ def main() -> None:
                          f'[{fmt(lo)}|{fmt(hi)}] "{unit}" {receivers}')
             comments.append(f'CM_ SG_ {mid} {sig} "{sc}";')
             bit += bits
-        assert bit <= 8 * dlc, (name, bit)
+        trailer = 8 * (dlc - TRAILER_BYTES)
+        lines.append(f' SG_ SecOCFreshness : {trailer}|8@1+ (1,0) [0|255] "" {receivers}')
+        lines.append(f' SG_ SecOCMAC : {trailer + 8}|32@1+ (1,0) [0|4294967295] "" {receivers}')
+        comments.append(f'CM_ SG_ {mid} SecOCFreshness "low byte of the sender\'s SecOC freshness value";')
+        comments.append(f'CM_ SG_ {mid} SecOCMAC "AES-128-CMAC truncated to 32 bits over DataID, bytes 1 .. '
+                        f'{dlc - TRAILER_BYTES - 1} and the full freshness value";')
+        if sender == "*":
+            txs.append(f"BO_TX_BU_ {mid} : {','.join(NODES)};")
         lines.append("")
         comments.append(f'CM_ BO_ {mid} "{comment} E2E profile 2: CRC byte 0, Counter byte 1 low nibble, '
                         f'DataID {data_id}.";')
@@ -114,7 +135,7 @@ def main() -> None:
         for (mname, sname), ch in CHOICES.items():
             if mname == name:
                 vals.append(f"VAL_ {mid} {sname} " + " ".join(f'{i} "{c}"' for i, c in enumerate(ch)) + " ;")
-    lines += comments + [""]
+    lines += txs + [""] + comments + [""]
     lines += [
         'BA_DEF_ BO_ "VFrameFormat" ENUM "StandardCAN","ExtendedCAN","reserved","J1939PG","reserved","reserved",'
         '"reserved","reserved","reserved","reserved","reserved","reserved","reserved","reserved","StandardCAN_FD",'

@@ -53,7 +53,7 @@ def _integral_of_decay(t: np.ndarray, tau: float) -> np.ndarray:
 
 def _come_to_rest(plan: Trajectory, t: np.ndarray, v: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Speeds never below 0; a vehicle still moving where the plan has come to rest brakes to rest at the
-    plan's last deceleration (at least MIN_STOP_DECEL)."""
+    plan's last deceleration (at least MIN_STOP_DECEL), and never speeds up there."""
     v, a = v.copy(), a.copy()
     moving = (plan.v > AT_REST) | (plan.a > 0.05)
     rest = len(plan) if moving[-1] else int(np.flatnonzero(moving)[-1]) + 1 if moving.any() else 0
@@ -62,6 +62,8 @@ def _come_to_rest(plan: Trajectory, t: np.ndarray, v: np.ndarray, a: np.ndarray)
         left = v[rest] - decel * (t[rest:] - t[rest])
         v[rest:] = np.maximum(left, 0.0)
         a[rest:] = np.where(left > 0.0, -decel, 0.0)
+    # a brake held at rest moves nobody: the lag of its onset does not speed the vehicle up
+    v[rest:] = np.minimum.accumulate(v[rest:]) if rest < len(plan) else v[rest:]
     stopped = v <= 0.0
     v[stopped] = 0.0
     a[stopped & (a < 0.0)] = 0.0

@@ -29,6 +29,7 @@ from .model import Trajectory
 from .params import FailSafeParams, VehicleParams
 
 MIN_STEP_FOR_DIRECTION = 0.05   # [m] shorter steps have no meaningful direction (standstill, creeping)
+REST_SPEED = 0.05              # [m/s] standstill, within resampling and the CAN signal's rounding
 POSITION_SLACK = 0.002          # [m] both ends of a step rounded to the CAN signals' 1 mm
 
 
@@ -113,10 +114,12 @@ def _speed_from_accel(traj: Trajectory, fp: FailSafeParams) -> Inconsistency | N
     accel = np.diff(traj.v) / traj.dt
     a = traj.a
     bad, lo, hi = _between(accel, a[:-1], a[1:], fp.kinematic_tolerance_accel)
-    # a step that can end at standstill brakes less than its command (the speed cannot go below 0), and a
-    # plan at rest may hold a braking command
-    reach_rest = traj.v[1:] <= np.maximum(-np.minimum(a[:-1], a[1:]), 0.0) * traj.dt + 0.05
-    bad &= ~(reach_rest & (accel >= lo) & (accel <= np.maximum(hi, 0.0) + fp.kinematic_tolerance_accel))
+    # a step that can end at standstill brakes less than its command (the speed cannot go below 0; linear
+    # resampling of the stop too), and a plan at rest may hold a braking command; a step that does not slow
+    # down and is not at rest must follow its command
+    reach_rest = traj.v[1:] <= np.maximum(-np.minimum(a[:-1], a[1:]), 0.0) * traj.dt + REST_SPEED
+    slowing = (accel <= -fp.kinematic_tolerance_accel) | ((traj.v[:-1] <= REST_SPEED) & (traj.v[1:] <= REST_SPEED))
+    bad &= ~(reach_rest & slowing & (accel >= lo) & (accel <= np.maximum(hi, 0.0) + fp.kinematic_tolerance_accel))
     return _first(bad, "acceleration implied by the speeds", accel, lo, hi, "m/s^2")
 
 

@@ -1,7 +1,8 @@
-"""Bus-off by injected error frames, and the CAN interface deleted and recreated: on a real vcan0 in a
-virtme-ng VM, with `fsgw run` as its own process. Asserted from the gateway's own frames on the bus
-(GatewayStatus.FaultFlags, GatewayCommand): BUS_ERROR is raised, the process survives, it reopens the
-interface and commands again, and BUS_ERROR clears. Timing inside the VM is meaningless (software
+"""A flood of foreign frames, bus-off by injected error frames, and the CAN interface deleted and
+recreated: on a real vcan0 in a virtme-ng VM, with `fsgw run` as its own process (kernel CAN filters for
+the DBC's IDs). Asserted from the gateway's own frames on the bus (GatewayStatus.FaultFlags,
+GatewayCommand): commands go on through the flood, BUS_ERROR is raised, the process survives, it reopens
+the interface and commands again, and BUS_ERROR clears. Timing inside the VM is meaningless (software
 emulation): the budget is widened so that verification can finish there, and only order is asserted."""
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import textwrap
 
 import pytest
 
+from gateway.secoc import Keys, write_keys
 from tests.vm import ROOT, run_in_vm
 
 BUS_ERROR = 128
@@ -41,7 +43,11 @@ def test_error_frames_and_interface_loss_on_real_vcan(tmp_path):
         max_delay_ms = 1000
         [zenoh]
         enabled = false
-        """))
+        [secoc]
+        enabled = true
+        key_file = "{keys}"
+        """).replace("{keys}", str(out / "secoc.keys")))
+    write_keys(out / "secoc.keys", Keys.for_simulation())     # the feeder signs with the simulation keys
     cfg.chmod(0o644)
     log = run_in_vm(out, f"""\
         {sys.executable} -m gateway.cli run --config {cfg} > {out}/gateway.log 2>&1 &
@@ -64,6 +70,11 @@ def test_error_frames_and_interface_loss_on_real_vcan(tmp_path):
     from tests.faults.vm_bus_faults import STORM
 
     storm_on, storm_off = STORM
+    flood_on, flood_off = ev["flood_on"], ev["flood_off"]
+    half = (flood_off - flood_on) / 2                 # commands go on through a flood of foreign frames
+    during_flood = [m for t, m in cmd if flood_on + half <= t < flood_off]
+    after_flood = [m for t, m in cmd if flood_off <= t < flood_off + half]
+    assert during_flood and len(during_flood) >= 0.5 * len(after_flood), (len(during_flood), len(after_flood))
     during_storm = [f for t, f, _ in st if storm_on + 0.5 <= t < storm_off]
     assert during_storm and all(f & BUS_ERROR for f in during_storm), "BUS_ERROR not raised by the error frames"
     before = [f for t, f, _ in st if storm_on - 4.0 <= t < storm_on]

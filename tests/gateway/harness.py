@@ -13,7 +13,7 @@ import can
 from gateway.app import Gateway
 from gateway.codec import Codec
 from gateway.config import BudgetMode, Config, ZenohConfig
-from hil_sim.frames import InputSender, read_outputs
+from hil_sim.frames import InputSender, read_outputs, signing_codecs
 from hil_sim.vehicle import VehicleModel
 from verifier.examples import lane_trajectory
 
@@ -34,6 +34,7 @@ class Loop:
     send_traj: bool = True
     planner: Callable[["Loop"], object] | None = None     # the intended trajectory from the loop's state
     verifier: object = None                                # a Verifier for the gateway (None: its own)
+    signed: bool = True                                    # SecOC on every frame (simulation keys)
 
     def __post_init__(self) -> None:
         self.channel = f"fsgw-test-{next(_ids)}"
@@ -46,8 +47,8 @@ class Loop:
                                     budget_mode=BudgetMode.MODELLED)
         self.cfg = replace(cfg, map_path=f"sample:{self.map_name}")
         self.t = 1000.0
-        self.codec = Codec()
-        self.gw = Gateway(self.gw_bus, self.cfg, codec=self.codec, clock=lambda: self.t, verifier=self.verifier)
+        gw_codec, self.codec = signing_codecs() if self.signed else (Codec(), Codec())
+        self.gw = Gateway(self.gw_bus, self.cfg, codec=gw_codec, clock=lambda: self.t, verifier=self.verifier)
         self.road = self.gw.verifier.road
         ln = self.road.lanes[self.lane]
         x, y = ln.frame.to_cartesian(self.s0, 0.0)

@@ -81,6 +81,9 @@ def test_no_command_differs_from_the_verified_states(v0, pieces, forgeries, wher
             if act is None or int(c["Mode"]) == 0 or t > act.end_time():
                 continue
             a_ref = act.traj.value_at("a", t + law.accel_lookahead)
+            at_rest = act.traj.value_at("v", t + law.accel_lookahead) < 0.05
+            if at_rest and abs(c["AccelRequest"] - law.hold_accel) < 2e-3:
+                continue                                  # verified at rest: the law's brake hold (command.py)
             k_ref = act.traj.value_at("kappa", t + law.curvature_lookahead)
             assert abs(c["AccelRequest"] - a_ref) <= law.feedback_accel_max + 2e-3
             assert abs(c["CurvatureRequest"] - k_ref) <= law.feedback_curvature_max + 2e-5

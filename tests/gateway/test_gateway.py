@@ -90,10 +90,12 @@ def test_counter_jump_and_repeat_are_rejected(loop):
     loop.warm()
     sent = loop.sender
     loop.send_ego = False
+    c = sent.counters["EgoState"]
     good = sent.frame("EgoState", _ego_signals(loop))
+    repeat = _frame(loop, "EgoState", _ego_signals(loop), counter=c)      # authentic, its counter repeated
     jump = _frame(loop, "EgoState", dict(_ego_signals(loop, dx=30.0), TimestampMs=loop.ms() + 2),
-                  counter=(sent.counters["EgoState"] + 5) % 16)
-    loop.cycle(inject=[good, good, jump])                    # repeat (replay) and a jump of 6
+                  counter=(c + 6) % 16)
+    loop.cycle(inject=[good, repeat, jump])                   # a repeat and a jump of 6
     r = loop.gw.rx["EgoState"].errors
     assert r["counter_repeat"] == 1 and r["counter_jump"] == 1
     assert loop.gw.stats.rejected["counter"] == 2
@@ -104,8 +106,9 @@ def test_counter_jump_and_repeat_are_rejected(loop):
 def test_repeated_counter_errors_invalidate_until_recovery(loop):
     active = loop.warm()
     loop.send_ego = False
-    f = loop.sender.frame("EgoState", _ego_signals(loop))
-    cmds = [loop.cycle(inject=[f, f, f, f]) for _ in range(2)]       # replays: score saturates
+    c = loop.sender.counters["EgoState"]
+    cmds = [loop.cycle(inject=[_frame(loop, "EgoState", _ego_signals(loop), counter=c) for _ in range(4)])
+            for _ in range(2)]                                 # counter repeats: the score saturates
     assert loop.gw.rx["EgoState"].invalid
     assert "EGO_STALE" in loop.gw.last_record.faults
     assert loop.gw.active is active or loop.gw.active.adopted_at <= active.adopted_at + 0.2
@@ -128,15 +131,14 @@ def test_wrong_dlc_and_unknown_id_are_rejected(loop):
 
 def test_out_of_range_value_is_rejected(loop):
     loop.warm()
+    loop.send_ego = False                  # the forged frame is the sender's next one (its freshness value)
     m = loop.codec.by_name["EgoState"]
     sig = _ego_signals(loop)
-    sig.update(Counter=loop.sender.counters["EgoState"], CRC=0, Speed=300.0)   # raw fits 16 bits, DBC max 100
-    raw = bytearray(m.encode(sig, strict=False, padding=True))
-    from cantools.autosar import compute_profile2_crc
-    raw[0] = compute_profile2_crc(bytes(raw), loop.codec.data_id["EgoState"])
-    f = can.Message(arbitration_id=m.frame_id, data=bytes(raw), is_fd=True, is_extended_id=False)
+    sig.update(Counter=loop.sender.counters["EgoState"], CRC=0, SecOCFreshness=0, SecOCMAC=0,
+               Speed=300.0)                                            # raw fits 16 bits, DBC max 100
+    f = loop.codec.seal("EgoState", bytearray(m.encode(sig, strict=False, padding=True)))   # signed, as its sender
     loop.cycle(inject=[f])
-    assert loop.gw.stats.rejected["range"] == 1
+    assert loop.gw.stats.rejected["range"] == 1, loop.gw.stats.rejected
     assert "RANGE_ERROR" in loop.gw.last_record.faults
     assert loop.gw.ego.signals["Speed"] < 100
 

@@ -53,20 +53,32 @@ def test_dbc_maps_and_assets_are_package_data(venv):
     assert messages >= 9 and lanes == 3 and html > 100
 
 
-def test_check_config_accepts_the_units_example_config(venv):
-    r = run_outside(venv, "fsgw", "check-config", str(ROOT / "systemd" / "fsgw.toml"))
+def _example_config(venv, tmp_path, text: str | None = None) -> Path:
+    """The unit's example config with its key file made by `fsgw keygen`, as the README installs it."""
+    keys = tmp_path / "secoc.keys"
+    r = run_outside(venv, "fsgw", "keygen", str(keys))
+    assert r.returncode == 0 and oct(keys.stat().st_mode & 0o777) == "0o600", r.stderr
+    assert run_outside(venv, "fsgw", "keygen", str(keys)).returncode == 2        # never overwrites
+    cfg = tmp_path / "fsgw.toml"
+    text = text or (ROOT / "systemd" / "fsgw.toml").read_text()
+    assert 'key_file = "/etc/fsgw/secoc.keys"' in text
+    cfg.write_text(text.replace('key_file = "/etc/fsgw/secoc.keys"', f'key_file = "{keys}"'))
+    return cfg
+
+
+def test_check_config_accepts_the_units_example_config(venv, tmp_path):
+    r = run_outside(venv, "fsgw", "check-config", str(_example_config(venv, tmp_path)))
     assert r.returncode == 0, r.stdout + r.stderr
-    assert "OK" in r.stdout
+    assert "OK" in r.stdout and "secoc on" in r.stdout
 
 
 def test_the_units_execstart_starts_the_service(venv, tmp_path):
-    cfg = tmp_path / "fsgw.toml"
     text = (ROOT / "systemd" / "fsgw.toml").read_text()
     text = text.replace('interface = "socketcan"', 'interface = "virtual"').replace('channel = "can0"',
                                                                                    'channel = "fsgw-install"')
     text = text.replace('enabled = true', 'enabled = false', 1)
     text = text.replace('scene_dir = "/var/lib/fsgw/scenes"', f'scene_dir = "{tmp_path / "scenes"}"')
-    cfg.write_text(text)
+    cfg = _example_config(venv, tmp_path, text)
     exec_start = next(line.split("=", 1)[1] for line in (ROOT / "systemd" / "fsgw.service").read_text().splitlines()
                       if line.startswith("ExecStart="))
     argv = [a.replace("/opt/fsgw", str(venv)).replace("/etc/fsgw/fsgw.toml", str(cfg))

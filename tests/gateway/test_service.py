@@ -83,9 +83,15 @@ def test_command_lookaheads_from_the_config_reach_the_command():
     assert c.accel == pytest.approx(0.0) and c.curvature == pytest.approx(0.02)
 
 
-def test_example_config_is_valid_with_its_map():
-    road = load_config(ROOT / "systemd" / "fsgw.toml").road_map()
-    assert road.lanes
+def test_example_config_is_valid_with_its_map(tmp_path):
+    from gateway.secoc import Keys, write_keys
+
+    write_keys(tmp_path / "secoc.keys", Keys.generate())            # what `fsgw keygen` writes
+    text = (ROOT / "systemd" / "fsgw.toml").read_text()
+    cfg = tmp_path / "fsgw.toml"
+    cfg.write_text(text.replace('key_file = "/etc/fsgw/secoc.keys"', f'key_file = "{tmp_path / "secoc.keys"}"'))
+    loaded = load_config(cfg)
+    assert loaded.road_map().lanes and loaded.secoc.enabled and loaded.secoc.gateway() is not None
 
 
 # ------------------------------------------------------------------ sd_notify
@@ -229,7 +235,7 @@ def test_systemd_unit_verifies_and_is_hardened(tmp_path):
     line = [x for x in sec.stdout.splitlines() if "Overall exposure level" in x][0]
     score = float(line.split(":")[1].split()[0])
     print(f"systemd-analyze security: {score}")
-    assert score <= 2.5
+    assert score <= 2.0
     text = unit.read_text()
     for key in ("Type=notify", "WatchdogSec=", "Restart=on-failure", "User=fsgw", "CapabilityBoundingSet=\n"):
         assert key in text

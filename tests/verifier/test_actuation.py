@@ -86,3 +86,15 @@ def test_a_curvature_step_is_executed_late(straight):
     lag_heading = 10.0 * 0.01 * v.params.vehicle.curvature_lag                 # v * dkappa * tau
     assert ex.yaw[-1] - turn.yaw[-1] == pytest.approx(-lag_heading, rel=0.05)
     assert ex.y[-1] < turn.y[-1] - 0.5 * lag_heading * 40.0
+
+
+def test_a_brake_held_at_rest_does_not_move_the_vehicle():
+    """A plan at rest holding -3.3 m/s^2 from a vehicle at rest measuring 0 m/s^2: the brake's lagged onset
+    does not speed the vehicle up (the executed speed and position stay put)."""
+    from verifier import EgoState, Trajectory
+
+    n = 51
+    plan = Trajectory(0.0, 0.1, np.full(n, 40.0), np.full(n, -1.75), np.zeros(n), np.zeros(n), np.full(n, -3.3),
+                      np.zeros(n))
+    ex = executed(plan, EgoState(0.0, 40.0, -1.75, 0.0, 0.0, 0.0, 0.0), Params().vehicle)
+    assert np.all(ex.v == 0.0) and np.allclose(ex.x, 40.0)

@@ -37,6 +37,22 @@ def test_forged_fields_of_the_issue_are_refused_naming_the_point(straight):
     assert v.verify(Scene(ego_from(tr), (), tr)).verified
 
 
+def test_a_braking_command_on_a_plan_still_moving_is_refused(straight):
+    """Creeping at a constant 0.3 m/s with -3.3 m/s^2 in the acceleration field is not at rest: refused
+    (the vehicle would be commanded to brake along positions that do not). Braking to a stop and holding
+    the brake at rest are consistent."""
+    m, v = straight
+    n = 51
+    x = 40.0 + 0.3 * 0.1 * np.arange(n)
+    creep = Trajectory(0.0, 0.1, x, np.full(n, -1.75), np.zeros(n), np.full(n, 0.3), np.full(n, -3.3), np.zeros(n))
+    bad = first_inconsistency(creep, Params().vehicle, Params().failsafe)
+    assert bad is not None and bad.quantity == "acceleration implied by the speeds" and bad.index == 0
+    speed = np.maximum(2.0 - 3.0 * 0.1 * np.arange(n), 0.0)
+    pos = 40.0 + np.r_[0.0, np.cumsum(0.5 * (speed[1:] + speed[:-1]) * 0.1)]
+    stop = Trajectory(0.0, 0.1, pos, np.full(n, -1.75), np.zeros(n), speed, np.full(n, -3.0), np.zeros(n))
+    assert first_inconsistency(stop, Params().vehicle, Params().failsafe) is None
+
+
 @pytest.mark.parametrize("field, index, delta, quantity", [
     ("a", 20, 1.5, "acceleration implied by the speeds over the step from point 20 to 21"),
     ("kappa", 30, 0.02, "heading change implied by the curvature over the step from point 30 to 31"),

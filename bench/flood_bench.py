@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import itertools
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import can  # noqa: E402
 
-from bench import write_json  # noqa: E402
+from bench import StepTimer, write_json  # noqa: E402
 from hil_sim.runner import run_scenario  # noqa: E402
 from hil_sim.scenario import load_scenario  # noqa: E402
 
@@ -38,19 +37,7 @@ def one_run(scenario: str, flood: int) -> dict:
              for _ in range(3)]
     gw_bus, sim_bus, attacker = buses
     command_ms: list[float] = []
-    cpu_ms: list[float] = []
-    gws = []
-
-    def timed_steps(gw) -> None:
-        step = gw.step
-
-        def timed(now=None):
-            c0 = time.thread_time()
-            cmd = step(now)
-            cpu_ms.append((time.thread_time() - c0) * 1e3)
-            return cmd
-        gw.step = timed
-        gws.append(gw)
+    timer = StepTimer()
 
     def after_cycle(gw, t, cmd) -> None:
         command_ms.append(gw.last_record.command_ms)
@@ -58,13 +45,13 @@ def one_run(scenario: str, flood: int) -> dict:
             attacker.send(FOREIGN)
 
     try:
-        r = run_scenario(load_scenario(scenario), bus_pair=(gw_bus, sim_bus), on_gateway=timed_steps,
+        r = run_scenario(load_scenario(scenario), bus_pair=(gw_bus, sim_bus), on_gateway=timer,
                          on_cycle=after_cycle)
     finally:
         for b in buses:
             b.shutdown()
-    gw = gws[0]
-    return {"command_ms": command_ms[1:], "cpu_ms": cpu_ms[1:], "collision": r.collision,
+    gw = timer.gateway
+    return {"command_ms": command_ms[1:], "cpu_ms": timer.cpu_ms[1:], "collision": r.collision,
             "interventions": r.interventions, "nominal_share": r.nominal_share,
             "rejected_unknown_id": gw.stats.rejected["unknown_id"]}
 

@@ -22,7 +22,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench import write_json  # noqa: E402
+from bench import StepTimer, write_json  # noqa: E402
 from gateway.codec import Codec  # noqa: E402
 from hil_sim.frames import signing_codecs  # noqa: E402
 from hil_sim.runner import run_scenario  # noqa: E402
@@ -86,22 +86,9 @@ def per_cycle(scenario: str) -> dict:
 
 
 def _cycle_costs(scenario: str, signed: bool) -> dict:
-    cpu: list[float] = []
-    gws = []
-
-    def timed_steps(gw) -> None:
-        step = gw.step
-
-        def timed(now=None):
-            c0 = time.thread_time()
-            cmd = step(now)
-            cpu.append((time.thread_time() - c0) * 1e3)
-            return cmd
-        gw.step = timed
-        gws.append(gw)
-
-    r = run_scenario(load_scenario(scenario), on_gateway=timed_steps, signed=signed)
-    gw = gws[0]
+    timer = StepTimer()
+    r = run_scenario(load_scenario(scenario), on_gateway=timer, signed=signed)
+    gw, cpu = timer.gateway, timer.cpu_ms
     return {"cycles": len(cpu), "cpu_ms_per_cycle": {"median": float(np.median(cpu)),
                                                       "p99": float(np.percentile(cpu, 99))},
             "frames_in_per_cycle": gw.stats.frames / max(gw.stats.cycles, 1),

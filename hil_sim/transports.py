@@ -22,6 +22,7 @@ import can
 from gateway.secoc import Keys, write_keys
 
 UDP_GROUP = "239.74.163.2"
+SLOWDOWN = 40                  # an emulated VM on a busy host runs the simulator up to this much slower
 START_TIMEOUT_S = 600.0        # the gateway's and the simulator's start, until the simulator sees GatewayStatus
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -130,7 +131,7 @@ def _run_pair(sc, prefix, cfg, transport, channel, env, tmp, log_dir, kill_at=No
         while not started.exists() and sim.poll() is None and time.monotonic() < deadline:
             time.sleep(0.05)
         try:
-            _, err = sim.communicate(timeout=sc.duration * 4 + 120)
+            _, err = sim.communicate(timeout=sc.duration * SLOWDOWN + 120)
         except subprocess.TimeoutExpired:
             sim.kill()
             _, err = sim.communicate()

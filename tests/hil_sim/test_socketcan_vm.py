@@ -35,7 +35,7 @@ def test_socketcan_hil_in_a_vm(tmp_path):
         sleep 0.5
         kill $DUMP
         echo done > {out}/rc
-        """, timeout=900)
+        """, timeout=1800)
     gwlog = (out / "gateway.log").read_text() if (out / "gateway.log").exists() else ""
     assert (out / "rc").exists(), f"the VM script did not finish:\n{log[-3000:]}"
     assert (out / "result.json").exists(), f"the simulator failed:\n{log[-3000:]}\ngateway:\n{gwlog[-3000:]}"

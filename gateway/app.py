@@ -26,13 +26,13 @@ from typing import Callable
 import can
 import numpy as np
 
-from verifier import EgoState, ObjClass, Obstacle, Scene, Trajectory, Verdict, Verifier
+from verifier import EgoState, Failure, ObjClass, Obstacle, Scene, Trajectory, Verdict, Verifier
 from verifier.budget import ModelledBudget
 
 from . import scenes
 from .independent import IndependentCheck
 from .assembly import Assembled, Assembler
-from .codec import Codec, DecodeError, Decoded
+from .codec import Check, Codec, DecodeError, Decoded
 from .command import ActiveTrajectory, Command, Mode, sample_command
 from .config import BudgetMode, Config
 from .freshness import Freshness
@@ -58,6 +58,12 @@ class Fault(enum.IntFlag):
     CLOCK_JUMP = 1024               # an input's sender timestamps left its clock (rejected until confirmed)
     EGO_IMPLAUSIBLE = 2048          # an EgoState the vehicle cannot have reached since the last one: rejected
     AUTH_ERROR = 4096               # a frame whose SecOC MAC or freshness value does not verify: rejected
+
+
+# the fault a frame failing a receive check raises (the other checks only count it)
+CHECK_FAULTS: dict[Check, Fault] = {Check.CRC: Fault.E2E_ERROR, Check.DLC: Fault.E2E_ERROR,
+                                    Check.FORMAT: Fault.E2E_ERROR, Check.RANGE: Fault.RANGE_ERROR,
+                                    Check.AUTH: Fault.AUTH_ERROR}
 
 
 class State(enum.IntEnum):
@@ -348,13 +354,10 @@ class Gateway:
         try:
             d = self.codec.decode(msg, now)
         except DecodeError as exc:
-            self.stats.rejected[exc.kind] += 1
-            if exc.kind in ("crc", "dlc", "format"):
-                self.raise_fault(Fault.E2E_ERROR, now)
-            elif exc.kind == "range":
-                self.raise_fault(Fault.RANGE_ERROR, now)
-            elif exc.kind == "auth":
-                self.raise_fault(Fault.AUTH_ERROR, now)
+            self.stats.rejected[exc.kind.value] += 1
+            fault = CHECK_FAULTS.get(exc.kind)
+            if fault is not None:
+                self.raise_fault(fault, now)
             log.debug("rejected frame: %s", exc)
             return
         if d.name == SYNC_MESSAGE:                        # taken by the codec's SecOC
@@ -522,7 +525,7 @@ class Gateway:
                         self.active = ActiveTrajectory(verdict.trajectory, verdict.failsafe_start_index,
                                                        intended_id, now)
                         adopted = True
-                    elif "SolverError" in verdict.reason or "internal error" in verdict.reason:
+                    elif verdict.failure in (Failure.SOLVER, Failure.INTERNAL):
                         self.raise_fault(Fault.SOLVER_FAILURE, now)
         f = self.faults(now)
         if adopted and not f & Fault.TX_CONFLICT:

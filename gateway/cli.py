@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from importlib.metadata import version as package_version
 
 
 
@@ -192,6 +193,7 @@ def cmd_top(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="fsgw", description="fail-safe verification gateway")
+    ap.add_argument("--version", action="version", version=f"%(prog)s {package_version('fsgw')}")
     sub = ap.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("demo", help="closed-loop demo: the scenario library, gateway + simulator in-process")
     p.add_argument("--plot", default="fsgw-demo-plots", help="directory for the plots (default ./fsgw-demo-plots)")
@@ -199,7 +201,8 @@ def main(argv: list[str] | None = None) -> int:
     p.set_defaults(func=cmd_demo)
     p = sub.add_parser("run", help="run the gateway service")
     p.add_argument("--config", required=True, help="TOML configuration file")
-    p.add_argument("--log-level", default="info")
+    p.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error", "critical"],
+                   type=str.lower, help="log threshold (default info)")
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("check-config", help="validate a configuration file")
     p.add_argument("file")

@@ -6,6 +6,7 @@ faster on the 100 frames of a verified trajectory)."""
 
 from __future__ import annotations
 
+import enum
 import math
 import numbers
 from dataclasses import dataclass
@@ -30,10 +31,22 @@ def product_dbc() -> str:
     return resources.files("gateway").joinpath(DBC_RESOURCE).read_text(encoding="utf-8")
 
 
-class DecodeError(Exception):
-    """A frame that fails a check; ``kind`` is the counter it is reported under (``auth``: SecOC)."""
+class Check(enum.Enum):
+    """The receive check a frame failed; its value is the counter it is reported under."""
 
-    def __init__(self, kind: str, message: str) -> None:
+    ERROR_FRAME = "error_frame"
+    UNKNOWN_ID = "unknown_id"
+    FORMAT = "format"
+    DLC = "dlc"
+    CRC = "crc"
+    RANGE = "range"
+    AUTH = "auth"           # SecOC: MAC or freshness
+
+
+class DecodeError(Exception):
+    """A frame that fails a check (``kind``)."""
+
+    def __init__(self, kind: Check, message: str) -> None:
         super().__init__(message)
         self.kind = kind
 
@@ -117,29 +130,29 @@ class Codec:
     def decode(self, msg: can.Message, arrival: float) -> Decoded:
         """Checks ID, frame format, length, CRC, finiteness and DBC ranges; raises DecodeError."""
         if msg.is_error_frame:
-            raise DecodeError("error_frame", "error frame")
+            raise DecodeError(Check.ERROR_FRAME, "error frame")
         m = self.by_id.get(msg.arbitration_id)
         if m is None or msg.is_extended_id:
-            raise DecodeError("unknown_id", f"unknown frame id 0x{msg.arbitration_id:x}")
+            raise DecodeError(Check.UNKNOWN_ID, f"unknown frame id 0x{msg.arbitration_id:x}")
         if msg.is_remote_frame:
-            raise DecodeError("format", f"{m.name}: remote frame")
+            raise DecodeError(Check.FORMAT, f"{m.name}: remote frame")
         payload = bytes(msg.data)
         if len(payload) != m.length:
-            raise DecodeError("dlc", f"{m.name}: length {len(payload)}, expected {m.length}")
+            raise DecodeError(Check.DLC, f"{m.name}: length {len(payload)}, expected {m.length}")
         crc = compute_profile2_crc(payload, self.data_id[m.name])    # the acceptance test: cantools' own
         if crc != payload[0]:
-            raise DecodeError("crc", f"{m.name}: CRC mismatch (got 0x{payload[0]:02x}, expected 0x{crc:02x})")
+            raise DecodeError(Check.CRC, f"{m.name}: CRC mismatch (got 0x{payload[0]:02x}, expected 0x{crc:02x})")
         self._authenticate(m.name, payload)
         try:
             sig = m.decode(payload, decode_choices=False, scaling=True)
         except Exception as exc:  # noqa: BLE001 - cantools raises several kinds; all mean "bad frame"
-            raise DecodeError("format", f"{m.name}: cannot decode ({exc})") from exc
+            raise DecodeError(Check.FORMAT, f"{m.name}: cannot decode ({exc})") from exc
         for key, (lo, hi) in self._ranged[m.name].items():
             value = float(sig[key])
             if not math.isfinite(value):
-                raise DecodeError("range", f"{m.name}.{key}: not finite")
+                raise DecodeError(Check.RANGE, f"{m.name}.{key}: not finite")
             if (lo is not None and value < lo - 1e-9) or (hi is not None and value > hi + 1e-9):
-                raise DecodeError("range", f"{m.name}.{key} = {value} outside [{lo}, {hi}]")
+                raise DecodeError(Check.RANGE, f"{m.name}.{key} = {value} outside [{lo}, {hi}]")
         return Decoded(m.name, m.frame_id, int(sig["Counter"]), {k: float(v) for k, v in sig.items()}, arrival)
 
     def _authenticate(self, name: str, payload: bytes) -> None:
@@ -154,7 +167,7 @@ class Codec:
         else:
             return
         if why is not None:
-            raise DecodeError("auth", f"{name}: {why.value}")
+            raise DecodeError(Check.AUTH, f"{name}: {why.value}")
 
 
 def receive_filters(codec: Codec) -> list[dict]:

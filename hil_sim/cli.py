@@ -16,6 +16,7 @@ import multiprocessing as mp
 import sys
 import time
 import warnings
+from importlib.metadata import version as package_version
 from pathlib import Path
 
 
@@ -52,25 +53,28 @@ def cmd_run(a) -> int:
     if a.transport != "virtual":
         from .transports import run_external
 
-        r = run_external(sc, a.transport, channel=a.channel, log_dir=Path(a.log_dir) if a.log_dir else None)
+        runs = [run_external(sc, a.transport, channel=a.channel, log_dir=Path(a.log_dir) if a.log_dir else None)]
     else:
         from .runner import diagnostics_config
 
         cfg = diagnostics_config(a.zenoh, a.vehicle_id)
-        r = None
-        for _ in range(max(1, a.repeat)):
-            r = run_scenario(sc, record=bool(a.plot), realtime=a.realtime, config=cfg)
-    print(table([r]))
+        runs = [run_scenario(sc, record=bool(a.plot), realtime=a.realtime, config=cfg)
+                for _ in range(max(1, a.repeat))]
+    print(table(runs))
     if a.plot:
         from .plots import plot_run
 
-        print(f"plot: {plot_run(r, sc.road(), Path(a.plot) / f'{sc.name}.png')}")
+        print(f"plot: {plot_run(runs[-1], sc.road(), Path(a.plot) / f'{sc.name}.png')}")
     if a.json:
-        Path(a.json).write_text(json.dumps(r.row(), indent=2, default=str))
-    ok = _expectations(sc, r)
-    for msg in ok:
-        print(f"expectation not met: {msg}")
-    return 1 if ok or r.collision else 0
+        rows = [x.row() for x in runs]
+        Path(a.json).write_text(json.dumps(rows[0] if len(rows) == 1 else rows, indent=2, default=str))
+    failed = 0
+    for i, run in enumerate(runs, 1):
+        bad = _expectations(sc, run)
+        for msg in bad:
+            print(f"expectation not met{f' (run {i})' if len(runs) > 1 else ''}: {msg}")
+        failed += bool(bad) or run.collision
+    return 1 if failed else 0
 
 
 def _expectations(sc, r) -> list[str]:
@@ -188,6 +192,7 @@ def main(argv=None) -> int:
     warnings.filterwarnings("ignore", category=RuntimeWarning)
     ap = argparse.ArgumentParser(prog="hil-sim", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--version", action="version", version=f"%(prog)s {package_version('fsgw')}")
     sub = ap.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("run", help="run one scenario (a library name or a TOML file)")
     p.add_argument("scenario")
@@ -200,7 +205,7 @@ def main(argv=None) -> int:
     p.add_argument("--zenoh", metavar="ENDPOINT", action="append",
                    help="publish the gateway's diagnostics over Zenoh, listening on ENDPOINT (e.g. tcp/127.0.0.1:7447)")
     p.add_argument("--vehicle-id", default="sim", help="vehicle id in the diagnostics keys (default sim)")
-    p.add_argument("--repeat", type=int, default=1, help="run the scenario N times in a row (for watching)")
+    p.add_argument("--repeat", type=int, default=1, help="run the scenario N times in a row, each judged")
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("batch", help="run seeds of a randomized family")
     p.add_argument("family")
@@ -237,13 +242,6 @@ def main(argv=None) -> int:
     p.set_defaults(func=cmd_run_recording)
     p = sub.add_parser("list", help="the scenario library")
     p.set_defaults(func=cmd_list)
-    p = sub.add_parser("_sim", help=argparse.SUPPRESS)      # the simulator side of an external run
-    p.add_argument("scenario")
-    p.add_argument("--transport", required=True)
-    p.add_argument("--channel", required=True)
-    p.add_argument("--out", required=True)
-    p.set_defaults(func=lambda a: __import__("hil_sim.transports", fromlist=["x"]).simulate_on_bus(
-        a.scenario, a.transport, a.channel, Path(a.out)))
     a = ap.parse_args(argv)
     return a.func(a)
 

@@ -1,8 +1,10 @@
 """The open-loop replay study on recorded traffic (the paper's Sec. VI-D): each recorded vehicle in turn is
 the ego, its recorded future (up to 5 s) the intended trajectory, every ``period`` seconds, all other
-recorded road users the obstacles, default parameters. Per cycle: the verdict, the same cycle with no
-obstacles (the ceiling), the verification's time, and for a verified trajectory an independent check
-against the others' RECORDED motion (footprint polygons), each overlap classified by the contract.
+recorded road users the obstacles, default parameters. The QPs' time limits are counted in the work model's
+iterations (an unlimited ModelledBudget), so the verdicts do not depend on the machine's load. Per cycle:
+the verdict, the same cycle with no obstacles (the ceiling), the verification's time, and for a verified
+trajectory an independent check against the others' RECORDED motion (footprint polygons), each overlap
+classified by the contract.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from scipy.signal import savgol_filter
 from shapely import intersects, polygons
 
 from verifier import EgoState, Params, Scene, Trajectory, Verifier
+from verifier.budget import ModelledBudget
 
 from .contract import ContractMonitor
 from .recording import VEHICLE_CLASSES, Recording, Track
@@ -106,9 +109,9 @@ def _cycle(rec, track, t, params, verifier, empty) -> Cycle | None:
                    v=float(intended.v[0]), a=float(intended.a[0]), kappa=float(intended.kappa[0]))
     others = rec.obstacles_at(t, without=track.obj_id)
     w0, c0 = time.perf_counter(), time.process_time()
-    verdict = verifier.verify(Scene(ego, others, intended))
+    verdict = verifier.verify(Scene(ego, others, intended), budget=ModelledBudget(math.inf))
     wall, cpu = (time.perf_counter() - w0) * 1e3, (time.process_time() - c0) * 1e3
-    ceiling = empty.verify(Scene(ego, (), intended)).verified
+    ceiling = empty.verify(Scene(ego, (), intended), budget=ModelledBudget(math.inf)).verified
     cycle = Cycle(file=rec.name, ego_id=track.obj_id, t=round(t, 3), obstacles=len(others),
                   verified=verdict.verified, in_full=verdict.verified and verdict.reason == "verified",
                   time_to_react=verdict.time_to_react if verdict.verified else None,

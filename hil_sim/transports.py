@@ -112,7 +112,7 @@ def _run_pair(sc, prefix, cfg, transport, channel, env, tmp, log_dir, kill_at=No
     started = tmp / "started"
     events = {}
     try:
-        sim = subprocess.Popen(prefix + [sys.executable, "-m", "hil_sim.cli", "_sim", sc.name, "--transport",
+        sim = subprocess.Popen(prefix + [sys.executable, "-m", "hil_sim.transports", sc.name, "--transport",
                                          transport, "--channel", channel, "--out", str(out)],
                                cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         if kill_at is not None:
@@ -175,3 +175,20 @@ def simulate_on_bus(scenario_name: str, transport: str, channel: str, out: Path)
                     "cmd_mode": r.trace.get("cmd_mode", [])}
     out.write_text(json.dumps(row, default=str))
     return 0
+
+
+def _simulator_main(argv: list[str] | None = None) -> int:
+    """The simulator side of an external run (``python -m hil_sim.transports``), started by run_external."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m hil_sim.transports")
+    ap.add_argument("scenario")
+    ap.add_argument("--transport", required=True)
+    ap.add_argument("--channel", required=True)
+    ap.add_argument("--out", required=True)
+    a = ap.parse_args(argv)
+    return simulate_on_bus(a.scenario, a.transport, a.channel, Path(a.out))
+
+
+if __name__ == "__main__":
+    sys.exit(_simulator_main())

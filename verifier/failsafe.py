@@ -124,24 +124,40 @@ class FailSafePlanner:
     def _followers(self, ctx: PlanningContext, x0: FailSafeStart, lo: float, hi: float) -> np.ndarray:
         """Obstacles that are legal followers in the band [lo, hi] of the ego's lateral positions in a lane:
         lane-following in that lane (their box centred in the band, never a cut-in row) along the reference
-        direction, with their least position behind the ego's centre at the start (Sec. V-C, eq. 20): a
-        vehicle in another lane is never one. A boolean mask over the obstacle indices of the occupancy
+        direction, with their least position behind the ego's centre when first in the band (Sec. V-C, eq. 20):
+        a vehicle in another lane is never one. A boolean mask over the obstacle indices of the occupancy
         set (read-only, memoised per context)."""
         return _memo(ctx, ("followers", x0, lo, hi), lambda: self._followers_of(ctx, x0, lo, hi))
 
-    def _grown(self, ctx: PlanningContext) -> tuple[np.ndarray, np.ndarray]:
-        """d_lo - r and d_hi + r of every box (grown by the circle radius), once per verification."""
-        r = self.p.vehicle.circle_radius
-        return _memo(ctx, "grown", lambda: (ctx.occ.d_lo - r, ctx.occ.d_hi + r))
+    def _grown(self, ctx: PlanningContext, r: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """d_lo - r and d_hi + r of every box (r: the circle radius unless given), once per verification."""
+        r = self.p.vehicle.circle_radius if r is None else r
+        return _memo(ctx, ("grown", r), lambda: (ctx.occ.d_lo - r, ctx.occ.d_hi + r))
+
+    def _body(self, man: Maneuver, x0: FailSafeStart) -> tuple[float, float | None]:
+        """The footprint's reach across the path beside each circle centre, and the heading bound of the
+        lateral QP that makes it hold (None: the QP's own): braking keeps a small heading, so its footprint
+        is nearly as narrow as the vehicle; the evasive manoeuvres turn up to the QP's limit."""
+        from .lateral import PSI_MAX
+        if man != Maneuver.BRAKE:
+            return self.p.vehicle.lateral_extent(PSI_MAX), None
+        psi_cap = min(max(self.p.failsafe.brake_heading_limit, abs(x0.psi) + 0.02), PSI_MAX)
+        return self.p.vehicle.lateral_extent(psi_cap), psi_cap
 
     def _followers_of(self, ctx: PlanningContext, x0: FailSafeStart, lo: float, hi: float) -> np.ndarray:
         occ = ctx.occ
-        sl = occ.interval(x0.k0, x0.k0 + 1)
+        sl = occ.interval(x0.k0, x0.k0 + self.N)
         centre = x0.s + self.p.vehicle.center_offset
         mid = 0.5 * (occ.d_lo[sl] + occ.d_hi[sl])
-        m = occ.follow[sl] & (mid > lo - FOLLOWER_SLACK) & (mid < hi + FOLLOWER_SLACK) & (occ.s_lo[sl] < centre)
+        rows = np.flatnonzero(occ.follow[sl] & (mid > lo - FOLLOWER_SLACK) & (mid < hi + FOLLOWER_SLACK)) + sl.start
+        obs, step = occ.obs[rows], occ.step[rows]
+        first = np.full(len(occ.obstacle_ids) + 1, np.iinfo(np.int64).max)
+        np.minimum.at(first, obs, step)
+        # judged where it is first in the band: at the start, or later when it comes along its lane from
+        # behind the route's first lane (its boxes there are clipped to the route's start, behind the ego)
+        m = (step == first[obs]) & (occ.s_lo[rows] < centre)
         mask = np.zeros(len(occ.obstacle_ids) + 1, dtype=bool)
-        mask[occ.obs[sl][m]] = True
+        mask[obs[m]] = True
         mask.setflags(write=False)
         return mask
 
@@ -333,20 +349,23 @@ class FailSafePlanner:
         return max(0.0, 2 * (d_eva - v_lat * span) / span ** 2)
 
     def lateral_bounds(self, ctx: PlanningContext, x0: FailSafeStart, s: np.ndarray, d_target: float,
-                       ignore: np.ndarray, ignore_band: tuple[float, float], active: np.ndarray):
+                       ignore: np.ndarray, ignore_band: tuple[float, float], active: np.ndarray,
+                       reach: float | None = None):
         """d_i,min / d_i,max for the three circles along the planned s(t) (steps 1..N), and road bounds;
         ``ignore``: mask of the obstacles (legal followers) whose rows in ``ignore_band`` are left out;
-        ``active``: the cut-in rows that count along this s(t) (``active_cut_ins``). Memoised per context on
-        the identity of ``s``, ``ignore`` and ``active`` (kept in the memo, so never reused)."""
-        key = ("lat", x0, id(s), d_target, id(ignore), ignore_band, id(active))
+        ``active``: the cut-in rows that count along this s(t) (``active_cut_ins``); ``reach``: the footprint's
+        reach across the path beside a circle centre (``_body``; None: the circle radius). Memoised per context
+        on the identity of ``s``, ``ignore`` and ``active`` (kept in the memo, so never reused)."""
+        reach = self.p.vehicle.circle_radius if reach is None else reach
+        key = ("lat", x0, id(s), d_target, id(ignore), ignore_band, id(active), reach)
         hit = ctx.memo.get(key)
         if hit is None or hit[0] is not s or hit[1] is not ignore or hit[2] is not active:
             hit = ctx.memo[key] = (s, ignore, active,
-                                   self._lateral_bounds(ctx, x0, s, d_target, ignore, ignore_band, active))
+                                   self._lateral_bounds(ctx, x0, s, d_target, ignore, ignore_band, active, reach))
         return hit[3]
 
     def _lateral_bounds(self, ctx: PlanningContext, x0: FailSafeStart, s: np.ndarray, d_target: float,
-                        ignore: np.ndarray, ignore_band: tuple[float, float], active: np.ndarray):
+                        ignore: np.ndarray, ignore_band: tuple[float, float], active: np.ndarray, reach: float):
         vp = self.p.vehicle
         occ, N, k0 = ctx.occ, self.N, x0.k0
         r = vp.circle_radius
@@ -377,10 +396,10 @@ class FailSafePlanner:
         rr, cc = r_all[b], c_all[b]
         dmin_f, dmax_f = dmin.ravel(), dmax.ravel()         # views: 1-D ufunc.at is ~8x faster than 2-D
         for st in (m[rr], m[rr] + 1):
-            np.maximum.at(dmin_f, st * 3 + cc, occ.d_hi[rows[rr]] + r)
+            np.maximum.at(dmin_f, st * 3 + cc, occ.d_hi[rows[rr]] + reach)
         rr, cc = r_all[~b], c_all[~b]
         for st in (m[rr], m[rr] + 1):
-            np.minimum.at(dmax_f, st * 3 + cc, occ.d_lo[rows[rr]] - r)
+            np.minimum.at(dmax_f, st * 3 + cc, occ.d_lo[rows[rr]] - reach)
         dmin, dmax = dmin[1:], dmax[1:]
         dmin.setflags(write=False)
         dmax.setflags(write=False)
@@ -422,12 +441,13 @@ class FailSafePlanner:
             return False
         lon = self.emergency_braking(x0, a_min)
         fol_ego = self._followers(ctx, x0, lo_b, hi_b)
+        reach, _ = self._body(Maneuver.BRAKE, x0)
         dmin, dmax = self.lateral_bounds(ctx, x0, lon.s, ego.center, fol_ego, (lo_b, hi_b),
-                                         self.active_cut_ins(ctx, x0, lon))
+                                         self.active_cut_ins(ctx, x0, lon), reach)
         held = x0.d + self.lat.offsets * x0.psi
         if (dmin > held[None, :] + 1e-9).any() or (dmax < held[None, :] - 1e-9).any():
             return False
-        return not self.terminal_postcheck(ctx, x0, lon, float(held.min()), float(held.max()), a_min)
+        return not self.terminal_postcheck(ctx, x0, lon, float(held.min()), float(held.max()), a_min, reach)
 
     def plan(self, ctx: PlanningContext, x0: FailSafeStart, evasive_only: bool = False
              ) -> tuple[FailSafeTrajectory | None, str]:
@@ -555,7 +575,8 @@ class FailSafePlanner:
                 traj = self._lateral(ctx, x0, lon, man, lane, self._followers(ctx, x0, lo_b, hi_b), (lo_b, hi_b))
                 dN = traj[1][-1] + self.lat.offsets * float(traj[0].yaw[-1] - ctx.ref.heading_at(lon.s[-1]))
                 a_after = a_min_b if man == Maneuver.BRAKE else -a_brake
-                why = self.terminal_postcheck(ctx, x0, lon, float(dN.min()), float(dN.max()), a_after)
+                why = self.terminal_postcheck(ctx, x0, lon, float(dN.min()), float(dN.max()), a_after,
+                                              self._body(man, x0)[0])
                 if why:
                     reasons.append(f"{man.value}: {why}")
                     continue
@@ -645,15 +666,17 @@ class FailSafePlanner:
         return ""
 
     def terminal_postcheck(self, ctx: PlanningContext, x0: FailSafeStart, lon: LonSolution, lo: float,
-                           hi: float, a_brake: float) -> str:
+                           hi: float, a_brake: float, reach: float | None = None) -> str:
         """Soundness beyond the horizon, independent of which boxes the QP was given: every box of the last
         interval that touches the lane band and is not behind the ego must satisfy S1 (eq. 4, exact); cut-in
-        rows only where a legal changer may be (rule 2, judged through the braking after the horizon)."""
+        rows only where a legal changer may be (rule 2, judged through the braking after the horizon).
+        ``reach``: the footprint's reach across the path beside the circle centres [lo, hi] (None: the
+        circle radius)."""
         vp, fp = self.p.vehicle, self.p.failsafe
         occ, N, k0 = ctx.occ, self.N, x0.k0
         r = vp.circle_radius
         sl = occ.interval(k0 + N - 1, k0 + N)
-        d_lo_r, d_hi_r = self._grown(ctx)
+        d_lo_r, d_hi_r = self._grown(ctx, reach)
         band = (d_lo_r[sl] < hi) & (d_hi_r[sl] > lo) & (~occ.cut_in[sl] | self.active_cut_ins(ctx, x0, lon)[sl])
         fol = self._followers(ctx, x0, lo, hi)[occ.obs[sl]] & occ.follow[sl]
         rear = lon.s[-1] - r
@@ -679,8 +702,9 @@ class FailSafePlanner:
 
     def _lateral(self, ctx, x0, lon: LonSolution, man, lane: LaneCorridor, fol_ego, band):
         vp = self.p.vehicle
+        reach, psi_cap = self._body(man, x0)
         dmin, dmax = self.lateral_bounds(ctx, x0, lon.s, lane.center, fol_ego, band,
-                                         self.active_cut_ins(ctx, x0, lon))
+                                         self.active_cut_ins(ctx, x0, lon), reach)
         why = self._lateral_precheck(x0, lon, dmin, dmax)
         if why:
             raise SolverError(why)
@@ -694,7 +718,7 @@ class FailSafePlanner:
         start = self._lat_start(man, lane, lon, t_start, ctx.dt)
         lat = self._charged(ctx, self.lat.qp, self.lat.solve, np.array([x0.d, x0.psi, x0.kappa, x0.kappa_dot]),
                             lon.v, lon.a, kref, lane.center, dmin, dmax, terminal, time_limit=lim.time_limit,
-                            max_iter=lim.max_iter, start_from=start)
+                            max_iter=lim.max_iter, start_from=start, psi_max=psi_cap)
         if lat.optimum is not None:
             self._lat_last.remember(self._lat_key(man, lane, lon), t_start, lat.optimum)
         x, y = ctx.ref.to_cartesian(lon.s, lat.d)

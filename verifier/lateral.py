@@ -156,11 +156,13 @@ class LateralQP:
     def solve(self, x0: np.ndarray, v: np.ndarray, a: np.ndarray, kappa_ref: np.ndarray, d_target: float,
               d_min: np.ndarray, d_max: np.ndarray, terminal: tuple[float, float] | None = None,
               time_limit: float | None = None, max_iter: int | None = None,
-              start_from: tuple[np.ndarray, np.ndarray, int] | None = None) -> LatSolution:
+              start_from: tuple[np.ndarray, np.ndarray, int] | None = None,
+              psi_max: float | None = None) -> LatSolution:
         """x0 = (d, ψ, κ, κ̇); v, a, kappa_ref of steps 0..N (N+1 values); circle bounds (N, 3) for steps
         1..N; ``terminal`` = (lo, hi) for every circle at step N (inside the target lane); ``time_limit``
         [s] for OSQP (None: the configured one); ``start_from`` = (x, y, shift): the optimum of an earlier
-        solve (LatSolution.optimum) whose start lies ``shift`` steps before this one, to start from."""
+        solve (LatSolution.optimum) whose start lies ``shift`` steps before this one, to start from;
+        ``psi_max``: a tighter bound on |ψ| than PSI_MAX (the footprint's lateral reach depends on it)."""
         fp, vp = self.params.failsafe, self.params.vehicle
         N, dt = self.N, self.dt
         x0 = np.asarray(x0, dtype=float)
@@ -196,6 +198,9 @@ class LateralQP:
         st_u = self._st_u.copy()
         st_l[:, 1] = -klim
         st_u[:, 1] = klim
+        if psi_max is not None:
+            st_l[:, 0] = -min(psi_max, PSI_MAX)
+            st_u[:, 0] = min(psi_max, PSI_MAX)
         if terminal is not None:
             st_l[-1] = [-0.02, kref[-1] - 0.003, -0.01]
             st_u[-1] = [0.02, kref[-1] + 0.003, 0.01]

@@ -207,6 +207,17 @@ class FailSafeTrajectory:
         return bool(np.isfinite(self.lon_objective))
 
 
+class Failure(enum.Enum):
+    """Why a verification did not verify (``Verdict.failure``)."""
+
+    INPUT = "input"                      # the scene, trajectory or map was invalid (InputError and kin)
+    SOLVER = "solver"                    # a QP could not be set up or solved (SolverError out of the search)
+    INTERNAL = "internal"                # an unexpected exception: a bug, caught to keep the API total
+    COLLISION = "collision"              # the intended trajectory may collide within the hand-over time
+    BUDGET = "budget"                    # the compute budget ran out before a fail-safe was found
+    NO_FAILSAFE = "no_failsafe"          # no fail-safe trajectory from any state of the intended one
+
+
 @dataclass(frozen=True, eq=False)
 class Verdict:
     """The outcome of one verification (Sec. III).
@@ -224,6 +235,7 @@ class Verdict:
     timings_ms: Mapping[str, float] = field(default_factory=dict)
     failsafe_attempts: int = 0
     budget_exhausted: bool = False      # the search stopped early on the caller's compute budget
+    failure: Failure | None = None      # why not verified (None when verified)
 
     @property
     def failsafe_part(self) -> Trajectory | None:

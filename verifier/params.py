@@ -52,6 +52,20 @@ class VehicleParams:
         return math.hypot(0.5 * self.length, 0.5 * self.width)
 
     @property
+    def section_half_length(self) -> float:
+        """Half the length of the footprint's part each circle covers (rear overhang, wheelbase halves, front
+        overhang)."""
+        front_overhang = self.length - self.rear_overhang - self.wheelbase
+        return max(0.25 * self.wheelbase, self.rear_overhang, front_overhang)
+
+    def lateral_extent(self, psi_max: float) -> float:
+        """How far across the path the footprint's part around a circle centre reaches at a heading of at most
+        ``psi_max`` to the path: w/2 cos psi + h |sin psi| <= w/2 + h sin(psi_max), never more than the
+        circle (the circle model is exact at any heading; the parts are narrower at small ones)."""
+        psi = min(abs(psi_max), 0.5 * math.pi)
+        return min(self.circle_radius, 0.5 * self.width + self.section_half_length * math.sin(psi))
+
+    @property
     def front_reach(self) -> float:
         """Longitudinal extent ahead of the centre covered by the collision model (circles and R_lon)."""
         return max(self.circumscribing_radius, 0.5 * self.wheelbase + self.circle_radius)
@@ -64,8 +78,7 @@ class VehicleParams:
         if self.wheelbase >= self.length:
             raise ParameterError("vehicle.wheelbase must be shorter than vehicle.length")
         # the three circles must cover the rectangle: each covers a section of length l/2
-        half_section = max(0.25 * self.wheelbase, self.rear_overhang)
-        if math.hypot(half_section, 0.5 * self.width) > self.circle_radius + 1e-9:
+        if math.hypot(self.section_half_length, 0.5 * self.width) > self.circle_radius + 1e-9:
             raise ParameterError("vehicle.circle_radius too small: the three circles do not cover the footprint")
         if abs(self.a_lon_min) > self.a_max:
             raise ParameterError("vehicle.a_lon_min exceeds the friction limit vehicle.a_max")
@@ -188,6 +201,10 @@ class FailSafeParams:
     residual_tolerance_heading: float = 2e-3    # [rad]
     residual_tolerance_curvature: float = 1e-3  # [1/m], [1/m/s], [1/m/s^2]
     precheck_margin: float = 0.3    # a fail-safe must clear its bounds by this much under full braking
+    # |heading to the path| the braking manoeuvre keeps (its lateral QP's bound, or the start's if larger):
+    # across the path its footprint then reaches w/2 + h sin(this) beside each circle centre, not the circle's
+    # radius (VehicleParams.lateral_extent), so it fits beside traffic in the lanes next to it
+    brake_heading_limit: float = 0.12   # [rad]
     # the intended trajectory must start at the measured ego state (Sec. III: it is executed from there);
     # the verified plan is only as good as the vehicle's ability to follow it from where it really is
     start_tolerance_pos: float = 0.5     # [m] intended point 0 vs ego position
@@ -212,7 +229,7 @@ class FailSafeParams:
         return int(round(self.horizon / self.dt))
 
     def validate(self) -> None:
-        _positive(self, "dt", "horizon", "max_intended_duration", "delta_brake", "delta_steer",
+        _positive(self, "dt", "horizon", "max_intended_duration", "delta_brake", "delta_steer", "brake_heading_limit",
                   "a_brake_obstacle", "a_lat_evasive", "osqp_time_limit", "residual_tolerance",
                   "residual_tolerance_heading", "residual_tolerance_curvature", "kinematic_tolerance_speed",
                   "kinematic_tolerance_accel", "kinematic_tolerance_heading")

@@ -17,10 +17,10 @@ import numpy as np
 from .actuation import executed
 from .budget import COST_PREDICTION, COST_PREDICTION_BOX, QP_MIN_S, UNLIMITED, BudgetExhausted, ComputeBudget, charge
 from .consistency import check_trajectory
-from .errors import FrameError, InputError, VerifierError
+from .errors import FrameError, InputError, SolverError, VerifierError
 from .failsafe import FailSafePlanner, FailSafeStart, LaneCorridor, PlanningContext, Prefix
 from .frame import CurvilinearFrame
-from .model import EgoState, FailSafeTrajectory, Scene, Trajectory, Verdict
+from .model import EgoState, FailSafeTrajectory, Failure, Scene, Trajectory, Verdict
 from .params import Params
 from .cut_in import CutInRule, CutIns
 from .prediction import EgoLanes, OccupancySet, Predictor
@@ -191,10 +191,14 @@ class Verifier:
             return self._verify(scene, timings, t_start, budget)
         except VerifierError as exc:
             timings["total"] = (time.perf_counter() - t_start) * 1e3
-            return Verdict(False, f"{type(exc).__name__}: {exc}", timings_ms=timings)
+            kind = (Failure.SOLVER if isinstance(exc, SolverError) else
+                    Failure.BUDGET if isinstance(exc, BudgetExhausted) else Failure.INPUT)
+            return Verdict(verified=False, reason=f"{type(exc).__name__}: {exc}", timings_ms=timings, failure=kind,
+                           budget_exhausted=isinstance(exc, BudgetExhausted))
         except Exception as exc:  # noqa: BLE001 - the public API must never raise (Sec. III invariant)
             timings["total"] = (time.perf_counter() - t_start) * 1e3
-            return Verdict(False, f"internal error: {type(exc).__name__}: {exc}", timings_ms=timings)
+            return Verdict(verified=False, reason=f"internal error: {type(exc).__name__}: {exc}", timings_ms=timings,
+                           failure=Failure.INTERNAL)
 
     def _check_start(self, intended: Trajectory, ego: EgoState) -> None:
         """The intended trajectory starts at the measured ego state (Sec. III), within the start tolerances
@@ -278,12 +282,13 @@ class Verifier:
         k_max = min(k_col, n - 1)
         if k_max < k_min:
             timings["total"] = (time.perf_counter() - t_start) * 1e3
-            return Verdict(False, f"intended trajectory collides within the hand-over time "
-                                  f"(first unsafe interval {k_col}, need {k_min})", timings_ms=timings)
+            return Verdict(verified=False, reason=f"intended trajectory collides within the hand-over time "
+                                                 f"(first unsafe interval {k_col}, need {k_min})",
+                           timings_ms=timings, failure=Failure.COLLISION)
         if budget.remaining() < QP_MIN_S:
             timings["total"] = (time.perf_counter() - t_start) * 1e3
-            return Verdict(False, "compute budget exhausted before the fail-safe search", timings_ms=timings,
-                           budget_exhausted=True)
+            return Verdict(verified=False, reason="compute budget exhausted before the fail-safe search",
+                           timings_ms=timings, budget_exhausted=True, failure=Failure.BUDGET)
         # ---- time-to-react search (bisection, feasibility monotone in practice; design note Sec. 1)
         t = time.perf_counter()
         ego_lane, neigh, road_lo, road_hi = self._corridors(route, float(s[0]))
@@ -322,16 +327,19 @@ class Verifier:
         if best is None:
             timings["failsafe"] = (time.perf_counter() - t) * 1e3
             timings["total"] = (time.perf_counter() - t_start) * 1e3
-            return Verdict(False, f"no fail-safe trajectory from any state of the intended trajectory "
-                                  f"(t_TTR >= {k_min * fp.dt:.2f} s): {why}", timings_ms=timings,
-                           failsafe_attempts=attempts, budget_exhausted=exhausted)
+            return Verdict(verified=False, reason=f"no fail-safe trajectory from any state of the intended "
+                                                 f"trajectory (t_TTR >= {k_min * fp.dt:.2f} s): {why}",
+                           timings_ms=timings, failsafe_attempts=attempts, budget_exhausted=exhausted,
+                           failure=Failure.BUDGET if exhausted else Failure.NO_FAILSAFE)
         timings["failsafe"] = (time.perf_counter() - t) * 1e3
         verified = Trajectory.concatenate(intended.slice(0, k_star + 1), best.trajectory)
         timings["total"] = (time.perf_counter() - t_start) * 1e3
         reason = "verified" if k_star == n - 1 else f"intended trajectory cut at t_TTR = {k_star * fp.dt:.2f} s"
         if exhausted:
             reason += " (compute budget exhausted: the search stopped early)"
-        return Verdict(True, reason, verified, k_star, k_star * fp.dt, best, timings, attempts, exhausted)
+        return Verdict(verified=True, reason=reason, trajectory=verified, failsafe_start_index=k_star,
+                       time_to_react=k_star * fp.dt, failsafe=best, timings_ms=timings, failsafe_attempts=attempts,
+                       budget_exhausted=exhausted)
 
     def _search(self, ctx: PlanningContext, start, attempt, cache, k_min: int, k_max: int):
         """The time-to-react search (Sec. III, Fig. 7): (fail-safe, k*, reason) with the latest start index

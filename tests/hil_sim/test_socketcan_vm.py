@@ -69,7 +69,7 @@ def test_socketcan_hil_in_a_vm(tmp_path):
         if fid not in own:
             continue
         if synced:
-            vehicle.decode(frame, 0.0)                  # raises DecodeError("auth") on a bad MAC
+            vehicle.decode(frame, 0.0)                  # raises DecodeError(Check.AUTH) on a bad MAC
             authenticated += 1
         m = own[fid]
         assert len(payload) == m.length

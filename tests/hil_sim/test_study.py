@@ -70,6 +70,9 @@ def test_study_verifies_and_checks_every_verified_cycle(rec):
     assert s["overlaps_ego_fault"] == 0
     assert 0.0 < s["verified_share"] <= 1.0 and 0.0 < s["ceiling_share"] <= 1.0
     assert s["wall_ms_median"] > 0 and s["cpu_ms_median"] > 0
+    again = study_recording(dataclasses.replace(rec, tracks=tuple(longest_first)), egos=3)
+    assert [(c.verified, c.time_to_react, c.reason) for c in again] == \
+        [(c.verified, c.time_to_react, c.reason) for c in cycles]      # the verdicts do not depend on timing
 
 
 def test_replay_study_cli_writes_report_and_plots(tmp_path):

@@ -15,6 +15,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from verifier import ObjClass, Obstacle, Scene, Verifier
+from verifier.actuation import executed
 from verifier.safe_distance import ego_braking_distance
 
 from .independent import collisions, violation
@@ -71,8 +72,9 @@ def check_failsafe(v: Verifier, verdict, scene):
     fs = verdict.failsafe
     tr = fs.trajectory
     k = verdict.failsafe_start_index
-    # starts at the time-to-react state of the intended trajectory
-    intended = scene.intended.resampled(fp.dt)
+    # starts at the time-to-react state of the intended trajectory as the vehicle executes it (a creep
+    # slower than the vehicle's rest threshold is held still)
+    intended = executed(scene.intended.resampled(fp.dt), scene.ego, vp)
     assert tr.t0 == pytest.approx(intended.t0 + k * fp.dt)
     for key in ("x", "y", "v"):
         assert getattr(tr, key)[0] == pytest.approx(getattr(intended, key)[k], abs=1e-6)

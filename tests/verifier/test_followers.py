@@ -1,0 +1,57 @@
+"""Followers (Sec. V-C): a vehicle behind the ego in its lane keeps its distance, also one that is still on
+the lane before the ego's route begins and comes along its lane into the ego's."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from verifier import ObjClass, Obstacle, Scene, Verifier
+from verifier.examples import ego_from, lane_trajectory
+from verifier.road import parse_road_map
+
+
+def lanes_in_series(split: float = 100.0, end: float = 500.0):
+    """One straight lane drawn as two lanes in a row: ``up`` (x in [0, split]) continued by ``down``."""
+    def line(x0, x1):
+        return [[x, -1.75] for x in np.linspace(x0, x1, 30).tolist()]
+
+    lanes = [{"id": "up", "centerline": line(0.0, split), "width": 3.5, "speed_limit": 25.0, "successors": ["down"]},
+             {"id": "down", "centerline": line(split, end), "width": 3.5, "speed_limit": 25.0, "successors": []}]
+    return parse_road_map({"format": "fsgw-road-map", "version": 1, "name": "series", "lanes": lanes},
+                          source="lanes_in_series")
+
+
+@pytest.mark.parametrize("gap", [30.0, 50.0, 70.0, 90.0])
+def test_a_vehicle_coming_from_the_lane_before_the_route_is_a_follower(gap):
+    """It enters the route's first lane only after the ego has to brake for a stopped car ahead: braking
+    from the early starts must not treat its boxes at the route's start (behind the ego) as a leader's."""
+    m = lanes_in_series()
+    v = Verifier(m)
+    plan = lane_trajectory(m.lanes["down"], 10.0, 15.0, 0.0)
+    ego = ego_from(plan)
+    stopped = Obstacle(obj_id=8, obj_class=ObjClass.STATIC, t=0.0, x=150.0, y=-1.75, yaw=0.0, v=0.0, length=4.5,
+                       width=1.8)
+    behind = Obstacle(obj_id=7, obj_class=ObjClass.CAR, t=0.0, x=float(plan.x[0]) - gap, y=-1.75, yaw=0.0,
+                      v=15.0, length=4.5, width=1.8)
+    assert behind.x < 100.0                      # still on the lane before the ego's route
+    alone = v.verify(Scene(ego, (stopped,), plan))
+    assert alone.verified and alone.time_to_react < 2.0, alone.reason
+    verdict = v.verify(Scene(ego, (behind, stopped), plan))
+    assert verdict.verified, verdict.reason
+    assert verdict.time_to_react == pytest.approx(alone.time_to_react)
+
+
+def test_a_vehicle_on_the_lane_before_the_route_still_counts_once_ahead():
+    """The same lane layout with the ego behind the split: the vehicle ahead of it on the next lane is a
+    leader, and braking to stay behind it bounds the verified trajectory."""
+    m = lanes_in_series()
+    v = Verifier(m)
+    plan = lane_trajectory(m.lanes["up"], 40.0, 15.0, 0.0)
+    ego = ego_from(plan)
+    ahead = Obstacle(obj_id=8, obj_class=ObjClass.STATIC, t=0.0, x=140.0, y=-1.75, yaw=0.0, v=0.0, length=4.5,
+                     width=1.8)
+    verdict = v.verify(Scene(ego, (ahead,), plan))
+    assert verdict.verified, verdict.reason
+    front = verdict.trajectory.x + v.params.vehicle.length - v.params.vehicle.rear_overhang
+    assert front.max() < ahead.x - 0.5 * ahead.length

@@ -22,6 +22,11 @@ def lanes_in_series(split: float = 100.0, end: float = 500.0):
                           source="lanes_in_series")
 
 
+def car(obj_id: int, x: float, v: float = 0.0, cls: ObjClass = ObjClass.STATIC) -> Obstacle:
+    """A car on the lane's centre line heading along it."""
+    return Obstacle(obj_id=obj_id, obj_class=cls, t=0.0, x=x, y=-1.75, yaw=0.0, v=v, length=4.5, width=1.8)
+
+
 @pytest.mark.parametrize("gap", [30.0, 50.0, 70.0, 90.0])
 def test_a_vehicle_coming_from_the_lane_before_the_route_is_a_follower(gap):
     """It enters the route's first lane only after the ego has to brake for a stopped car ahead: braking
@@ -30,10 +35,8 @@ def test_a_vehicle_coming_from_the_lane_before_the_route_is_a_follower(gap):
     v = Verifier(m)
     plan = lane_trajectory(m.lanes["down"], 10.0, 15.0, 0.0)
     ego = ego_from(plan)
-    stopped = Obstacle(obj_id=8, obj_class=ObjClass.STATIC, t=0.0, x=150.0, y=-1.75, yaw=0.0, v=0.0, length=4.5,
-                       width=1.8)
-    behind = Obstacle(obj_id=7, obj_class=ObjClass.CAR, t=0.0, x=float(plan.x[0]) - gap, y=-1.75, yaw=0.0,
-                      v=15.0, length=4.5, width=1.8)
+    stopped = car(8, 150.0)
+    behind = car(7, float(plan.x[0]) - gap, v=15.0, cls=ObjClass.CAR)
     assert behind.x < 100.0                      # still on the lane before the ego's route
     alone = v.verify(Scene(ego, (stopped,), plan))
     assert alone.verified and alone.time_to_react < 2.0, alone.reason
@@ -49,8 +52,7 @@ def test_a_vehicle_on_the_lane_before_the_route_still_counts_once_ahead():
     v = Verifier(m)
     plan = lane_trajectory(m.lanes["up"], 40.0, 15.0, 0.0)
     ego = ego_from(plan)
-    ahead = Obstacle(obj_id=8, obj_class=ObjClass.STATIC, t=0.0, x=140.0, y=-1.75, yaw=0.0, v=0.0, length=4.5,
-                     width=1.8)
+    ahead = car(8, 140.0)
     verdict = v.verify(Scene(ego, (ahead,), plan))
     assert verdict.verified, verdict.reason
     front = verdict.trajectory.x + v.params.vehicle.length - v.params.vehicle.rear_overhang

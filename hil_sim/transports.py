@@ -8,6 +8,7 @@ The simulator runs in real time and exchanges frames with the gateway process ov
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -101,6 +102,13 @@ def _started_at(path: Path) -> float:
         return time.monotonic()
 
 
+def _scenario_file(sc, tmp: Path) -> Path:
+    """The scenario as the simulator process reads it: the object itself (edits such as a longer duration travel)."""
+    path = tmp / "scenario.json"
+    path.write_text(json.dumps(dataclasses.asdict(sc)))
+    return path
+
+
 def _run_pair(sc, prefix, cfg, transport, channel, env, tmp, log_dir, kill_at=None, restart_after=1.0):
     from .runner import RunResult
 
@@ -112,7 +120,8 @@ def _run_pair(sc, prefix, cfg, transport, channel, env, tmp, log_dir, kill_at=No
     started = tmp / "started"
     events = {}
     try:
-        sim = subprocess.Popen(prefix + [sys.executable, "-m", "hil_sim.transports", sc.name, "--transport",
+        sim = subprocess.Popen(prefix + [sys.executable, "-m", "hil_sim.transports", str(_scenario_file(sc, tmp)),
+                                         "--transport",
                                          transport, "--channel", channel, "--out", str(out)],
                                cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         if kill_at is not None:
@@ -154,9 +163,10 @@ def _run_pair(sc, prefix, cfg, transport, channel, env, tmp, log_dir, kill_at=No
 def simulate_on_bus(scenario_name: str, transport: str, channel: str, out: Path) -> int:
     """The simulator side (runs inside the namespace / VM): waits for the gateway, then runs in real time."""
     from .runner import run_scenario
-    from .scenario import load_scenario
+    from .scenario import load_scenario, parse_scenario
 
-    sc = load_scenario(scenario_name)
+    p = Path(scenario_name)
+    sc = parse_scenario(json.loads(p.read_text()), p.stem) if p.suffix == ".json" else load_scenario(scenario_name)
     bus = bus_for(transport, channel)
     t0 = time.monotonic()
     while time.monotonic() - t0 < START_TIMEOUT_S:        # the gateway is up when it sends GatewayStatus
@@ -182,7 +192,7 @@ def _simulator_main(argv: list[str] | None = None) -> int:
     import argparse
 
     ap = argparse.ArgumentParser(prog="python -m hil_sim.transports")
-    ap.add_argument("scenario")
+    ap.add_argument("scenario", help="a library name, a scenario TOML, or the JSON that run_external writes")
     ap.add_argument("--transport", required=True)
     ap.add_argument("--channel", required=True)
     ap.add_argument("--out", required=True)

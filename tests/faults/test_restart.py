@@ -1,10 +1,12 @@
 """SIGKILL of the gateway process and a restart, closed loop over udp_multicast inside a network namespace
 (the gateway is `fsgw run`, its own process): no command while it is dead (the simulated vehicle's own
 watchdog brakes), the first commands after the restart are STANDSTILL until something is verified again,
-then NOMINAL; no collision."""
+then NOMINAL; no collision. The scenario runs 30 s so that a restart slowed by a busy machine still has
+time to verify: the run lasts in wall-clock time, unlike the lock-step runs."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from pathlib import Path
@@ -17,7 +19,8 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def test_sigkill_and_restart():
     assert os.geteuid() == 0, "this test creates a network namespace: it needs root (CI runs as root)"
-    r = run_external(load_scenario("cruise"), "udp_multicast", kill_at=5.0, restart_after=1.0)
+    sc = dataclasses.replace(load_scenario("cruise"), duration=30.0)
+    r = run_external(sc, "udp_multicast", kill_at=5.0, restart_after=1.0)
     tr = r.trace
     killed, restarted = tr["killed_at"], tr["restarted_at"]
     cmds = list(zip(tr["cmd_t"], tr["cmd_mode"]))

@@ -2,8 +2,9 @@
 recreated: on a real vcan0 in a virtme-ng VM, with `fsgw run` as its own process (kernel CAN filters for
 the DBC's IDs). Asserted from the gateway's own frames on the bus (GatewayStatus.FaultFlags,
 GatewayCommand): commands go on through the flood, BUS_ERROR is raised during the storm and cleared before
-the interface goes, the process survives, it reopens the interface and commands again, and BUS_ERROR clears. Timing inside the VM is meaningless (software
-emulation): the budget is widened so that verification can finish there, and only order is asserted."""
+the interface goes, the process survives, it reopens the interface and commands again, and BUS_ERROR
+clears. Timing inside the VM is meaningless (software emulation): the budget is widened so that
+verification can finish there, and only order is asserted."""
 
 from __future__ import annotations
 

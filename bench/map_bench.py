@@ -1,5 +1,5 @@
 """Map-size benchmark: start-up (Verifier.prepare) time, memory and verification time on synthetic grid
-towns of growing size (verifier.examples.grid_town: 4 n (n - 1) lanes).
+towns of growing size (tests.scenes.grid_town: 4 n (n - 1) lanes).
 
     python bench/map_bench.py [--sizes 4,6,8] [--json PATH]
 
@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 def one(n: int) -> dict:
     from verifier import ObjClass, Obstacle, Scene, Verifier
-    from verifier.examples import ego_from, grid_town, lane_trajectory
+    from tests.scenes import ego_from, grid_town, lane_trajectory
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     m = grid_town(n)
     v = Verifier(m)

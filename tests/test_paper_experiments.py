@@ -10,7 +10,7 @@ from verifier import Maneuver, Verifier
 
 from .timing import unhurried
 from .verifier.independent import violation
-from verifier.examples import cut_in_scene, pedestrian_scene, static_obstacle_scene
+from tests.scenes import cut_in_scene, pedestrian_scene, static_obstacle_scene
 
 
 def run(scene_fn):

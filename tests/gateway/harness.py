@@ -15,7 +15,7 @@ from gateway.codec import Codec
 from gateway.config import BudgetMode, Config, ZenohConfig
 from hil_sim.frames import InputSender, read_outputs, signing_codecs
 from hil_sim.vehicle import VehicleModel
-from verifier.examples import lane_trajectory
+from tests.scenes import lane_trajectory
 
 _ids = itertools.count()
 

@@ -15,7 +15,7 @@ from gateway.app import Fault
 from gateway.cli import main as fsgw
 from gateway.config import AdoptionConfig, BudgetMode, Config, ZenohConfig
 from verifier import UNLIMITED, Trajectory, Verifier
-from verifier.examples import road
+from tests.scenes import road
 
 from .harness import Loop, static
 

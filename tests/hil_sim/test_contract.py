@@ -11,7 +11,7 @@ import pytest
 from hil_sim.contract import CAR, ContractMonitor
 from verifier import Params
 from verifier.assumptions import CONTRACT, Rule, contract_table, safe_cut_in_gap
-from verifier.examples import road
+from tests.scenes import road
 
 DT = 0.1
 EGO_V = 12.0

@@ -10,7 +10,7 @@ from gateway.command import ActiveTrajectory, CommandLaw, sample_command
 from hil_sim.vehicle import VehicleModel
 from verifier import Params, Scene, Verifier
 from verifier.actuation import executed
-from verifier.examples import ego_from, lane_trajectory, road
+from tests.scenes import ego_from, lane_trajectory, road
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,7 @@ import pytest
 
 from verifier import EgoState, ObjClass, Obstacle, Scene, Trajectory, Verifier
 
-from verifier.examples import ego_from, lane_trajectory, road
+from tests.scenes import ego_from, lane_trajectory, road
 
 
 @pytest.fixture(scope="module")

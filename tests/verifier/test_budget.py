@@ -12,7 +12,7 @@ import math
 import pytest
 
 from verifier import Verifier
-from verifier.examples import cut_in_scene, pedestrian_scene, static_obstacle_scene
+from tests.scenes import cut_in_scene, pedestrian_scene, static_obstacle_scene
 
 from tests.timing import unhurried
 

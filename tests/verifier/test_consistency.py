@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from verifier import Params, Scene, Trajectory, Verifier
 from verifier.consistency import first_inconsistency
-from verifier.examples import ego_from, lane_trajectory, road
+from tests.scenes import ego_from, lane_trajectory, road
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 
 from verifier import Failure, ObjClass, Obstacle, Scene, Verifier
-from verifier.examples import ego_from, lane_trajectory, road
+from tests.scenes import ego_from, lane_trajectory, road
 
 from .test_budget import CallBudget
 

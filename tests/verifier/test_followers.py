@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from verifier import ObjClass, Obstacle, Scene, Verifier
-from verifier.examples import ego_from, lane_trajectory
+from tests.scenes import ego_from, lane_trajectory
 from verifier.road import parse_road_map
 
 

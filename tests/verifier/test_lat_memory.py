@@ -9,7 +9,7 @@ import pytest
 
 from bench.verifier_bench import episode
 from verifier import Verifier
-from verifier.examples import road
+from tests.scenes import road
 
 from tests.timing import unhurried
 

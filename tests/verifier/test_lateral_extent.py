@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from verifier import ObjClass, Obstacle, Params, Scene, Verifier
-from verifier.examples import ego_from, lane_trajectory
+from tests.scenes import ego_from, lane_trajectory
 from verifier.road import parse_road_map
 
 WIDTH = 3.4         # [m] lanes as narrow as on recorded freeways

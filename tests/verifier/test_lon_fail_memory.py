@@ -12,7 +12,7 @@ from verifier import Maneuver, Params, Verifier
 from verifier.backoff import Backoff
 from verifier.budget import UNLIMITED, qp_limits
 from verifier.errors import SolverError
-from verifier.examples import cut_in_scene
+from tests.scenes import cut_in_scene
 
 from .independent import violation
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from verifier import CurvilinearFrame, Scene, Verifier, parse_road_map
-from verifier.examples import ego_from, lane_trajectory
+from tests.scenes import ego_from, lane_trajectory
 
 
 def _doc(*lanes):

@@ -9,7 +9,7 @@ from verifier import CurvilinearFrame, ObjClass, Obstacle, PredictionParams
 from verifier.errors import InputError, ParameterError
 from verifier.prediction import Predictor
 
-from verifier.examples import road
+from tests.scenes import road
 
 M = 0.05   # frame margin: every box edge is widened by it (slab tables add it once more for lanes)
 
@@ -174,7 +174,7 @@ def test_a_vehicle_over_the_lane_line_is_in_both_lanes(straight):
     from shapely import Polygon
 
     from verifier import Scene, Verifier
-    from verifier.examples import ego_from, lane_trajectory
+    from tests.scenes import ego_from, lane_trajectory
 
     m, _ = straight
     y0, yaw = 2.05, -0.04

@@ -19,7 +19,7 @@ from verifier.actuation import executed
 from verifier.safe_distance import ego_braking_distance
 
 from .independent import collisions, violation
-from verifier.examples import ego_from, lane_trajectory, road
+from tests.scenes import ego_from, lane_trajectory, road
 
 MAPS = {"straight_2lane_shoulder": ("right", "left"), "curved_3lane": ("lane0", "lane1", "lane2")}
 _VERIFIERS = {}

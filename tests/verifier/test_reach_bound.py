@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from verifier import ObjClass, Obstacle, Params, Scene, Verifier
-from verifier.examples import ego_from, lane_trajectory, road
+from tests.scenes import ego_from, lane_trajectory, road
 
 LANES = ("lane0", "lane1", "lane2")
 

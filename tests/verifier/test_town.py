@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from verifier import ObjClass, Obstacle, Scene, Verifier
-from verifier.examples import ego_from, grid_town, lane_trajectory
+from tests.scenes import ego_from, grid_town, lane_trajectory
 
 from .independent import violation
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from verifier import Scene, Verifier
-from verifier.examples import ego_from, lane_trajectory, road
+from tests.scenes import ego_from, lane_trajectory, road
 from verifier.unseen import unseen_road_users
 
 

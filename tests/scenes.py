@@ -1,6 +1,5 @@
-"""Example scenes: the paper's three experiments and helpers to build trajectories on a lane (pure data).
-
-Used by the tests, the benchmark and `fsgw demo`."""
+"""Test and benchmark scenes: the paper's three experiments and helpers to build trajectories on a lane
+(pure data, not part of the installed product)."""
 
 from __future__ import annotations
 
@@ -8,8 +7,8 @@ import math
 
 import numpy as np
 
-from .model import EgoState, ObjClass, Obstacle, Scene, Trajectory
-from .road import RoadMap, load_road_map, parse_road_map, sample_map_path
+from verifier.model import EgoState, ObjClass, Obstacle, Scene, Trajectory
+from verifier.road import RoadMap, load_road_map, parse_road_map, sample_map_path
 
 
 def road(name: str):

@@ -22,7 +22,7 @@ from .memory import StartMemory
 from .model import FailSafeTrajectory, Maneuver, Trajectory
 from .params import Params
 from .prediction import OccupancySet
-from .safe_distance import evasive_time
+from .safe_distance import ego_braking_distance, evasive_time
 from .safe_set import LeaderBound, evasive_rhs
 
 
@@ -310,7 +310,7 @@ class FailSafePlanner:
         """Does a closed-form profile meet every hard longitudinal constraint, with the precheck margin?"""
         fp = self.p.failsafe
         m = fp.precheck_margin
-        D = v[-1] ** 2 / (2 * abs(a_min)) + v[-1] * fp.delta_brake
+        D = ego_braking_distance(v[-1], a_min, fp.delta_brake)
         return bool(np.all(s <= s_max - m) and np.all(s >= s_min + m) and s[-1] + D <= s1_rhs - m)
 
     def _lon_precheck(self, x0: FailSafeStart, a_min: float, s_max: np.ndarray, s1_rhs: float) -> str:
@@ -321,7 +321,7 @@ class FailSafePlanner:
         bad = np.nonzero(s > s_max + tol)[0]
         if bad.size:
             return f"cannot stay behind the obstacle at t = {(bad[0] + 1) * fp.dt:.1f} s even braking fully"
-        D = v[-1] ** 2 / (2 * abs(a_min)) + v[-1] * fp.delta_brake
+        D = ego_braking_distance(v[-1], a_min, fp.delta_brake)
         if s[-1] + D > s1_rhs + tol:
             return "cannot reach the invariably safe set (safe distance, eq. 4) by the horizon"
         return ""
@@ -330,7 +330,7 @@ class FailSafePlanner:
         """How far the full-braking profile stays inside its upper bounds and the terminal safe distance
         (eq. 4) [m]: the width of the braking QP's feasible set along s."""
         s, v = self.min_position_profile(x0, a_min)
-        D = v[-1] ** 2 / (2 * abs(a_min)) + v[-1] * self.p.failsafe.delta_brake
+        D = ego_braking_distance(v[-1], a_min, self.p.failsafe.delta_brake)
         return float(min(np.min(s_max - s), s1_rhs - (s[-1] + D)))
 
     def evasive_acceleration(self, x0: FailSafeStart, s_max_lane: np.ndarray, target: LaneCorridor,
@@ -607,7 +607,7 @@ class FailSafePlanner:
         v = np.r_[pre.v[:k0], lon.v]
         a_up = max(pre.a_up(k0), float(np.max(lon.a)), 0.0)
         v_end = max(float(lon.v[-1]), 0.0)
-        tail = v_end ** 2 / (2 * abs(vp.a_lon_min)) + v_end * self.p.failsafe.delta_brake
+        tail = ego_braking_distance(v_end, vp.a_lon_min, self.p.failsafe.delta_brake)
         return cuts.active(front, v, ctx.dt, a_up, tail)
 
     @staticmethod
@@ -686,7 +686,7 @@ class FailSafePlanner:
             need = ctx.s_end
         else:
             need = min(float(occ.s_stop[sl][keep].min()), ctx.s_end)
-        D = lon.v[-1] ** 2 / (2 * abs(a_brake)) + lon.v[-1] * fp.delta_brake
+        D = ego_braking_distance(lon.v[-1], a_brake, fp.delta_brake)
         if front + D > need + fp.residual_tolerance:
             return f"ends outside the invariably safe set (needs {front + D - need:.2f} m more, eq. 4)"
         return ""

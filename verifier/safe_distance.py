@@ -29,9 +29,8 @@ def safe_distance(v_ego: float, v_b: float, a_ego: float, a_b: float, delta_brak
     return v_ego ** 2 / (2 * a_ego) - v_b ** 2 / (2 * a_b) + v_ego * delta_brake
 
 
-def ego_braking_distance(v, a_ego: float, delta_brake: float):
-    """The ego part of case 2 of eq. 4: v^2 / (2|a|) + v δ_brake (convex in v)."""
-    v = np.asarray(v, dtype=float)
+def ego_braking_distance(v: float | np.ndarray, a_ego: float, delta_brake: float) -> float | np.ndarray:
+    """The ego part of case 2 of eq. 4: v^2 / (2|a|) + v δ_brake (convex in v; a float or an array)."""
     return v * v / (2 * abs(a_ego)) + v * delta_brake
 
 

@@ -1,46 +1,20 @@
 """``fsgw`` command line: one function per subcommand.
 
 ``run`` (the service), ``check-config``, ``keygen`` (SecOC keys), ``replay-scene`` (a scene the independent
-check refused), ``demo`` (the closed-loop scenario suite, in-process), and the diagnostics viewers ``dash``
-(web) and ``top`` (terminal).
+check refused), and the diagnostics viewers ``dash`` (web) and ``top`` (terminal). Installed packages add
+subcommands through the ``fsgw.commands`` entry points: ``demo`` (the closed-loop scenario suite,
+in-process) comes from ``hil_sim.demo``.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from importlib.metadata import entry_points
 from importlib.metadata import version as package_version
 
+PLUGIN_GROUP = "fsgw.commands"     # entry points: a function that adds one subcommand to ``fsgw``'s parser
 
-
-def cmd_demo(args: argparse.Namespace) -> int:
-    """The embedded default: the scenario library closed-loop, the gateway and the simulator on an
-    in-process bus (no hardware, no root); prints the results table and writes a plot per run."""
-    import warnings
-    from pathlib import Path
-
-    warnings.filterwarnings("ignore")
-    from hil_sim.cli import _expectations
-    from hil_sim.plots import plot_run
-    from hil_sim.report import table
-    from hil_sim.runner import run_scenario
-    from hil_sim.scenario import library, load_scenario
-
-    out = Path(args.plot)
-    results, problems = [], []
-    names = args.scenario or library()
-    for name in names:
-        sc = load_scenario(name)
-        print(f"running {name} ({sc.duration:.0f} s simulated) ...", file=sys.stderr, flush=True)
-        r = run_scenario(sc, record=True)
-        results.append(r)
-        plot_run(r, sc.road(), out / f"{name}.png")
-        problems += [f"{name}: {m}" for m in _expectations(sc, r)]
-    print(table(results))
-    print(f"\nplots written to {out.resolve()}/")
-    for p in problems:
-        print(f"expectation not met: {p}")
-    return 1 if problems or any(r.collision for r in results) else 0
 
 
 def cmd_check_config(args: argparse.Namespace) -> int:
@@ -195,10 +169,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="fsgw", description="fail-safe verification gateway")
     ap.add_argument("--version", action="version", version=f"%(prog)s {package_version('fsgw')}")
     sub = ap.add_subparsers(dest="cmd", required=True)
-    p = sub.add_parser("demo", help="closed-loop demo: the scenario library, gateway + simulator in-process")
-    p.add_argument("--plot", default="fsgw-demo-plots", help="directory for the plots (default ./fsgw-demo-plots)")
-    p.add_argument("scenario", nargs="*", help="scenario names (default: the whole library)")
-    p.set_defaults(func=cmd_demo)
+    for ep in entry_points(group=PLUGIN_GROUP):       # e.g. ``demo`` from hil_sim: the gateway imports no simulator
+        ep.load()(sub)
     p = sub.add_parser("run", help="run the gateway service")
     p.add_argument("--config", required=True, help="TOML configuration file")
     p.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error", "critical"],

@@ -47,7 +47,7 @@ def run_batch(family: str, seeds: range, gateway: bool = True, jobs: int = 2, pr
 def cmd_run(a) -> int:
     from .report import table
     from .runner import run_scenario
-    from .scenario import load_scenario
+    from .scenario import load_scenario, unmet_expectations
 
     sc = load_scenario(a.scenario)
     if a.transport != "virtual":
@@ -70,35 +70,11 @@ def cmd_run(a) -> int:
         Path(a.json).write_text(json.dumps(rows[0] if len(rows) == 1 else rows, indent=2, default=str))
     failed = 0
     for i, run in enumerate(runs, 1):
-        bad = _expectations(sc, run)
+        bad = unmet_expectations(sc, run)
         for msg in bad:
             print(f"expectation not met{f' (run {i})' if len(runs) > 1 else ''}: {msg}")
         failed += bool(bad) or run.collision
     return 1 if failed else 0
-
-
-def _expectations(sc, r) -> list[str]:
-    bad = []
-    e = sc.expect
-    if "collision" in e and bool(e["collision"]) != r.collision:
-        bad.append(f"collision {r.collision}")
-    if "final_lane" in e and r.final.get("lane") != e["final_lane"]:
-        bad.append(f"final lane {r.final.get('lane')} (expected {e['final_lane']})")
-    if "failsafe_lane" in e:                  # where the (last) fail-safe manoeuvre took the ego
-        last = r.failsafe_lanes[-1] if r.failsafe_lanes else None
-        if last != e["failsafe_lane"]:
-            bad.append(f"last fail-safe manoeuvre ended in {last or 'no fail-safe manoeuvre'} "
-                       f"(expected {e['failsafe_lane']})")
-    if "final_mode" in e and e["final_mode"] == "standstill" and r.final["v"] > 0.1:
-        bad.append(f"not at standstill (v = {r.final['v']:.2f})")
-    if "stop_before_x" in e:
-        import math
-        front = r.final["x"] + math.cos(r.final["yaw"]) * (4.5 - 0.75)
-        if front > e["stop_before_x"]:
-            bad.append(f"front at x = {front:.2f} beyond {e['stop_before_x']}")
-    if "min_interventions" in e and r.interventions < e["min_interventions"]:
-        bad.append(f"interventions {r.interventions} < {e['min_interventions']}")
-    return bad
 
 
 def cmd_batch(a) -> int:

@@ -49,6 +49,30 @@ class Scenario:
 EXPECT_KEYS = ("collision", "final_lane", "failsafe_lane", "final_mode", "stop_before_x", "min_interventions")
 
 
+def unmet_expectations(sc: Scenario, r) -> list[str]:
+    """The scenario's ``[expect]`` entries that run result ``r`` does not meet, each said in words."""
+    bad = []
+    e = sc.expect
+    if "collision" in e and bool(e["collision"]) != r.collision:
+        bad.append(f"collision {r.collision}")
+    if "final_lane" in e and r.final.get("lane") != e["final_lane"]:
+        bad.append(f"final lane {r.final.get('lane')} (expected {e['final_lane']})")
+    if "failsafe_lane" in e:                  # where the (last) fail-safe manoeuvre took the ego
+        last = r.failsafe_lanes[-1] if r.failsafe_lanes else None
+        if last != e["failsafe_lane"]:
+            bad.append(f"last fail-safe manoeuvre ended in {last or 'no fail-safe manoeuvre'} "
+                       f"(expected {e['failsafe_lane']})")
+    if "final_mode" in e and e["final_mode"] == "standstill" and r.final["v"] > 0.1:
+        bad.append(f"not at standstill (v = {r.final['v']:.2f})")
+    if "stop_before_x" in e:
+        front = r.final["x"] + math.cos(r.final["yaw"]) * (4.5 - 0.75)
+        if front > e["stop_before_x"]:
+            bad.append(f"front at x = {front:.2f} beyond {e['stop_before_x']}")
+    if "min_interventions" in e and r.interventions < e["min_interventions"]:
+        bad.append(f"interventions {r.interventions} < {e['min_interventions']}")
+    return bad
+
+
 def load_scenario(name_or_path: str) -> Scenario:
     p = Path(name_or_path)
     if not p.exists():

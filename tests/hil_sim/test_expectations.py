@@ -1,8 +1,8 @@
-"""Scenario expectations (hil_sim.cli._expectations) judged on hand-made results, and their key check."""
+"""Scenario expectations (hil_sim.scenario.unmet_expectations) judged on hand-made results, and their key check."""
 
 import pytest
 
-from hil_sim.cli import _expectations
+from hil_sim.scenario import unmet_expectations
 from hil_sim.runner import RunResult
 from hil_sim.scenario import ScenarioError, load_scenario, parse_scenario
 
@@ -15,9 +15,9 @@ def _result(final_lane: str, failsafe_lanes: list[str]) -> RunResult:
 def test_failsafe_lane_is_where_the_last_manoeuvre_ended():
     sc = load_scenario("cut-in")
     assert sc.expect["failsafe_lane"] == "shoulder"
-    assert _expectations(sc, _result("right", ["shoulder"])) == []          # drifted back afterwards: fine
-    assert _expectations(sc, _result("shoulder", ["shoulder", "right"])) != []
-    assert any("no fail-safe manoeuvre" in m for m in _expectations(sc, _result("shoulder", [])))
+    assert unmet_expectations(sc, _result("right", ["shoulder"])) == []          # drifted back afterwards: fine
+    assert unmet_expectations(sc, _result("shoulder", ["shoulder", "right"])) != []
+    assert any("no fail-safe manoeuvre" in m for m in unmet_expectations(sc, _result("shoulder", [])))
 
 
 def test_unknown_expect_key_is_an_error():

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from hil_sim.cli import _expectations
+from hil_sim.scenario import unmet_expectations
 from hil_sim.runner import run_scenario
 from hil_sim.scenario import library, load_scenario
 
@@ -15,7 +15,7 @@ def test_library_scenario(name):
     r = run_scenario(sc)
     assert r.assumptions_kept, r.violations
     assert not r.collision, r.collided_with
-    assert _expectations(sc, r) == []
+    assert unmet_expectations(sc, r) == []
     assert r.min_distance > 0.0
     assert r.inconsistent == 0          # the independent check never refused a verified trajectory
 

@@ -1,4 +1,4 @@
-"""Writes gateway/fsgw.dbc from the table below (the CAN contract of shared/design/can-contract.md).
+"""Writes gateway/fsgw.dbc from the table below (the product's CAN contract).
 
 Every message: CAN FD, 11-bit ID, little-endian signals; byte 0 `CRC` (AUTOSAR E2E profile 2, CRC-8 over
 bytes 1.. plus the message's DataID), byte 1 low nibble `Counter`; the last 5 bytes the SecOC trailer

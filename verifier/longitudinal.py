@@ -28,7 +28,7 @@ U_MAX = 200.0   # |d^4 s / dt^4| bound: only conditions the problem, never bindi
 
 
 def discretisation(dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact zero-order-hold discretisation of the quadruple integrator (design note Sec. 2.4)."""
+    """Exact zero-order-hold discretisation of the quadruple integrator."""
     A = np.array([[1, dt, dt ** 2 / 2, dt ** 3 / 6], [0, 1, dt, dt ** 2 / 2], [0, 0, 1, dt], [0, 0, 0, 1]])
     B = np.array([dt ** 4 / 24, dt ** 3 / 6, dt ** 2 / 2, dt])
     return A, B

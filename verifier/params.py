@@ -1,7 +1,7 @@
 """All tunable numbers of the verification method, in one typed place.
 
-Defaults come from ``shared/design/verification-method.md`` Sec. 5 (ITSC 2018, T-RO 2021 Table I,
-TUM QP planner). Every field can be overridden with ``dataclasses.replace`` or ``Params.from_dict``.
+Defaults come from the method's papers (ITSC 2018, T-RO 2021 Table I) and the TUM QP planner. Every
+field can be overridden with ``dataclasses.replace`` or ``Params.from_dict``.
 SI units throughout (m, s, m/s, m/s^2, rad).
 """
 
@@ -169,7 +169,7 @@ class FailSafeParams:
     w_kappa: float = 40.0
     w_kappa_dot: float = 20.0
     w_kappa_ddot: float = 1.0
-    # QP solver bounds (library-facts.md: use x only when solved with small residuals)
+    # QP solver bounds (OSQP's x is used only when solved with small residuals)
     osqp_eps_abs: float = 1e-4
     osqp_eps_rel: float = 1e-4
     osqp_max_iter: int = 2000

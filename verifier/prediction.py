@@ -1,4 +1,4 @@
-"""Set-based prediction of all legal behaviours (SPOT-style; Sec. II Def. 2, design note Sec. 4).
+"""Set-based prediction of all legal behaviours (SPOT-style; T-RO 2021 Sec. II Def. 2).
 
 Occupancies are over-approximated per time interval [t_k, t_k+1] by axis-aligned boxes in the
 curvilinear frame of the ego's reference path: lane-following occupancy M2 along every lane reachable by
@@ -527,7 +527,7 @@ class Predictor:
     def _lane_following(self, pairs, obstacles, lf_obs, k, margin, relevant=None, attrs=None):
         """M2 along every (obstacle, reachable lane chain) pair, clipped by the obstacle's M1 box.
 
-        The reach along the lane (closest / furthest distance, design note Sec. 4) depends only on the
+        The reach along the lane (closest / furthest distance) depends only on the
         obstacle, so it is computed once per obstacle and gathered for its pairs. ``relevant``: boxes
         whose least s exceeds relevant[k] are dropped before the M1 clipping (see ``predict``). ``attrs``:
         the (x, y, yaw, v, length, width) rows of the lane-following obstacles (None: from the obstacles).

@@ -1,6 +1,6 @@
 """A small checked wrapper over OSQP: set up once per problem shape, update, validate, solve.
 
-OSQP 1.x accepts invalid updates silently and keeps the old data (library-facts.md), so every update
+OSQP 1.x accepts invalid updates silently and keeps the old data, so every update
 is checked here first (shapes, finiteness, l <= u), l and u are always updated together, and a
 solution is returned only when OSQP reports ``solved`` and our own primal residual is small.
 """
@@ -22,7 +22,7 @@ from .polish import ReducedPolisher
 INF = 1e20
 NO_TIME_LIMIT = 1e10       # OSQP's own default: it refuses 0
 # statuses whose iterate is worth polishing: solved (when OSQP's own polish failed), solved inaccurate,
-# out of iterations or time (library-facts.md: the iterate itself is not a solution)
+# out of iterations or time (the iterate itself is not a solution)
 POLISHABLE = frozenset(int(s.value) for s in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
                         osqp.SolverStatus.OSQP_MAX_ITER_REACHED, osqp.SolverStatus.OSQP_TIME_LIMIT_REACHED))
 # working-set updates tried from a guess: a guess that needs more rarely certifies, and a failed try costs

@@ -289,7 +289,7 @@ class Verifier:
             timings["total"] = (time.perf_counter() - t_start) * 1e3
             return Verdict(verified=False, reason="compute budget exhausted before the fail-safe search",
                            timings_ms=timings, budget_exhausted=True, failure=Failure.BUDGET)
-        # ---- time-to-react search (bisection, feasibility monotone in practice; design note Sec. 1)
+        # ---- time-to-react search (bisection, feasibility monotone in practice)
         t = time.perf_counter()
         ego_lane, neigh, road_lo, road_hi = self._corridors(route, float(s[0]))
         ctx = PlanningContext(frame, occ, ego_lane, neigh, road_lo, road_hi, route.lane_spans[-1][2],
@@ -345,7 +345,7 @@ class Verifier:
         """The time-to-react search (Sec. III, Fig. 7): (fail-safe, k*, reason) with the latest start index
         k* in [k_min, k_max] from which a fail-safe trajectory was found, or (None, -1, reason).
 
-        Bisection, as feasibility is monotone in practice (design note Sec. 1): the full plan at k_max;
+        Bisection, as feasibility is monotone in practice: the full plan at k_max;
         else the latest braking start on the cheap closed-form test, a later evasive start above it, and
         the full plan there, stepping back a bounded number of times.
         """

@@ -14,6 +14,7 @@ sys.path.insert(0, str(ROOT))
 from bench.soak import soak  # noqa: E402
 
 CYCLES = 20000 if os.environ.get("FSGW_FULL") == "1" else 2000
+RECORD = {2000: "soak-2000.json", 20000: "soak-20000.json"}[CYCLES]     # the CI run's is quoted by RELIABILITY.md
 
 
 def test_soak_memory_and_misses():
@@ -21,7 +22,7 @@ def test_soak_memory_and_misses():
     print(json.dumps(res))
     out = Path(os.environ.get("FSGW_ARTIFACTS", ROOT / "artifacts"))
     out.mkdir(parents=True, exist_ok=True)
-    (out / f"soak-{CYCLES}.json").write_text(json.dumps(res, indent=2))
+    (out / RECORD).write_text(json.dumps(res, indent=2))
     assert res["cycles"] >= CYCLES
     assert res["memory_growth_mb"] < 5.0, res
     assert res["collisions"] == 0

@@ -6,7 +6,7 @@ Each also runs the independent polygon check of the verified trajectory against 
 import numpy as np
 import pytest
 
-from verifier import Maneuver, Verifier
+from verifier import Maneuver, Terminal, Verifier
 
 from .timing import unhurried
 from .verifier.independent import violation
@@ -62,7 +62,7 @@ def test_b_cut_in_swerve_to_the_shoulder():
     assert abs(tr.y[-1] + 3.5) <= 0.5 * (3.5 - v.params.vehicle.width) + 1e-6     # body inside the shoulder
     assert abs(tr.yaw[-1]) < 0.03
     assert np.max(lateral_acc(tr)) <= v.params.vehicle.a_max + 0.05
-    assert fs.terminal in ("standstill", "safe_distance")
+    assert fs.terminal in (Terminal.STANDSTILL, Terminal.SAFE_DISTANCE)
     assert_independently_safe(v, verdict, scene)
 
 

@@ -7,7 +7,8 @@ argument. Entry point: ``Verifier(road_map, params).verify(scene) -> Verdict``.
 from .budget import UNLIMITED, ComputeBudget
 from .errors import FrameError, InputError, ParameterError, RoadMapError, SolverError, VerifierError
 from .frame import CurvilinearFrame
-from .model import EgoState, FailSafeTrajectory, Failure, Maneuver, ObjClass, Obstacle, Scene, Trajectory, Verdict
+from .model import (EgoState, FailSafeTrajectory, Failure, Maneuver, ObjClass, Obstacle, Scene, Terminal, Trajectory,
+                    Verdict)
 from .params import FailSafeParams, Params, PredictionParams, VehicleParams
 from .road import Lane, RoadMap, load_road_map, parse_road_map, sample_map_path
 from .verify import Verifier
@@ -16,6 +17,7 @@ __all__ = [
     "ComputeBudget", "CurvilinearFrame", "EgoState", "FailSafeParams", "FailSafeTrajectory", "Failure", "FrameError",
     "InputError", "Lane",
     "Maneuver", "ObjClass", "Obstacle", "ParameterError", "Params", "PredictionParams", "RoadMap", "RoadMapError",
-    "Scene", "SolverError", "Trajectory", "UNLIMITED", "VehicleParams", "Verdict", "Verifier", "VerifierError",
+    "Scene", "SolverError", "Terminal", "Trajectory", "UNLIMITED", "VehicleParams", "Verdict", "Verifier",
+    "VerifierError",
     "load_road_map", "parse_road_map", "sample_map_path",
 ]

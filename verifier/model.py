@@ -188,6 +188,13 @@ class Maneuver(enum.Enum):
     STANDSTILL = "standstill"
 
 
+class Terminal(enum.Enum):
+    """The invariably safe state a fail-safe trajectory ends in (Sec. IV)."""
+
+    STANDSTILL = "standstill"
+    SAFE_DISTANCE = "safe_distance"        # eq. 4 to every leader, or the evasive distance (eq. 24)
+
+
 @dataclass(frozen=True, eq=False)
 class FailSafeTrajectory:
     """A fail-safe trajectory (Sec. V) with its curvilinear profiles and the lane it ends in."""
@@ -197,7 +204,7 @@ class FailSafeTrajectory:
     target_lane: str
     s: np.ndarray
     d: np.ndarray
-    terminal: str                   # "standstill" | "safe_distance" | "evasive_distance" (eq. 24-26)
+    terminal: Terminal
     lon_objective: float
     lat_objective: float
 

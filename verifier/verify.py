@@ -8,9 +8,11 @@ ends in an invariably safe state. ``Verifier.verify`` never raises: bad input or
 
 from __future__ import annotations
 
+import functools
 import math
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -41,6 +43,64 @@ class _Route:
     frame: CurvilinearFrame
     predictor: Predictor
     lane_spans: tuple[tuple[str, float, float], ...]     # (lane, s_start, s_end) along the frame
+
+
+@dataclass(frozen=True, eq=False)
+class _OnRoute:
+    """The intended trajectory's prefix on its route's reference path (s, d, heading to the path)."""
+
+    route: _Route
+    intended: Trajectory
+    s: np.ndarray
+    d: np.ndarray
+    psi: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return len(self.intended)
+
+    @functools.cached_property
+    def rates(self) -> tuple[np.ndarray, np.ndarray]:
+        """Jerk and curvature rate along the prefix (the fail-safe starts' initial rates)."""
+        dt = self.intended.dt
+        return _rate(self.intended.a, dt), _rate(self.intended.kappa, dt)
+
+
+@dataclass(frozen=True)
+class _Found:
+    """The time-to-react search's outcome: the fail-safe from intended state k_star, or None and why."""
+
+    best: FailSafeTrajectory | None
+    k_star: int
+    why: str
+    attempts: int
+    exhausted: bool        # the budget ran out: the latest start found so far
+
+
+@dataclass(eq=False)
+class _Attempts:
+    """Fail-safe plans per (start index, evasive only), each planned once and counted."""
+
+    planner: FailSafePlanner
+    ctx: PlanningContext
+    start: Callable[[int], FailSafeStart]
+    cache: dict[tuple[int, bool], tuple[FailSafeTrajectory | None, str]] = field(default_factory=dict)
+    count: int = 0
+
+    def __call__(self, k: int, evasive_only: bool = False) -> tuple[FailSafeTrajectory | None, str]:
+        key = (k, evasive_only)
+        if key not in self.cache:
+            if self.ctx.budget.remaining() <= 0:
+                raise BudgetExhausted("compute budget exhausted in the time-to-react search")
+            self.count += 1
+            self.cache[key] = self.planner.plan(self.ctx, self.start(k), evasive_only)
+        return self.cache[key]
+
+
+def _done(timings: dict[str, float], t_start: float, **verdict) -> Verdict:
+    """The verdict with the total time of the verification."""
+    timings["total"] = (time.perf_counter() - t_start) * 1e3
+    return Verdict(timings_ms=timings, **verdict)
 
 
 class Verifier:
@@ -220,8 +280,37 @@ class Verifier:
 
     def _verify(self, scene: Scene, timings: dict[str, float], t_start: float,
                 budget: ComputeBudget) -> Verdict:
-        p = self.params
-        fp, vp = p.failsafe, p.vehicle
+        """The method's steps in order: inputs, the route, the prediction, the intended part's check,
+        the time-to-react search; each stage's time goes to ``timings``."""
+        fp = self.params.failsafe
+        intended = self._validated(scene)
+        t = time.perf_counter()
+        fit = self._on_route(intended)
+        timings["frame"] = (time.perf_counter() - t) * 1e3
+        t = time.perf_counter()
+        k_min = int(math.ceil(fp.min_time_to_react / fp.dt - 1e-9))
+        occ = self._predict(scene, fit, k_min, budget)
+        timings["prediction"] = (time.perf_counter() - t) * 1e3
+        t = time.perf_counter()
+        cut_ins, prefix, k_col = self._intended_check(occ, fit)
+        timings["intended_check"] = (time.perf_counter() - t) * 1e3
+        k_max = min(k_col, fit.n - 1)
+        if k_max < k_min:
+            return _done(timings, t_start, verified=False, failure=Failure.COLLISION,
+                         reason=f"intended trajectory collides within the hand-over time "
+                                f"(first unsafe interval {k_col}, need {k_min})")
+        if budget.remaining() < QP_MIN_S:
+            return _done(timings, t_start, verified=False, reason="compute budget exhausted before the fail-safe "
+                         "search", budget_exhausted=True, failure=Failure.BUDGET)
+        t = time.perf_counter()
+        ctx = self._context(fit, occ, cut_ins, prefix, budget)
+        found = self._time_to_react(ctx, fit, k_min, k_max)
+        timings["failsafe"] = (time.perf_counter() - t) * 1e3
+        return self._verdict(fit, found, k_min, timings, t_start)
+
+    def _validated(self, scene: Scene) -> Trajectory:
+        """The scene's inputs checked (InputError otherwise) and the intended trajectory as executed."""
+        fp, vp = self.params.failsafe, self.params.vehicle
         if not isinstance(scene, Scene):
             raise InputError("scene must be a verifier.model.Scene")
         scene.ego.validate()
@@ -240,13 +329,13 @@ class Verifier:
         intended = scene.intended.resampled(fp.dt, fp.max_intended_duration)
         if len(intended) < 2:
             raise InputError("intended trajectory shorter than one time step")
-        ego = scene.ego
-        self._check_start(intended, ego)
+        self._check_start(intended, scene.ego)
         check_trajectory(intended, vp, fp)
-        intended = executed(intended, ego, vp)      # what the vehicle does of it: the actuators' lags
-        t = time.perf_counter()
+        return executed(intended, scene.ego, vp)      # what the vehicle does of it: the actuators' lags
+
+    def _on_route(self, intended: Trajectory) -> _OnRoute:
+        """The route the intended trajectory follows and the prefix of it that stays on its frame."""
         route, (s, d, ok) = self._choose_route(intended)
-        frame = route.frame
         if not ok[0]:
             raise FrameError("intended trajectory starts off the reference path")
         n = int(np.argmin(ok)) if not np.all(ok) else len(intended)   # verify the prefix on the frame
@@ -254,92 +343,79 @@ class Verifier:
             raise InputError("intended trajectory leaves the mapped road immediately")
         intended = intended.slice(0, n)
         s, d = s[:n], d[:n]
-        psi = np.remainder(intended.yaw - frame.heading_at(s) + math.pi, 2 * math.pi) - math.pi
-        timings["frame"] = (time.perf_counter() - t) * 1e3
-        # ---- prediction over the intended part and a full fail-safe horizon after its end
-        t = time.perf_counter()
-        N = fp.steps
-        steps = n - 1 + N
+        psi = np.remainder(intended.yaw - route.frame.heading_at(s) + math.pi, 2 * math.pi) - math.pi
+        return _OnRoute(route=route, intended=intended, s=s, d=d, psi=psi)
+
+    def _predict(self, scene: Scene, fit: _OnRoute, k_min: int, budget: ComputeBudget) -> OccupancySet:
+        """The occupancy of every legal behaviour over the intended part and a full fail-safe horizon."""
+        fp, vp = self.params.failsafe, self.params.vehicle
+        route, s = fit.route, fit.s
+        steps = fit.n - 1 + fp.steps
         ego_lanes = EgoLanes(lanes=frozenset(lid for lid, a, b in route.lane_spans),
                              rear=float(s[0]) - vp.rear_overhang, front=float(s[0]) + vp.center_offset + vp.front_reach,
                              occupied=route.predictor.lanes_touched(*_corners(scene.ego, vp), scene.ego.yaw))
-        k_min = int(math.ceil(fp.min_time_to_react / fp.dt - 1e-9))
-        relevant = self._reach_bound(s, intended.v, n, steps, k_min)
-        args = dict(obstacles=tuple(scene.obstacles), t0=intended.t0, dt=fp.dt, steps=steps, ego=ego_lanes,
+        relevant = self._reach_bound(s, fit.intended.v, fit.n, steps, k_min)
+        args = dict(obstacles=tuple(scene.obstacles), t0=fit.intended.t0, dt=fp.dt, steps=steps, ego=ego_lanes,
                     phantoms=self._unseen(scene, route))
         occ = route.predictor.predict(**args, relevant=relevant)
         charge(budget, COST_PREDICTION + COST_PREDICTION_BOX * len(occ))
         self.last_occupancy, self.last_route, self._last_predict = occ, route, args
-        timings["prediction"] = (time.perf_counter() - t) * 1e3
-        # ---- collision check of the intended part
-        t = time.perf_counter()
+        return occ
+
+    def _intended_check(self, occ: OccupancySet, fit: _OnRoute) -> tuple[CutIns, Prefix, int]:
+        """The cut-in rule's view, the intended prefix's front and speeds, and its first unsafe interval."""
+        fp, vp = self.params.failsafe, self.params.vehicle
+        s, psi, intended = fit.s, fit.psi, fit.intended
         cut_ins = CutIns(occ, self.cut_in_rule)
         prefix = Prefix(s + (vp.length - vp.rear_overhang) * np.cos(psi) + 0.5 * vp.width * np.abs(np.sin(psi)),
                         np.maximum(intended.v, 0.0), intended.a)
-        k_col = self._first_collision(occ, s, d, psi, n, cut_ins.active(prefix.front, prefix.v, fp.dt,
-                                                                          prefix.a_up(n - 1)))
-        timings["intended_check"] = (time.perf_counter() - t) * 1e3
-        k_max = min(k_col, n - 1)
-        if k_max < k_min:
-            timings["total"] = (time.perf_counter() - t_start) * 1e3
-            return Verdict(verified=False, reason=f"intended trajectory collides within the hand-over time "
-                                                 f"(first unsafe interval {k_col}, need {k_min})",
-                           timings_ms=timings, failure=Failure.COLLISION)
-        if budget.remaining() < QP_MIN_S:
-            timings["total"] = (time.perf_counter() - t_start) * 1e3
-            return Verdict(verified=False, reason="compute budget exhausted before the fail-safe search",
-                           timings_ms=timings, budget_exhausted=True, failure=Failure.BUDGET)
-        # ---- time-to-react search (bisection, feasibility monotone in practice)
-        t = time.perf_counter()
-        ego_lane, neigh, road_lo, road_hi = self._corridors(route, float(s[0]))
-        ctx = PlanningContext(frame, occ, ego_lane, neigh, road_lo, road_hi, route.lane_spans[-1][2],
-                              intended.t0, fp.dt, budget, cut_ins=cut_ins, prefix=prefix)
-        jerk, kdot = _rate(intended.a, fp.dt), _rate(intended.kappa, fp.dt)
+        active = cut_ins.active(prefix.front, prefix.v, fp.dt, prefix.a_up(fit.n - 1))
+        return cut_ins, prefix, self._first_collision(occ, s, fit.d, psi, fit.n, active)
 
-        def start(k: int) -> FailSafeStart:
-            return FailSafeStart(k, float(s[k]), float(d[k]), float(psi[k]), float(max(intended.v[k], 0.0)),
-                                 float(intended.a[k]), min(max(float(jerk[k]), vp.jerk_min), vp.jerk_max),
-                                 float(intended.kappa[k]),
-                                 min(max(float(kdot[k]), -vp.kappa_dot_max), vp.kappa_dot_max))
+    def _context(self, fit: _OnRoute, occ: OccupancySet, cut_ins: CutIns, prefix: Prefix,
+                 budget: ComputeBudget) -> PlanningContext:
+        fp = self.params.failsafe
+        ego_lane, neigh, road_lo, road_hi = self._corridors(fit.route, float(fit.s[0]))
+        return PlanningContext(fit.route.frame, occ, ego_lane, neigh, road_lo, road_hi, fit.route.lane_spans[-1][2],
+                               fit.intended.t0, fp.dt, budget, cut_ins=cut_ins, prefix=prefix)
 
-        attempts = 0
-        cache: dict[tuple[int, bool], tuple[FailSafeTrajectory | None, str]] = {}
-
-        def attempt(k: int, evasive_only: bool = False):
-            nonlocal attempts
-            key = (k, evasive_only)
-            if key not in cache:
-                if budget.remaining() <= 0:
-                    raise BudgetExhausted("compute budget exhausted in the time-to-react search")
-                attempts += 1
-                cache[key] = self.planner.plan(ctx, start(k), evasive_only)
-            return cache[key]
-
-        exhausted = False
+    def _time_to_react(self, ctx: PlanningContext, fit: _OnRoute, k_min: int, k_max: int) -> _Found:
+        """The search (``_search``); anytime: when the budget runs out, the latest start with a fail-safe
+        trajectory found so far."""
+        attempt = _Attempts(planner=self.planner, ctx=ctx, start=lambda k: self._start(fit, k))
         try:
-            best, k_star, why = self._search(ctx, start, attempt, cache, k_min, k_max)
+            best, k_star, why = self._search(ctx, attempt.start, attempt, attempt.cache, k_min, k_max)
+            return _Found(best=best, k_star=k_star, why=why, attempts=attempt.count, exhausted=False)
         except BudgetExhausted as exc:
-            # anytime: the latest start with a fail-safe trajectory found before the budget ran out
-            exhausted = True
-            found = [(k, fs) for (k, _), (fs, _) in cache.items() if fs is not None]
+            found = [(k, fs) for (k, _), (fs, _) in attempt.cache.items() if fs is not None]
             k_star, best = max(found, key=lambda kf: kf[0]) if found else (-1, None)
-            why = str(exc)
-        if best is None:
-            timings["failsafe"] = (time.perf_counter() - t) * 1e3
-            timings["total"] = (time.perf_counter() - t_start) * 1e3
-            return Verdict(verified=False, reason=f"no fail-safe trajectory from any state of the intended "
-                                                 f"trajectory (t_TTR >= {k_min * fp.dt:.2f} s): {why}",
-                           timings_ms=timings, failsafe_attempts=attempts, budget_exhausted=exhausted,
-                           failure=Failure.BUDGET if exhausted else Failure.NO_FAILSAFE)
-        timings["failsafe"] = (time.perf_counter() - t) * 1e3
-        verified = Trajectory.concatenate(intended.slice(0, k_star + 1), best.trajectory)
-        timings["total"] = (time.perf_counter() - t_start) * 1e3
-        reason = "verified" if k_star == n - 1 else f"intended trajectory cut at t_TTR = {k_star * fp.dt:.2f} s"
-        if exhausted:
+            return _Found(best=best, k_star=k_star, why=str(exc), attempts=attempt.count, exhausted=True)
+
+    def _start(self, fit: _OnRoute, k: int) -> FailSafeStart:
+        """The fail-safe's initial state at intended state k, its rates clipped to the vehicle's limits."""
+        vp = self.params.vehicle
+        it = fit.intended
+        jerk, kdot = fit.rates[0][k], fit.rates[1][k]
+        return FailSafeStart(k, float(fit.s[k]), float(fit.d[k]), float(fit.psi[k]), float(max(it.v[k], 0.0)),
+                             float(it.a[k]), min(max(float(jerk), vp.jerk_min), vp.jerk_max), float(it.kappa[k]),
+                             min(max(float(kdot), -vp.kappa_dot_max), vp.kappa_dot_max))
+
+    def _verdict(self, fit: _OnRoute, found: _Found, k_min: int, timings: dict[str, float],
+                 t_start: float) -> Verdict:
+        dt = self.params.failsafe.dt
+        if found.best is None:
+            return _done(timings, t_start, verified=False, reason=f"no fail-safe trajectory from any state of the "
+                         f"intended trajectory (t_TTR >= {k_min * dt:.2f} s): {found.why}",
+                         failsafe_attempts=found.attempts, budget_exhausted=found.exhausted,
+                         failure=Failure.BUDGET if found.exhausted else Failure.NO_FAILSAFE)
+        k_star = found.k_star
+        verified = Trajectory.concatenate(fit.intended.slice(0, k_star + 1), found.best.trajectory)
+        reason = "verified" if k_star == fit.n - 1 else f"intended trajectory cut at t_TTR = {k_star * dt:.2f} s"
+        if found.exhausted:
             reason += " (compute budget exhausted: the search stopped early)"
-        return Verdict(verified=True, reason=reason, trajectory=verified, failsafe_start_index=k_star,
-                       time_to_react=k_star * fp.dt, failsafe=best, timings_ms=timings, failsafe_attempts=attempts,
-                       budget_exhausted=exhausted)
+        return _done(timings, t_start, verified=True, reason=reason, trajectory=verified, failsafe_start_index=k_star,
+                     time_to_react=k_star * dt, failsafe=found.best, failsafe_attempts=found.attempts,
+                     budget_exhausted=found.exhausted)
 
     def _search(self, ctx: PlanningContext, start, attempt, cache, k_min: int, k_max: int):
         """The time-to-react search (Sec. III, Fig. 7): (fail-safe, k*, reason) with the latest start index

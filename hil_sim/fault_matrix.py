@@ -15,8 +15,10 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
-from gateway.config import BudgetMode
 from gateway.app import Gateway
+from gateway.config import BudgetMode, Config
+from verifier import SolverError, Verifier
+from verifier.qp import CheckedQP
 
 from .faults import INPUTS, Fault, FaultyBus
 
@@ -41,7 +43,8 @@ class Case:
     detect_within: float = 0.1
     reaction: str = ""
     ci: bool = True                                  # part of the CI subset
-    patch: Callable[[Gateway, Callable[[], float]], contextlib.AbstractContextManager] | None = None
+    beside: Callable[[Gateway, Callable[[], float]], contextlib.AbstractContextManager] | None = None   # e.g. a peer
+    verifier: Callable[[Config, Callable[[], float]], Verifier] | None = None      # the gateway's, through its seam
     scenario: str = "cruise"
     config: object = None                            # a gateway Config (default: run_scenario's)
     early: tuple[str, ...] = ()                      # flags that may mark the safe reaction before ``flag``
@@ -86,41 +89,38 @@ MD_HEADER = ("| fault | expected reaction | flag | time to safe reaction | adopt
              "|---|---|---|---|---|---|---|---|---|")
 
 
-@contextlib.contextmanager
-def _verifier_raises(gw: Gateway, clock):
-    orig = gw.verifier.verify
-
-    def verify(*a, **k):
-        if T_ON <= clock() - T_BASE < T_OFF:
-            raise RuntimeError("injected verifier exception")
-        return orig(*a, **k)
-
-    gw.verifier.verify = verify
-    try:
-        yield
-    finally:
-        gw.verifier.verify = orig
+def _in_window(clock: Callable[[], float]) -> bool:
+    return T_ON <= clock() - T_BASE < T_OFF
 
 
-@contextlib.contextmanager
-def _qp(gw: Gateway, clock, mode: str):
-    from verifier import qp as qpmod
-    from verifier.errors import SolverError
+def _raising_verifier(cfg: Config, clock: Callable[[], float]) -> Verifier:
+    """A verifier whose verify() raises (a bug in it) while the fault is on."""
 
-    orig = qpmod.CheckedQP.solve
+    class Raising(Verifier):
+        def verify(self, *a, **k):
+            if _in_window(clock):
+                raise RuntimeError("injected verifier exception")
+            return super().verify(*a, **k)
 
-    def solve(self):
-        if T_ON <= clock() - T_BASE < T_OFF:
-            if mode == "fail":
-                raise SolverError(f"{self.name}: injected OSQP failure")
-            time.sleep(0.04)                          # every QP solve 40 ms slower (a hung solver): past the budget
-        return orig(self)
+    return Raising(cfg.road_map(), cfg.params)
 
-    qpmod.CheckedQP.solve = solve
-    try:
-        yield
-    finally:
-        qpmod.CheckedQP.solve = orig
+
+def _faulty_qp_verifier(mode: str) -> Callable[[Config, Callable[[], float]], Verifier]:
+    """A verifier whose QPs fail ("fail") or take 40 ms longer each ("slow", a hung solver) while the fault
+    is on: the QP class is the verifier's seam."""
+
+    def make(cfg: Config, clock: Callable[[], float]) -> Verifier:
+        class FaultyQP(CheckedQP):
+            def solve(self):
+                if _in_window(clock):
+                    if mode == "fail":
+                        raise SolverError(f"{self.name}: injected OSQP failure")
+                    time.sleep(0.04)                  # past the budget
+                return super().solve()
+
+        return Verifier(cfg.road_map(), cfg.params, qp_class=FaultyQP)
+
+    return make
 
 
 @contextlib.contextmanager
@@ -174,7 +174,7 @@ def _zenoh_case(behaviour: str) -> Case:
     return Case(f"Zenoh peer {behaviour}", [], None, 0.1,
                 "diagnostics dropped (bounded queue); cycle, verdicts and commands unaffected",
                 ci=behaviour == "going away",
-                patch=lambda gw, clk: _zenoh_peer(gw, clk, ep, behaviour), config=diagnostics_config([ep], "faults"))
+                beside=lambda gw, clk: _zenoh_peer(gw, clk, ep, behaviour), config=diagnostics_config([ep], "faults"))
 
 
 def cases() -> list[Case]:
@@ -222,13 +222,13 @@ def cases() -> list[Case]:
         Case("CAN interface gone", [Fault("interface_gone", INPUTS, T_ON, T_OFF)], "BUS_ERROR", 0.1,
              "BUS_ERROR, reopen attempted each cycle, inputs stale -> continue last verified"),
         Case("verifier exception", [], "SOLVER_FAILURE", 0.1, "exception caught -> not verified, continue last",
-             patch=_verifier_raises),
+             verifier=_raising_verifier),
         Case("QP failure (every OSQP solve)", [], None, 0.1,
              "closed-form fallback profiles or not verified; never an unchecked QP result",
-             patch=lambda gw, clk: _qp(gw, clk, "fail")),
+             verifier=_faulty_qp_verifier("fail")),
         Case("QP timeout (every solve +40 ms)", [], "DEADLINE_MISS", 0.1,
              "late result discarded, command on time from the last verified trajectory",
-             patch=lambda gw, clk: _qp(gw, clk, "slow"), budget_mode=BudgetMode.WALL_CLOCK),
+             verifier=_faulty_qp_verifier("slow"), budget_mode=BudgetMode.WALL_CLOCK),
     ]
     out += [_zenoh_case(b) for b in ("absent", "slow", "going away")]
     return out
@@ -249,8 +249,8 @@ def run_case(case: Case) -> Row:
         return fb
 
     def on_gateway(gw: Gateway) -> None:
-        if case.patch is not None:
-            cm = case.patch(gw, gw.clock)
+        if case.beside is not None:
+            cm = case.beside(gw, gw.clock)
             cm.__enter__()
             ctx.append(cm)
 
@@ -261,6 +261,7 @@ def run_case(case: Case) -> Row:
 
     try:
         res = run_scenario(sc, wrap_gateway_bus=wrap, on_gateway=on_gateway, on_cycle=on_cycle, config=case.config,
+                           verifier=case.verifier,
                            budget_mode=case.budget_mode)
     finally:
         for cm in ctx:

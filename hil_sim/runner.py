@@ -22,6 +22,7 @@ from gateway.command import ActiveTrajectory, Mode, sample_command
 from gateway.config import BudgetMode, Config, ZenohConfig
 from gateway.diagnostics import Diagnostics
 from gateway.secoc import SYNC_MESSAGE
+from verifier import Verifier
 
 from .frames import InputSender, signing_codecs
 from .contract import ContractMonitor
@@ -105,7 +106,8 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
                  wrap_gateway_bus: Callable[[can.BusABC, Callable[[], float]], can.BusABC] | None = None,
                  on_gateway: Callable[[Gateway], None] | None = None,
                  on_cycle: Callable[[Gateway, float, tuple], None] | None = None,
-                 budget_mode: BudgetMode | None = None, signed: bool = True) -> RunResult:
+                 budget_mode: BudgetMode | None = None, signed: bool = True,
+                 verifier: Callable[[Config, Callable[[], float]], Verifier] | None = None) -> RunResult:
     """Run one scenario. ``bus_pair`` = (gateway side, simulator side); default: a fresh virtual channel.
     ``external_gateway``: the gateway is another process on the bus (the simulator only exchanges frames).
     ``gw``: reuse a running Gateway (its bus must be the gateway side of ``bus_pair``; it is not closed), with
@@ -113,7 +115,8 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
     ``on_gateway(gw)`` once after construction, ``on_cycle(gw, t, command)`` after every gateway cycle.
     ``budget_mode``: how the gateway measures its compute budget (None: modelled in lock-step, so that a run
     is the same on any machine under any load; the wall clock in real time). ``signed``: every frame with its
-    SecOC trailer under the simulation keys (a reused ``gw`` must have them: hil_sim.frames.signing_codecs)."""
+    SecOC trailer under the simulation keys (a reused ``gw`` must have them: hil_sim.frames.signing_codecs).
+    ``verifier(config, clock)``: the gateway's verifier (the gateway's seam; e.g. one that injects faults)."""
     road = sc.road()
     ego_lane = road.lanes[sc.ego["lane"]]
     s0 = float(sc.ego["s"])
@@ -156,8 +159,9 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
             diag = Diagnostics(cfg.vehicle_id, cfg.zenoh, road=road)
             diag.start()
             diag.ready.wait(5.0)
-        gw = Gateway(gw_bus, cfg, codec=gw_codec, clock=lambda: clock_now[0],
-                     diagnostics=diag.publish if diag is not None else None)
+        clock = lambda: clock_now[0]              # noqa: E731
+        gw = Gateway(gw_bus, cfg, codec=gw_codec, clock=clock, diagnostics=diag.publish if diag is not None else None,
+                     verifier=verifier(cfg, clock) if verifier is not None else None)
     if gw is not None and on_gateway is not None:
         on_gateway(gw)
     base_int, base_miss, base_inc = ((gw.stats.interventions, gw.stats.deadline_misses, gw.stats.inconsistent)

@@ -110,10 +110,10 @@ class FailSafeStart:
 class FailSafePlanner:
     """Holds the two QPs (set up once) and runs Fig. 7 for a given start state."""
 
-    def __init__(self, params: Params) -> None:
+    def __init__(self, params: Params, qp_class: type[CheckedQP] = CheckedQP) -> None:
         self.p = params
-        self.lon = LongitudinalQP(params)
-        self.lat = LateralQP(params)
+        self.lon = LongitudinalQP(params, qp_class)
+        self.lat = LateralQP(params, qp_class)
         self.N = params.failsafe.steps
         self._lon_last = StartMemory(1, self.N)   # (manoeuvre, lane) -> its last longitudinal solution
         # (manoeuvre, lane, closed-form lon) -> lateral optima of the search's starts of the last cycle or two

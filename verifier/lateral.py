@@ -56,7 +56,7 @@ class LatSolution:
 class LateralQP:
     """Set up once for N; each call updates the speed-dependent matrix values and the bounds."""
 
-    def __init__(self, params: Params) -> None:
+    def __init__(self, params: Params, qp_class: type[CheckedQP] = CheckedQP) -> None:
         fp, vp = params.failsafe, params.vehicle
         self.params = params
         N = fp.steps
@@ -141,7 +141,7 @@ class LateralQP:
         tm, th, tk = fp.residual_tolerance, fp.residual_tolerance_heading, fp.residual_tolerance_curvature
         tol = np.concatenate((np.tile([tm, th, tk, tk], N), np.full(3 * N, tm), np.tile([th, tk, tk], N),
                               np.full(N, tk)))
-        self.qp = CheckedQP(sp.diags(pdiag, format="csc"), np.zeros(self.n), A, l, u, col_scale=col, rho=1.0,
+        self.qp = qp_class(sp.diags(pdiag, format="csc"), np.zeros(self.n), A, l, u, col_scale=col, rho=1.0,
                             residual_tolerance=tol, name='lateral QP', eps_abs=fp.osqp_eps_abs,
                             eps_rel=fp.osqp_eps_rel, max_iter=fp.osqp_max_iter, time_limit=fp.osqp_time_limit,
                             adaptive_rho=True, adaptive_rho_interval=25,

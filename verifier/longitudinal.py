@@ -50,7 +50,7 @@ class LonSolution:
 class LongitudinalQP:
     """Set up once for N = params.failsafe.steps; each call only updates vectors (and secant slopes)."""
 
-    def __init__(self, params: Params) -> None:
+    def __init__(self, params: Params, qp_class: type[CheckedQP] = CheckedQP) -> None:
         fp, vp = params.failsafe, params.vehicle
         self.params = params
         N = fp.steps
@@ -139,7 +139,7 @@ class LongitudinalQP:
         ks = np.arange(N)
         hinges = np.r_[np.c_[5 * N + ks, self.r_pos + ks, self.r_slack + ks],
                        np.c_[6 * N + ks, self.r_pos + N + ks, self.r_slack + N + ks]]
-        self.qp = CheckedQP(sp.diags(pdiag, format="csc"), self.q0, A, l, u,
+        self.qp = qp_class(sp.diags(pdiag, format="csc"), self.q0, A, l, u,
                             residual_tolerance=fp.residual_tolerance, name='longitudinal QP', eps_abs=fp.osqp_eps_abs,
                             eps_rel=fp.osqp_eps_rel, max_iter=fp.osqp_max_iter, time_limit=fp.osqp_time_limit,
                             adaptive_rho=True, adaptive_rho_interval=25, scaling=10,

@@ -26,6 +26,7 @@ from .model import EgoState, FailSafeTrajectory, Failure, Scene, Trajectory, Ver
 from .params import Params
 from .cut_in import CutInRule, CutIns
 from .prediction import EgoLanes, OccupancySet, Predictor
+from .qp import CheckedQP
 from .road import RoadMap
 from .unseen import Phantom, unseen_road_users
 
@@ -106,10 +107,11 @@ def _done(timings: dict[str, float], t_start: float, **verdict) -> Verdict:
 class Verifier:
     """The verification method on one road map. Keeps only caches (frames, lane tables, QP set-ups)."""
 
-    def __init__(self, road: RoadMap, params: Params | None = None) -> None:
+    def __init__(self, road: RoadMap, params: Params | None = None, qp_class: type[CheckedQP] = CheckedQP) -> None:
+        """``qp_class``: the checked QP the planner sets up (a seam: a subclass may inject solver faults)."""
         self.road = road
         self.params = (params or Params()).validate()
-        self.planner = FailSafePlanner(self.params)
+        self.planner = FailSafePlanner(self.params, qp_class)
         self._routes: dict[tuple[str, ...], _Route] = {}
         self._bounds = road.bounds(50.0)
         self._corridor_cache: dict = {}

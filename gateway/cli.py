@@ -1,9 +1,9 @@
 """``fsgw`` command line: one function per subcommand.
 
-``run`` (the service), ``check-config``, ``keygen`` (SecOC keys), ``replay-scene`` (a scene the independent
-check refused), and the diagnostics viewers ``dash`` (web) and ``top`` (terminal). Installed packages add
-subcommands through the ``fsgw.commands`` entry points: ``demo`` (the closed-loop scenario suite,
-in-process) comes from ``hil_sim.demo``.
+``run`` (the service), ``record`` (a CAN bus to a log file), ``check-config``, ``keygen`` (SecOC keys),
+``replay-scene`` (a scene the independent check refused), and the diagnostics viewers ``dash`` (web) and
+``top`` (terminal). Installed packages add subcommands through the ``fsgw.commands`` entry points: ``demo``
+(the closed-loop scenario suite, in-process) comes from ``hil_sim.demo``.
 """
 
 from __future__ import annotations
@@ -60,6 +60,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     import logging
 
     from .config import ConfigError, load_config
+    from .record import RecordError
     from .service import run_service
 
     logging.basicConfig(level=getattr(logging, args.log_level.upper(), logging.INFO),
@@ -70,7 +71,51 @@ def cmd_run(args: argparse.Namespace) -> int:
     except (ConfigError, ValueError) as exc:
         print(f"fsgw: invalid configuration: {exc}", file=sys.stderr)
         return 2
-    return run_service(cfg)
+    try:
+        return run_service(cfg)
+    except RecordError as exc:                # the [record] file cannot be written
+        print(f"fsgw: {exc}", file=sys.stderr)
+        return 2
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    """Record a CAN bus to a log file until SIGTERM/SIGINT or ``--duration``; the bus from ``--config`` or
+    ``--interface``/``--channel``. Prints the number of frames recorded."""
+    import signal
+    import threading
+
+    import can
+
+    from .config import ConfigError, load_config
+    from .record import RecordError, RotatingRecorder, record
+
+    try:
+        cfg = load_config(args.config) if args.config else None
+        recorder = RotatingRecorder(args.out, max_bytes=int(args.max_mb * 1e6), max_seconds=args.max_minutes * 60)
+    except (ConfigError, RecordError, OSError) as exc:
+        print(f"fsgw record: {exc}", file=sys.stderr)
+        return 2
+    interface = args.interface or (cfg.can.interface if cfg else "virtual")
+    channel = args.channel or (cfg.can.channel if cfg else "fsgw")
+    fd = cfg.can.fd if cfg else True
+    kw = {"fd": fd} if interface in ("socketcan", "udp_multicast") else {}
+    stop = threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, lambda *_: stop.set())
+    try:
+        bus = can.Bus(interface=interface, channel=channel, ignore_config=True, **kw)
+    except (can.CanError, OSError, ValueError) as exc:
+        recorder.stop()
+        print(f"fsgw record: cannot open {interface}:{channel}: {exc}", file=sys.stderr)
+        return 2
+    try:
+        n = record(bus, recorder, stop, args.duration)
+    finally:
+        bus.shutdown()
+        recorder.stop()
+    print(f"{n} frames recorded to {args.out}")
+    return 0
 
 
 def cmd_replay_scene(args: argparse.Namespace) -> int:
@@ -176,6 +221,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error", "critical"],
                    type=str.lower, help="log threshold (default info)")
     p.set_defaults(func=cmd_run)
+    p = sub.add_parser("record", help="record a CAN bus to a log file (BLF, ASC, candump .log, CSV, MF4)")
+    p.add_argument("out", help="the log file; its suffix picks the format (.blf .asc .log .csv .mf4)")
+    p.add_argument("--config", help="take the bus from this configuration file")
+    p.add_argument("--interface", help="python-can interface (default: the config's, else virtual)")
+    p.add_argument("--channel", help="channel (default: the config's, else fsgw)")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    p.add_argument("--max-mb", type=float, default=0.0, help="roll over to a new file at this size (0: never)")
+    p.add_argument("--max-minutes", type=float, default=0.0, help="... or after this much recorded time")
+    p.set_defaults(func=cmd_record)
     p = sub.add_parser("check-config", help="validate a configuration file")
     p.add_argument("file")
     p.set_defaults(func=cmd_check_config)

@@ -50,6 +50,15 @@ class AdoptionConfig:
 
 
 @dataclass(frozen=True)
+class RecordConfig:
+    """The service's CAN recording (gateway/record.py): what it receives and sends; off when no path."""
+
+    path: str = ""                      # e.g. /var/log/fsgw/can.blf (the suffix picks the format)
+    max_mb: float = 0.0                 # roll over at this size (0: never)
+    max_minutes: float = 0.0            # ... or after this much recorded time (0: never)
+
+
+@dataclass(frozen=True)
 class CanConfig:
     interface: str = "virtual"          # virtual | socketcan | udp_multicast
     channel: str = "fsgw"
@@ -115,6 +124,7 @@ class Config:
     adoption: AdoptionConfig = field(default_factory=AdoptionConfig)
     plausibility: EgoPlausibility = field(default_factory=EgoPlausibility)
     secoc: SecOCConfig = field(default_factory=SecOCConfig)
+    record: RecordConfig = field(default_factory=RecordConfig)
 
     def command_law(self) -> CommandLaw:
         """The command law with full braking at the vehicle's own limit."""
@@ -152,7 +162,7 @@ def check_trusted(path: str | os.PathLike, what: str) -> None:
 
 
 _TOP = {"vehicle_id", "can", "map", "cycle", "timeouts", "zenoh", "verifier", "command", "adoption",
-        "plausibility", "secoc"}
+        "plausibility", "secoc", "record"}
 _PLAUSIBILITY = {"a_bound": (0.1, 100.0), "yaw_rate_bound": (0.01, 10.0), "kappa_max": (0.001, 2.0),
                  "position_noise": (0.0, 100.0), "speed_noise": (0.0, 50.0), "heading_noise": (0.0, 3.2),
                  "reanchor_after": (0.1, 3600.0)}
@@ -249,6 +259,7 @@ def parse_config(data: Mapping[str, Any], base: Path | None = None) -> Config:
         key_file = str((base / key_file).resolve())
     secoc = SecOCConfig(enabled=_get(sec_t, "secoc.enabled", bool, False, key="enabled"), key_file=key_file)
     secoc.check()
+    rec = _record(data, base)
     pl = _table(data, "plausibility", set(_PLAUSIBILITY))
     plaus = EgoPlausibility(**{k: _num(pl, f"plausibility.{k}", getattr(EgoPlausibility, k), lo, hi, key=k)
                                for k, (lo, hi) in _PLAUSIBILITY.items()})
@@ -268,7 +279,18 @@ def parse_config(data: Mapping[str, Any], base: Path | None = None) -> Config:
         zenoh=zen, params=params, status_period_s=status,
         max_delay_s=_num(to, "timeouts.max_delay_ms", 100, 1, 10000, key="max_delay_ms") / 1e3,
         align_to_objects=align, align_offset_s=align_offset, command=law, budget_mode=BudgetMode(mode),
-        adoption=adoption, plausibility=plaus, secoc=secoc)
+        adoption=adoption, plausibility=plaus, secoc=secoc, record=rec)
+
+
+def _record(data: Mapping, base: Path | None) -> RecordConfig:
+    rt = _table(data, "record", {"path", "max_mb", "max_minutes"})
+    path = _get(rt, "record.path", str, "", key="path")
+    if path and base is not None and not Path(path).is_absolute():
+        path = str((base / path).resolve())
+    if path and Path(path).suffix.lower() not in (".blf", ".asc", ".log", ".csv", ".mf4"):
+        raise ConfigError(f"record.path: {path!r} must end in .blf, .asc, .log, .csv or .mf4 (the log format)")
+    return RecordConfig(path=path, max_mb=_num(rt, "record.max_mb", 0, 0, 1e6, key="max_mb"),
+                        max_minutes=_num(rt, "record.max_minutes", 0, 0, 1e6, key="max_minutes"))
 
 
 def is_loopback_endpoint(ep: str) -> bool:

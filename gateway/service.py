@@ -15,6 +15,7 @@ from .codec import Codec, receive_filters
 from .config import Config
 from .diagnostics import Diagnostics
 from .notify import Notifier
+from .record import RecordingBus, RotatingRecorder
 
 log = logging.getLogger("fsgw")
 
@@ -40,7 +41,8 @@ def run_service(cfg: Config, stop: threading.Event | None = None, bus: can.BusAB
         diag = Diagnostics(cfg.vehicle_id, cfg.zenoh, road=cfg.road_map())
         diag.start()
     own_bus = bus is None
-    bus = bus or open_bus(cfg)
+    recorder = recorder_for(cfg)
+    bus = recorded(bus or open_bus(cfg), recorder)
     ping_every = notifier.watchdog_interval() or 0.5
     last_ping = [0.0]
 
@@ -51,7 +53,7 @@ def run_service(cfg: Config, stop: threading.Event | None = None, bus: can.BusAB
             notifier.watchdog()
 
     gw = Gateway(bus, cfg, diagnostics=diag.publish if diag else None, watchdog=watchdog,
-                 bus_factory=(lambda: open_bus(cfg)) if own_bus else None)
+                 bus_factory=(lambda: recorded(open_bus(cfg), recorder)) if own_bus else None)
     realtime_tuning()
     gw.start_receiver()
 
@@ -89,4 +91,19 @@ def run_service(cfg: Config, stop: threading.Event | None = None, bus: can.BusAB
             gw.bus.shutdown()
         except Exception:  # noqa: BLE001
             pass
+        if recorder is not None:
+            recorder.stop()
     return 0
+
+
+def recorder_for(cfg: Config) -> RotatingRecorder | None:
+    """The ``[record]`` key's recorder, or None when it is off."""
+    r = cfg.record
+    if not r.path:
+        return None
+    log.info("recording the CAN traffic to %s", r.path)
+    return RotatingRecorder(r.path, max_bytes=int(r.max_mb * 1e6), max_seconds=r.max_minutes * 60.0)
+
+
+def recorded(bus: can.BusABC, recorder: RotatingRecorder | None) -> can.BusABC:
+    return bus if recorder is None else RecordingBus(bus, recorder)

@@ -118,6 +118,34 @@ def cmd_record(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_replay(args: argparse.Namespace) -> int:
+    """Replay recorded CAN logs through this gateway in lock-step; a report per log (JSON to stdout or
+    ``--json``). Exit 1 if a log's replayed commands differ from its recorded ones, 2 on a bad input."""
+    import json
+    from pathlib import Path
+
+    from .config import Config, ConfigError, ZenohConfig, load_config
+    from .replay import replay
+
+    try:
+        cfg = load_config(args.config) if args.config else Config(zenoh=ZenohConfig(enabled=False))
+        reports = [replay(log, cfg).as_dict() for log in args.logs]
+    except (ConfigError, OSError, ValueError) as exc:
+        print(f"fsgw replay: {exc}", file=sys.stderr)
+        return 2
+    doc = {"logs": reports, "interventions": sum(len(r["interventions"]) for r in reports)}
+    text = json.dumps(doc, indent=1, default=str)
+    if args.json:
+        Path(args.json).write_text(text + "\n")
+    else:
+        print(text)
+    for r in reports:
+        print(f"{r['log']}: {r['cycles']} cycles, verified {r['verified']}/{r['verifications']}, "
+              f"{len(r['interventions'])} interventions, commands compared {r['commands_compared']}, "
+              f"differing {r['commands_differing']}", file=sys.stderr)
+    return 1 if any(r["commands_differing"] for r in reports) else 0
+
+
 def cmd_replay_scene(args: argparse.Namespace) -> int:
     """Verify a scene the independent check refused again (a file the gateway wrote to adoption.scene_dir):
     the recorded trajectory and this verifier's verdict, each against the independent check. Exit 1 if this
@@ -230,6 +258,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-mb", type=float, default=0.0, help="roll over to a new file at this size (0: never)")
     p.add_argument("--max-minutes", type=float, default=0.0, help="... or after this much recorded time")
     p.set_defaults(func=cmd_record)
+    p = sub.add_parser("replay", help="replay recorded CAN logs through this gateway (lock-step); a report each")
+    p.add_argument("logs", nargs="+", metavar="LOG", help="python-can logs (.blf .asc .log .csv .mf4)")
+    p.add_argument("--config", help="the live gateway's configuration (map, parameters, SecOC keys)")
+    p.add_argument("--json", metavar="PATH", help="write the report here instead of stdout")
+    p.set_defaults(func=cmd_replay)
     p = sub.add_parser("check-config", help="validate a configuration file")
     p.add_argument("file")
     p.set_defaults(func=cmd_check_config)

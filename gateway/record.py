@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import can
@@ -59,35 +60,37 @@ class RotatingRecorder(can.SizedRotatingLogger):
 
 
 class RecordingBus(can.BusABC):
-    """The gateway's bus with every received and sent frame recorded (the recorder outlives a reopen)."""
+    """The gateway's bus with every received and sent frame recorded (the recorder outlives a reopen).
+    ``clock``: stamp the recorded frames with it (a lock-step run's simulated time) instead of the bus's."""
 
-    def __init__(self, bus: can.BusABC, recorder: RotatingRecorder) -> None:
+    def __init__(self, bus: can.BusABC, recorder: RotatingRecorder, clock: Callable[[], float] | None = None) -> None:
         self.inner = bus
         self.recorder = recorder
+        self.clock = clock
         self.channel_info = f"recorded({getattr(bus, 'channel_info', '')})"
         super().__init__(channel=None)
 
     def _recv_internal(self, timeout: float | None):
         msg = self.inner.recv(timeout)
         if msg is not None:
-            self.recorder.on_message_received(msg)
+            self.recorder.on_message_received(msg if self.clock is None else _copy(msg, self.clock(), True))
         return msg, False
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self.inner.send(msg, timeout)
-        self.recorder.on_message_received(_sent_copy(msg))
+        self.recorder.on_message_received(_copy(msg, time.time() if self.clock is None else self.clock(), False))
 
     def shutdown(self) -> None:
         super().shutdown()
         self.inner.shutdown()
 
 
-def _sent_copy(msg: can.Message) -> can.Message:
-    """The frame as sent, stamped now (the caller's message may be reused and has no timestamp)."""
-    return can.Message(timestamp=time.time(), arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
+def _copy(msg: can.Message, timestamp: float, is_rx: bool) -> can.Message:
+    """The frame as it went, with the given stamp (a sent message may be reused and has no timestamp)."""
+    return can.Message(timestamp=timestamp, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
                        is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame,
                        channel=msg.channel, dlc=msg.dlc, data=bytes(msg.data), is_fd=msg.is_fd,
-                       is_rx=False, bitrate_switch=msg.bitrate_switch, error_state_indicator=msg.error_state_indicator)
+                       is_rx=is_rx, bitrate_switch=msg.bitrate_switch, error_state_indicator=msg.error_state_indicator)
 
 
 def record(bus: can.BusABC, recorder: RotatingRecorder, stop: threading.Event, duration: float | None = None) -> int:

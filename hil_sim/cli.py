@@ -58,8 +58,15 @@ def cmd_run(a) -> int:
         from .runner import diagnostics_config
 
         cfg = diagnostics_config(a.zenoh, a.vehicle_id)
-        runs = [run_scenario(sc, record=bool(a.plot), realtime=a.realtime, config=cfg)
-                for _ in range(max(1, a.repeat))]
+        if a.record:
+            from .recording_log import run_recorded
+
+            run, replay_cfg = run_recorded(sc, a.record, record=bool(a.plot), realtime=a.realtime, config=cfg)
+            runs = [run]
+            print(f"CAN log: {a.record}; replay it with: fsgw replay {a.record} --config {replay_cfg}")
+        else:
+            runs = [run_scenario(sc, record=bool(a.plot), realtime=a.realtime, config=cfg)
+                    for _ in range(max(1, a.repeat))]
     print(table(runs))
     if a.plot:
         from .plots import plot_run
@@ -182,6 +189,8 @@ def main(argv=None) -> int:
                    help="publish the gateway's diagnostics over Zenoh, listening on ENDPOINT (e.g. tcp/127.0.0.1:7447)")
     p.add_argument("--vehicle-id", default="sim", help="vehicle id in the diagnostics keys (default sim)")
     p.add_argument("--repeat", type=int, default=1, help="run the scenario N times in a row, each judged")
+    p.add_argument("--record", metavar="LOG", help="record the gateway's CAN traffic (.blf .asc .log .csv), with "
+                   "LOG's .toml beside it to replay it (fsgw replay)")
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("batch", help="run seeds of a randomized family")
     p.add_argument("family")

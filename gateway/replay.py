@@ -1,0 +1,221 @@
+"""``fsgw replay``: a recorded CAN log through the current gateway in lock-step, on a virtual bus.
+
+The log's inputs (the frames the gateway did not send) go to a fresh gateway; it is stepped at the times of
+the recorded GatewayCommands (their ``TimestampMs``: the live gateway's clock), each step after the inputs
+recorded up to that command, so a log of a lock-step run replays to the same verdicts. Where the log has no
+commands (a vehicle bus recorded without the gateway), the gateway is stepped every period from the first
+input's log time. Each step's command and verified-trajectory frames are compared with the recorded ones
+(every signal but the E2E and SecOC fields), and the report counts interventions, verified cycles, time in
+each mode and the faults raised. The budget is the work model (``modelled``): a replay's verdicts do not
+depend on the machine.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections import Counter
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import can
+
+from .app import Gateway
+from .codec import TRAILER_SIGNALS, Codec
+from .config import BudgetMode, Config
+from .secoc import SYNC_MESSAGE, Node
+
+OUTPUTS = ("GatewayCommand", "GatewayStatus", "VerifiedTrajHeader", "VerifiedTrajPoint")
+COMPARED = ("GatewayCommand", "VerifiedTrajHeader", "VerifiedTrajPoint")     # GatewayStatus has wall-clock times
+NOT_COMPARED = ("CRC", "Counter", *TRAILER_SIGNALS)                          # the replay's own freshness values
+_channels = itertools.count()
+
+
+@dataclass(frozen=True)
+class Intervention:
+    """A change from NOMINAL to FAILSAFE: when, and why the cycle before was not verified."""
+
+    t: float
+    reason: str
+    time_to_react: float          # of the trajectory in execution when it began [s]
+
+
+@dataclass
+class ReplayReport:
+    """One log's replay (``fsgw replay --json``)."""
+
+    log: str
+    cycles: int = 0
+    verified: int = 0
+    verifications: int = 0
+    commands_compared: int = 0
+    commands_differing: int = 0
+    first_difference: dict | None = None
+    time_in_mode_s: dict[str, float] = field(default_factory=dict)
+    interventions: list[Intervention] = field(default_factory=list)
+    faults: dict[str, int] = field(default_factory=dict)        # cycles with each fault raised
+    inputs_rejected: int = 0
+    cycle_ms_median: float = float("nan")
+    duration_s: float = 0.0
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["verified_share"] = self.verified / self.verifications if self.verifications else None
+        d["same_commands_as_recorded"] = self.commands_compared > 0 and self.commands_differing == 0
+        return d
+
+
+def replay(log: str | Path, cfg: Config) -> ReplayReport:
+    """Replay ``log`` through a gateway configured by ``cfg`` (the live run's map, parameters and keys)."""
+    msgs = list(can.LogReader(str(log)))
+    dbc = Codec()
+    out_ids = {dbc.by_name[n].frame_id for n in OUTPUTS}
+    msgs = [m for m in msgs if not _own_sync(dbc, m)]
+    steps = list(_steps(msgs, out_ids, dbc, cfg.period_s))
+    report = ReplayReport(log=str(log))
+    if not steps:
+        return report
+    ch = f"fsgw-replay-{next(_channels)}"
+    gw_bus = can.Bus(interface="virtual", channel=ch, receive_own_messages=False, ignore_config=True)
+    feed = can.Bus(interface="virtual", channel=ch, receive_own_messages=False, ignore_config=True)
+    now = [steps[0][1]]                          # the live gateway started at its first cycle's time
+    gw = Gateway(gw_bus, replace(cfg, budget_mode=BudgetMode.MODELLED), clock=lambda: now[0])
+    try:
+        _run(msgs, steps, out_ids, gw, feed, now, report)
+    finally:
+        gw.close()
+        feed.shutdown()
+        gw_bus.shutdown()
+    return report
+
+
+def _compared(dbc: Codec, msgs: list[can.Message], out_ids: set[int]) -> list[tuple[str, dict]]:
+    """A step's command and verified-trajectory frames as (message, signals), without the SecOC and E2E
+    fields (the replaying gateway's own freshness values)."""
+    out = []
+    for m in msgs:
+        name = dbc.by_id[m.arbitration_id].name if m.arbitration_id in dbc.by_id else None
+        if name in COMPARED and _is_output(m, out_ids):
+            out.append((name, {k: v for k, v in _signals(dbc, m).items() if k not in NOT_COMPARED}))
+    return out
+
+
+def _own_sync(dbc: Codec, m: can.Message) -> bool:
+    """The gateway's own FreshnessSync (a log recorded beside it has it as received too): not an input."""
+    sync = dbc.by_name[SYNC_MESSAGE]
+    return m.arbitration_id == sync.frame_id and (not m.is_rx or _signals(dbc, m).get("Node") == Node.FSGW.value)
+
+
+def _is_output(m: can.Message, out_ids: set[int]) -> bool:
+    return (not m.is_rx) or m.arbitration_id in out_ids
+
+
+def _steps(msgs: list[can.Message], out_ids: set[int], dbc: Codec, period: float):
+    """(index in the log up to which inputs come first, gateway time, the step's recorded outputs or None)."""
+    cmd_id = dbc.by_name["GatewayCommand"].frame_id
+    cmds = [i for i, m in enumerate(msgs) if m.arbitration_id == cmd_id and _is_output(m, out_ids)]
+    if cmds:
+        wrap, last = 0, None
+        for i, nxt in zip(cmds, cmds[1:] + [len(msgs)]):
+            ms = int(_signals(dbc, msgs[i])["TimestampMs"])
+            if last is not None and ms < last - 2 ** 31:     # the 32-bit millisecond stamp wrapped
+                wrap += 2 ** 32
+            last = ms
+            yield _inputs_until(msgs, out_ids, i), (ms + wrap) / 1e3, _compared(dbc, msgs[i:nxt], out_ids)
+        return
+    inputs = [m for m in msgs if not _is_output(m, out_ids)]
+    if not inputs:
+        return
+    t0, t_end = inputs[0].timestamp, inputs[-1].timestamp
+    j = 0
+    for k in range(int((t_end - t0) / period) + 1):
+        t = t0 + k * period
+        while j < len(msgs) and msgs[j].timestamp <= t + 1e-9:
+            j += 1
+        yield j, t, None
+
+
+def _inputs_until(msgs: list[can.Message], out_ids: set[int], i: int) -> int:
+    """The inputs recorded at or before the command at index i (a lock-step log stamps a cycle's frames
+    with its time, so the ones drained after the command belong to it as well)."""
+    t = msgs[i].timestamp
+    j = i + 1
+    while j < len(msgs) and msgs[j].timestamp <= t + 1e-9:
+        j += 1
+    return j
+
+
+def _run(msgs, steps, out_ids, gw: Gateway, feed: can.BusABC, now: list[float], report: ReplayReport) -> None:
+    sent = 0
+    prev_mode, t_prev, cycle_ms, why, ttr = None, None, [], "", math.nan
+    for upto, t, recorded in steps:
+        for m in msgs[sent:upto]:
+            if not _is_output(m, out_ids):
+                feed.send(m)
+        sent = max(sent, upto)
+        now[0] = t
+        gw.step(t)
+        rec = gw.last_record
+        replayed = _own_outputs(gw, feed)
+        _count(report, rec, prev_mode, t_prev, why, ttr)
+        why = why if rec.adopted or not rec.reason else rec.reason
+        ttr = rec.time_to_react if rec.adopted else ttr
+        cycle_ms.append(rec.cycle_ms)
+        if recorded is not None:
+            _compare(report, t, recorded, replayed)
+        prev_mode, t_prev = rec.mode, t
+    report.inputs_rejected = sum(gw.stats.rejected.values())
+    report.verified, report.verifications = gw.stats.verified, gw.stats.verifications
+    if cycle_ms:
+        report.cycle_ms_median = sorted(cycle_ms)[len(cycle_ms) // 2]
+
+
+def _own_outputs(gw: Gateway, feed: can.BusABC) -> list[tuple[str, dict]]:
+    """The replaying gateway's frames of this step, read off the bus, as ``_compared`` gives them."""
+    msgs = []
+    while (m := feed.recv(timeout=0.0)) is not None:
+        msgs.append(m)
+    return _compared(gw.codec, msgs, {m.arbitration_id for m in msgs})
+
+
+def _signals(dbc: Codec, m: can.Message) -> dict:
+    return dbc.by_id[m.arbitration_id].decode(bytes(m.data), decode_choices=False)
+
+
+def _count(report: ReplayReport, rec, prev_mode: str | None, t_prev: float | None, why: str, ttr: float) -> None:
+    """One replayed cycle into the report; ``why``: the latest reason a verification did not adopt, ``ttr``:
+    the time-to-react of the trajectory in execution."""
+    report.cycles += 1
+    if t_prev is not None:
+        dt = rec.t - t_prev
+        report.time_in_mode_s[prev_mode] = report.time_in_mode_s.get(prev_mode, 0.0) + dt
+        report.duration_s += dt
+    if rec.mode == "FAILSAFE" and prev_mode == "NOMINAL":
+        report.interventions.append(Intervention(t=rec.t, reason=why, time_to_react=ttr))
+    report.faults = dict(Counter(report.faults) + Counter(rec.faults))
+
+
+def _compare(report: ReplayReport, t: float, recorded: list[tuple[str, dict]],
+             replayed: list[tuple[str, dict]]) -> None:
+    """One step's outputs: the same frames in the same order with the same values (a step differs if any
+    command or verified-trajectory frame does)."""
+    report.commands_compared += 1
+    diff = _difference(recorded, replayed)
+    if diff:
+        report.commands_differing += 1
+        if report.first_difference is None:
+            report.first_difference = {"t": t, **diff}
+
+
+def _difference(recorded: list[tuple[str, dict]], replayed: list[tuple[str, dict]]) -> dict:
+    if [n for n, _ in recorded] != [n for n, _ in replayed]:
+        return {"recorded_frames": [n for n, _ in recorded], "replayed_frames": [n for n, _ in replayed]}
+    for (name, a), (_, b) in zip(recorded, replayed):
+        bad = {k: [a[k], b.get(k)] for k in a if not _same(a[k], b.get(k))}
+        if bad:
+            return {"message": name, **bad}
+    return {}
+
+
+def _same(a: float, b: float) -> bool:
+    return a == b or (isinstance(a, float) and isinstance(b, float) and math.isclose(a, b, abs_tol=1e-6))

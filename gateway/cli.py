@@ -125,12 +125,12 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from .config import Config, ConfigError, ZenohConfig, load_config
-    from .replay import replay
+    from .replay import ReplayError, replay
 
     try:
         cfg = load_config(args.config) if args.config else Config(zenoh=ZenohConfig(enabled=False))
         reports = [replay(log, cfg).as_dict() for log in args.logs]
-    except (ConfigError, OSError, ValueError) as exc:
+    except (ConfigError, ReplayError, OSError) as exc:
         print(f"fsgw replay: {exc}", file=sys.stderr)
         return 2
     doc = {"logs": reports, "interventions": sum(len(r["interventions"]) for r in reports)}

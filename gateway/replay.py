@@ -65,16 +65,23 @@ class ReplayReport:
         return d
 
 
+class ReplayError(ValueError):
+    """A log that cannot be read (missing, an unknown format, corrupt)."""
+
+
 def replay(log: str | Path, cfg: Config) -> ReplayReport:
     """Replay ``log`` through a gateway configured by ``cfg`` (the live run's map, parameters and keys)."""
-    msgs = list(can.LogReader(str(log)))
+    try:
+        msgs = list(can.LogReader(str(log)))
+    except Exception as exc:  # noqa: BLE001 - each reader of python-can fails its own way on a bad file
+        raise ReplayError(f"{log}: cannot read the log: {exc}") from exc
     dbc = Codec()
     out_ids = {dbc.by_name[n].frame_id for n in OUTPUTS}
     msgs = [m for m in msgs if not _own_sync(dbc, m)]
     steps = list(_steps(msgs, out_ids, dbc, cfg.period_s))
-    report = ReplayReport(log=str(log))
     if not steps:
-        return report
+        raise ReplayError(f"{log}: no gateway input or command in the log ({len(msgs)} frames)")
+    report = ReplayReport(log=str(log))
     ch = f"fsgw-replay-{next(_channels)}"
     gw_bus = can.Bus(interface="virtual", channel=ch, receive_own_messages=False, ignore_config=True)
     feed = can.Bus(interface="virtual", channel=ch, receive_own_messages=False, ignore_config=True)
@@ -96,7 +103,8 @@ def _compared(dbc: Codec, msgs: list[can.Message], out_ids: set[int]) -> list[tu
     for m in msgs:
         name = dbc.by_id[m.arbitration_id].name if m.arbitration_id in dbc.by_id else None
         if name in COMPARED and _is_output(m, out_ids):
-            out.append((name, {k: v for k, v in _signals(dbc, m).items() if k not in NOT_COMPARED}))
+            sig = _signals(dbc, m)
+            out.append((name, {k: v for k, v in sig.items() if k not in NOT_COMPARED} if sig else {"bad": True}))
     return out
 
 
@@ -113,7 +121,8 @@ def _is_output(m: can.Message, out_ids: set[int]) -> bool:
 def _steps(msgs: list[can.Message], out_ids: set[int], dbc: Codec, period: float):
     """(index in the log up to which inputs come first, gateway time, the step's recorded outputs or None)."""
     cmd_id = dbc.by_name["GatewayCommand"].frame_id
-    cmds = [i for i, m in enumerate(msgs) if m.arbitration_id == cmd_id and _is_output(m, out_ids)]
+    cmds = [i for i, m in enumerate(msgs)
+            if m.arbitration_id == cmd_id and _is_output(m, out_ids) and "TimestampMs" in _signals(dbc, m)]
     if cmds:
         wrap, last = 0, None
         for i, nxt in zip(cmds, cmds[1:] + [len(msgs)]):
@@ -179,7 +188,11 @@ def _own_outputs(gw: Gateway, feed: can.BusABC) -> list[tuple[str, dict]]:
 
 
 def _signals(dbc: Codec, m: can.Message) -> dict:
-    return dbc.by_id[m.arbitration_id].decode(bytes(m.data), decode_choices=False)
+    """The frame's DBC signals, or {} for a frame that does not decode (a corrupt record)."""
+    try:
+        return dbc.by_id[m.arbitration_id].decode(bytes(m.data), decode_choices=False)
+    except Exception:  # noqa: BLE001 - cantools raises several kinds on a malformed payload
+        return {}
 
 
 def _count(report: ReplayReport, rec, prev_mode: str | None, t_prev: float | None, why: str, ttr: float) -> None:

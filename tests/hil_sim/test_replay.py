@@ -53,7 +53,6 @@ def test_fsgw_replay_cli(cut_in_log, tmp_path):
     assert main(["replay", str(log), "--config", str(cfg), "--json", str(out)]) == 0
     doc = json.loads(out.read_text())
     assert doc["logs"][0]["same_commands_as_recorded"] and doc["interventions"] == len(doc["logs"][0]["interventions"])
-    assert main(["replay", str(tmp_path / "missing.blf"), "--config", str(cfg)]) == 2
 
 
 def test_a_log_from_a_separate_recorder_replays_too(tmp_path):
@@ -77,3 +76,28 @@ def test_a_log_from_a_separate_recorder_replays_too(tmp_path):
     rep = replay(log, load_config(replay_config(sc, log))).as_dict()
     assert rep["commands_compared"] > 150 and rep["commands_differing"] == 0
     assert len(rep["interventions"]) == live.interventions
+
+
+def test_a_log_of_inputs_only_is_stepped_every_period(cut_in_log, tmp_path):
+    """A vehicle bus recorded without the gateway: stepped every period from the first input."""
+    _, log, cfg = cut_in_log
+    inputs = tmp_path / "inputs.asc"
+    rec = RotatingRecorder(inputs)
+    for m in can.LogReader(str(log)):
+        if m.is_rx:
+            rec.on_message_received(m)
+    rec.stop()
+    rep = replay(inputs, load_config(cfg)).as_dict()
+    assert rep["commands_compared"] == 0 and rep["cycles"] > 150
+    assert rep["verified"] > 0.5 * rep["verifications"] > 50
+
+
+def test_a_corrupt_log_is_a_clear_error(cut_in_log, tmp_path):
+    _, log, cfg = cut_in_log
+    bad = tmp_path / "bad.blf"
+    bad.write_bytes(b"LOGG" + bytes(range(256)) * 4)
+    assert main(["replay", str(bad), "--config", str(cfg)]) == 2
+    garbled = tmp_path / "garbled.asc"                  # not hex: the reader skips it, nothing to replay
+    garbled.write_text("date Mon Dec 21 00:00:00.000 am 2026\nbase hex  timestamps absolute\n 0.1 1 200 Rx d 8 zz\n")
+    assert main(["replay", str(garbled), "--config", str(cfg)]) == 2
+    assert main(["replay", str(tmp_path / "missing.blf"), "--config", str(cfg)]) == 2

@@ -25,6 +25,7 @@ from verifier.errors import ParameterError
 
 from .command import CommandLaw
 from .plausibility import EgoPlausibility
+from .record import FORMATS
 from .secoc import KeyFileError, SecOC, gateway_view, load_keys
 
 
@@ -287,8 +288,8 @@ def _record(data: Mapping, base: Path | None) -> RecordConfig:
     path = _get(rt, "record.path", str, "", key="path")
     if path and base is not None and not Path(path).is_absolute():
         path = str((base / path).resolve())
-    if path and Path(path).suffix.lower() not in (".blf", ".asc", ".log", ".csv", ".mf4"):
-        raise ConfigError(f"record.path: {path!r} must end in .blf, .asc, .log, .csv or .mf4 (the log format)")
+    if path and Path(path).suffix.lower() not in FORMATS:
+        raise ConfigError(f"record.path: {path!r} must end in one of {', '.join(FORMATS)} (the log format)")
     return RecordConfig(path=path, max_mb=_num(rt, "record.max_mb", 0, 0, 1e6, key="max_mb"),
                         max_minutes=_num(rt, "record.max_minutes", 0, 0, 1e6, key="max_minutes"))
 

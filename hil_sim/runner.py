@@ -105,14 +105,15 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
                  external_gateway: bool = False, gw: Gateway | None = None, t_base: float = 100.0,
                  wrap_gateway_bus: Callable[[can.BusABC, Callable[[], float]], can.BusABC] | None = None,
                  on_gateway: Callable[[Gateway], None] | None = None,
-                 on_cycle: Callable[[Gateway, float, tuple], None] | None = None,
+                 on_cycle: Callable[[Gateway | None, float, tuple], None] | None = None,
                  budget_mode: BudgetMode | None = None, signed: bool = True,
                  verifier: Callable[[Config, Callable[[], float]], Verifier] | None = None) -> RunResult:
     """Run one scenario. ``bus_pair`` = (gateway side, simulator side); default: a fresh virtual channel.
     ``external_gateway``: the gateway is another process on the bus (the simulator only exchanges frames).
     ``gw``: reuse a running Gateway (its bus must be the gateway side of ``bus_pair``; it is not closed), with
     ``t_base`` the gateway clock at the start. ``wrap_gateway_bus(bus, clock)``: e.g. a fault injector.
-    ``on_gateway(gw)`` once after construction, ``on_cycle(gw, t, command)`` after every gateway cycle.
+    ``on_gateway(gw)`` once after construction, ``on_cycle(gw, t, command)`` after every gateway cycle (``gw``
+    None when the gateway is external: ``command`` is then what the vehicle received).
     ``budget_mode``: how the gateway measures its compute budget (None: modelled in lock-step, so that a run
     is the same on any machine under any load; the wall clock in real time). ``signed``: every frame with its
     SecOC trailer under the simulation keys (a reused ``gw`` must have them: hil_sim.frames.signing_codecs).
@@ -232,7 +233,7 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
                             trace["cmd_mode"].append(cmd[0])
                 if now - last_cmd_t > VEHICLE_CMD_TIMEOUT_S:     # the vehicle's own watchdog: no command
                     cmd = (0, VEHICLE_TIMEOUT_BRAKE, 0.0)
-                if gw is not None and on_cycle is not None:
+                if on_cycle is not None:
                     on_cycle(gw, now, cmd)
             else:
                 c = sample_command(intended_direct, now, (veh.x, veh.y, veh.yaw, veh.v), cfg.command_law())

@@ -20,12 +20,14 @@ from pathlib import Path
 
 import can
 
+from gateway.command import Mode
 from gateway.secoc import Keys, write_keys
 
 UDP_GROUP = "239.74.163.2"
 SLOWDOWN = 40                  # an emulated VM on a busy host runs the simulator up to this much slower
 START_TIMEOUT_S = 600.0        # the gateway's and the simulator's start, until the simulator sees GatewayStatus
 ROOT = Path(__file__).resolve().parents[1]
+NOMINAL_MARK = "nominal"       # the simulator writes when the vehicle first received a NOMINAL command
 
 
 class TransportError(RuntimeError):
@@ -79,10 +81,12 @@ def _gateway_config(transport: str, channel: str, map_name: str, path: Path) -> 
 
 
 def run_external(sc, transport: str, channel: str | None = None, log_dir: Path | None = None,
-                 kill_at: float | None = None, restart_after: float = 1.0):
+                 kill_after_nominal: float | None = None, restart_after: float = 1.0):
     """Run scenario ``sc`` with the gateway as a separate process on ``transport``; returns RunResult.
-    ``kill_at``: SIGKILL the gateway this many seconds into the scenario and start a new one
-    ``restart_after`` seconds later (its trace shows what the vehicle was commanded meanwhile)."""
+    ``kill_after_nominal``: SIGKILL the gateway this many seconds after the vehicle first received a NOMINAL
+    command (so a slow start on a busy machine does not decide the outcome) and start a new one
+    ``restart_after`` seconds later (its trace shows what the vehicle was commanded meanwhile); no kill if
+    the gateway never became NOMINAL (the trace then has no ``killed_at``)."""
     channel = channel or (UDP_GROUP if transport == "udp_multicast" else "vcan0")
     tmp = Path(tempfile.mkdtemp(prefix="fsgw-hil-"))
     cfg = tmp / "gateway.toml"
@@ -90,8 +94,8 @@ def run_external(sc, transport: str, channel: str | None = None, log_dir: Path |
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     if transport == "udp_multicast":
         with Netns() as ns:
-            return _run_pair(sc, ns.prefix(), cfg, transport, channel, env, tmp, log_dir, kill_at, restart_after)
-    return _run_pair(sc, [], cfg, transport, channel, env, tmp, log_dir, kill_at, restart_after)
+            return _run_pair(sc, ns.prefix(), cfg, transport, channel, env, tmp, log_dir, kill_after_nominal, restart_after)
+    return _run_pair(sc, [], cfg, transport, channel, env, tmp, log_dir, kill_after_nominal, restart_after)
 
 
 def _started_at(path: Path) -> float:
@@ -102,6 +106,24 @@ def _started_at(path: Path) -> float:
         return time.monotonic()
 
 
+def _first_nominal(sim: subprocess.Popen, mark: Path) -> float | None:
+    """When the vehicle first received a NOMINAL command (the simulator's marker file), or None if the
+    simulator ended without one."""
+    while sim.poll() is None:
+        try:
+            return float(mark.read_text())
+        except (OSError, ValueError):
+            time.sleep(0.02)
+    return None
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    """Write ``path`` so that a reader polling for it never sees it half written."""
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
 def _scenario_file(sc, tmp: Path) -> Path:
     """The scenario as the simulator process reads it: the object itself (edits such as a longer duration travel)."""
     path = tmp / "scenario.json"
@@ -109,7 +131,7 @@ def _scenario_file(sc, tmp: Path) -> Path:
     return path
 
 
-def _run_pair(sc, prefix, cfg, transport, channel, env, tmp, log_dir, kill_at=None, restart_after=1.0):
+def _run_pair(sc, prefix, cfg, transport, channel, env, tmp, log_dir, kill_after_nominal=None, restart_after=1.0):
     from .runner import RunResult
 
     log_dir = Path(log_dir or tmp)
@@ -124,14 +146,12 @@ def _run_pair(sc, prefix, cfg, transport, channel, env, tmp, log_dir, kill_at=No
                                          "--transport",
                                          transport, "--channel", channel, "--out", str(out)],
                                cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        if kill_at is not None:
-            deadline = time.monotonic() + 90
-            while not started.exists() and sim.poll() is None and time.monotonic() < deadline:
-                time.sleep(0.01)
-            t0 = _started_at(started)
-            time.sleep(max(0.0, t0 + kill_at - time.monotonic()))
+        first = None if kill_after_nominal is None else _first_nominal(sim, tmp / NOMINAL_MARK)
+        if first is not None:
+            time.sleep(max(0.0, first + kill_after_nominal - time.monotonic()))
             gw.kill()                                        # SIGKILL: no clean shutdown of any kind
             gw.wait()
+            t0 = _started_at(started)
             events["killed_at"] = time.monotonic() - t0
             time.sleep(restart_after)
             gw = subprocess.Popen(gw_cmd, cwd=ROOT, env=env, stdout=gw_log, stderr=subprocess.STDOUT)
@@ -175,10 +195,15 @@ def simulate_on_bus(scenario_name: str, transport: str, channel: str, out: Path)
             break
     else:
         raise TransportError(f"no GatewayStatus from the gateway process within {START_TIMEOUT_S:.0f} s")
-    tmp_started = out.parent / "started.tmp"                        # atomic: the reader polls for the file
-    tmp_started.write_text(repr(time.monotonic()))                  # CLOCK_MONOTONIC is system-wide
-    os.replace(tmp_started, out.parent / "started")
-    r = run_scenario(sc, gateway=True, realtime=True, bus_pair=(None, bus), external_gateway=True, record=True)
+    _write_atomic(out.parent / "started", repr(time.monotonic()))   # CLOCK_MONOTONIC is system-wide
+    mark = out.parent / NOMINAL_MARK
+
+    def on_cycle(_gw, _now: float, cmd: tuple) -> None:
+        if cmd[0] == int(Mode.NOMINAL) and not mark.exists():
+            _write_atomic(mark, repr(time.monotonic()))
+
+    r = run_scenario(sc, gateway=True, realtime=True, bus_pair=(None, bus), external_gateway=True, record=True,
+                     on_cycle=on_cycle)
     bus.shutdown()
     row = r.row()
     row["trace"] = {"t": r.trace["t"], "mode": r.trace["mode"], "cmd_t": r.trace.get("cmd_t", []),

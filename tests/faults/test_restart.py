@@ -1,8 +1,10 @@
 """SIGKILL of the gateway process and a restart, closed loop over udp_multicast inside a network namespace
 (the gateway is `fsgw run`, its own process): no command while it is dead (the simulated vehicle's own
 watchdog brakes), the first commands after the restart are STANDSTILL until something is verified again,
-then NOMINAL; no collision. The scenario runs 30 s so that a restart slowed by a busy machine still has
-time to verify: the run lasts in wall-clock time, unlike the lock-step runs."""
+then NOMINAL; no collision. The run lasts in wall-clock time, unlike the lock-step runs, so its events are
+placed by what happened rather than by the clock: the kill comes 3 s after the vehicle first received
+NOMINAL (a start slowed by a busy machine does not decide the outcome), and the scenario runs 30 s so that
+the restarted gateway still has time to verify."""
 
 from __future__ import annotations
 
@@ -20,12 +22,13 @@ ROOT = Path(__file__).resolve().parents[2]
 def test_sigkill_and_restart():
     assert os.geteuid() == 0, "this test creates a network namespace: it needs root (CI runs as root)"
     sc = dataclasses.replace(load_scenario("cruise"), duration=30.0)
-    r = run_external(sc, "udp_multicast", kill_at=5.0, restart_after=1.0)
+    r = run_external(sc, "udp_multicast", kill_after_nominal=3.0, restart_after=1.0)
     tr = r.trace
+    assert "killed_at" in tr, "the gateway never became NOMINAL, so it was not killed"
     killed, restarted = tr["killed_at"], tr["restarted_at"]
     cmds = list(zip(tr["cmd_t"], tr["cmd_mode"]))
-    before = [m for t, m in cmds if 2.0 < t < killed]
-    assert before and 1 in before, "the gateway was not NOMINAL before the kill"
+    before = [m for t, m in cmds if killed - 2.5 < t < killed]
+    assert 1 in before, f"the gateway was not NOMINAL before the kill: {before}"
     gap = [t for t, _ in cmds if killed + 0.1 < t < restarted]
     assert not gap, f"commands while the gateway was dead: {gap[:5]}"
     after = [(t, m) for t, m in cmds if t >= restarted]

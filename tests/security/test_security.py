@@ -35,24 +35,27 @@ def free_port() -> int:
 
 
 @contextlib.contextmanager
-def publishing(vid: str, zc: ZenohConfig, seconds: float):
-    """The gateway's diagnostics publisher on ``zc``, publishing a cycle record every 50 ms."""
+def publishing(vid: str, zc: ZenohConfig):
+    """The gateway's diagnostics publisher on ``zc``, publishing a cycle record every 50 ms until the block ends
+    (however long a busy machine makes the probes inside it take)."""
     d = Diagnostics(vid, zc)
     d.start()
     assert d.ready.wait(10)
+    done = threading.Event()
 
     def loop() -> None:
-        end = time.monotonic() + seconds
         i = 0
-        while time.monotonic() < end:
+        while not done.wait(0.05):
             d.publish("cycle", {"cycle": i, "t": float(i), "mode": "NOMINAL"})
             i += 1
-            time.sleep(0.05)
 
-    threading.Thread(target=loop, daemon=True).start()
+    t = threading.Thread(target=loop, daemon=True)
+    t.start()
     try:
         yield d
     finally:
+        done.set()
+        t.join()
         d.stop()
 
 
@@ -103,7 +106,9 @@ tcp = s.connect_ex((host, int(port))); s.close()
 got = []
 sess = zenoh.open(viewer_config([ep]))
 sub = sess.declare_subscriber("fsgw/**", lambda x: got.append(1))
-time.sleep(4.0)
+end = time.monotonic() + {wait}
+while time.monotonic() < end and not ({until_first} and got):
+    time.sleep(0.05)
 sess.close()
 print(json.dumps({{"tcp_errno": tcp, "samples": len(got)}}))
 """
@@ -116,23 +121,19 @@ def test_zenoh_default_is_loopback_only_and_refused_from_another_host():
     with pytest.raises(ConfigError, match="not a loopback address"):
         parse_config({"zenoh": {"listen": ["tcp/0.0.0.0:7447"]}})
     with VethNetns() as net:
-        with publishing("sec", ZenohConfig(True, (f"tcp/127.0.0.1:{port}",), (), 64), 12.0):
-            # the gateway's port, from the other host: refused at TCP level, no sample through Zenoh
-            res = net.run(REMOTE_PROBE.format(ep=f"tcp/{net.host_ip}:{port}"))
+        with publishing("sec", ZenohConfig(True, (f"tcp/127.0.0.1:{port}",), (), 64)):
+            # the gateway's port, from the other host: refused at TCP level, no sample through Zenoh in 5 s
+            res = net.run(REMOTE_PROBE.format(ep=f"tcp/{net.host_ip}:{port}", wait=5.0, until_first=False))
             print("remote, default config:", res)
             assert res["tcp_errno"] != 0 and res["samples"] == 0
             # the same port on loopback of the host works (the probe is able to see samples)
-            got = []
-            s = zenoh.open(viewer_config([f"tcp/127.0.0.1:{port}"]))
-            s.declare_subscriber("fsgw/**", lambda x: got.append(1))
-            time.sleep(2.0)
-            s.close()
-            assert got, "no sample on loopback: the probe could not tell refusal from silence"
+            assert _subscribe(f"tcp/127.0.0.1:{port}", None, 30.0, until_first=True), \
+                "no sample on loopback: the probe could not tell refusal from silence"
         # control: explicitly allowed remote listening IS reachable from the other host
         port2 = free_port()
         zc = parse_config({"zenoh": {"listen": [f"tcp/{net.host_ip}:{port2}"], "allow_remote": True}}).zenoh
-        with publishing("sec2", zc, 10.0):
-            res2 = net.run(REMOTE_PROBE.format(ep=f"tcp/{net.host_ip}:{port2}"))
+        with publishing("sec2", zc):
+            res2 = net.run(REMOTE_PROBE.format(ep=f"tcp/{net.host_ip}:{port2}", wait=30.0, until_first=True))
             print("remote, allow_remote:", res2)
             assert res2["tcp_errno"] == 0 and res2["samples"] > 0
 
@@ -194,14 +195,17 @@ def _certs(tmp: Path) -> dict:
                                          ("other_ca", "other-ca.pem"))}
 
 
-def _subscribe(ep: str, root_ca: str | None, seconds: float = 3.0) -> int:
+def _subscribe(ep: str, root_ca: str | None, seconds: float = 3.0, until_first: bool = False) -> int:
+    """Samples received from ``ep`` in ``seconds`` (or until the first one, with ``until_first``)."""
     got = []
     try:
         s = zenoh.open(viewer_config([ep], root_ca=root_ca))
     except zenoh.ZError:
         return 0
     s.declare_subscriber("fsgw/**", lambda x: got.append(1))
-    time.sleep(seconds)
+    end = time.monotonic() + seconds
+    while time.monotonic() < end and not (until_first and got):
+        time.sleep(0.05)
     s.close()
     return len(got)
 
@@ -219,8 +223,8 @@ def test_tls_endpoint_with_a_self_signed_certificate(tmp_path):
         private_key = "{c['key']}"
         """))
     cfg_file.chmod(0o600)
-    with publishing("tls", load_config(cfg_file).zenoh, 14.0):
-        trusted = _subscribe(ep, c["ca"])
+    with publishing("tls", load_config(cfg_file).zenoh):
+        trusted = _subscribe(ep, c["ca"], 30.0, until_first=True)
         untrusted = _subscribe(ep, c["other_ca"])
         plain = _subscribe(f"tcp/127.0.0.1:{port}", None)
         print(f"TLS: trusting peer got {trusted} samples, other CA {untrusted}, plain TCP {plain}")

@@ -94,7 +94,8 @@ def run_external(sc, transport: str, channel: str | None = None, log_dir: Path |
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     if transport == "udp_multicast":
         with Netns() as ns:
-            return _run_pair(sc, ns.prefix(), cfg, transport, channel, env, tmp, log_dir, kill_after_nominal, restart_after)
+            return _run_pair(sc, ns.prefix(), cfg, transport, channel, env, tmp, log_dir, kill_after_nominal,
+                             restart_after)
     return _run_pair(sc, [], cfg, transport, channel, env, tmp, log_dir, kill_after_nominal, restart_after)
 
 

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import can
+import can.interfaces.virtual as virtual
 import pytest
 
 from gateway.cli import main
@@ -91,9 +92,11 @@ def test_fsgw_record_on_a_virtual_bus(tmp_path):
     out = tmp_path / "cli.asc"
     rc = []
     t = threading.Thread(target=lambda: rc.append(main(["record", str(out), "--interface", "virtual",
-                                                         "--channel", "rec-test", "--duration", "1.5"])))
+                                                         "--channel", "rec-test", "--duration", "3"])))
     t.start()
-    time.sleep(0.5)
+    end = time.monotonic() + 30.0                      # the recorder has opened its bus (slow on a busy machine)
+    while not virtual.channels.get("rec-test") and time.monotonic() < end:
+        time.sleep(0.01)
     with can.Bus(interface="virtual", channel="rec-test", ignore_config=True) as bus:
         for m in frames(20):
             bus.send(m)

@@ -275,12 +275,17 @@ def test_zenoh_diagnostics_schema_and_liveliness():
     assert diag.ready.wait(5)
     got, live = [], []
     sess, sub, lsub = _subscriber(ep, got, live)
-    time.sleep(0.5)
+    end = time.monotonic() + 30.0                     # connected to the publisher (slow on a busy machine)
+    while not sess.info.peers_zid() and time.monotonic() < end:
+        time.sleep(0.05)
+    assert sess.info.peers_zid(), "the subscriber never connected to the diagnostics publisher"
     lp = Loop(accel=1.0, obstacles=[static(150.0, 0.0)])
     lp.gw.diag = diag.publish
     try:
         lp.run(30)
-        time.sleep(0.5)
+        end = time.monotonic() + 30.0                 # the samples in flight arrive
+        while sum(k.endswith("/cycle") for k, _ in got) < 30 and time.monotonic() < end:
+            time.sleep(0.05)
     finally:
         lp.close()
     keys = {k for k, _ in got}
@@ -298,7 +303,9 @@ def test_zenoh_diagnostics_schema_and_liveliness():
     assert len(tr["x"]) == len(tr["v"]) and 0 <= tr["failsafe_start_index"] < len(tr["x"])
     assert ("fsgw/veh-test/alive", "SampleKind.PUT") in live
     diag.stop()
-    time.sleep(0.5)
+    end = time.monotonic() + 30.0
+    while ("fsgw/veh-test/alive", "SampleKind.DELETE") not in live and time.monotonic() < end:
+        time.sleep(0.05)
     assert ("fsgw/veh-test/alive", "SampleKind.DELETE") in live
     sess.close()
 

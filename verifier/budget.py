@@ -20,8 +20,14 @@ from typing import Protocol
 
 from .errors import VerifierError
 
-QP_MIN_S = 0.0005          # no QP is started with less than this left
-POST_QP_S = 0.001          # kept back after a QP for its checks and the trajectory assembly
+# the reserves of the budget, outermost first: what a cycle's compute budget keeps back from the
+# verification, what the search keeps back after each QP, the least a QP starts with, and what a QP's ADMM
+# leaves for the polish of its iterate (a first guess: a QP then follows what its polishes cost)
+HANDOVER_RESERVE_S = 0.005  # the verdict hand-over and the overrun of the step in progress at the deadline
+POST_QP_S = 0.001           # a QP's checks and the trajectory assembly after it
+QP_MIN_S = 0.0005           # no QP is started with less than this left
+POLISH_RESERVE_S = 0.0005   # at most POLISH_SHARE of a QP's time limit
+POLISH_SHARE = 0.4          # one polish caught in a stall of the machine must not starve the next ADMM
 
 # the work model of a ModelledBudget [s]: rough costs of the verifier's steps on a 2-core vehicle PC
 COST_PREDICTION = 5e-4          # a prediction, plus per box
@@ -90,6 +96,11 @@ class QPLimits:
 
     time_limit: float = 0.0
     max_iter: int | None = None
+
+
+def verification_seconds(cycle_budget_s: float) -> float:
+    """The part of a cycle's compute budget [s] that the verification may spend."""
+    return cycle_budget_s - HANDOVER_RESERVE_S
 
 
 def qp_limits(budget: ComputeBudget, limit: float) -> QPLimits:

@@ -15,7 +15,7 @@ import osqp
 import scipy.sparse as sp
 
 from .backoff import Backoff
-from .budget import QPLimits
+from .budget import POLISH_RESERVE_S, POLISH_SHARE, QPLimits
 from .errors import SolverError
 from .polish import ReducedPolisher
 
@@ -112,7 +112,7 @@ class CheckedQP:
         self._max_iter = self._max_iter_setting          # of the next solves (set_limits)
         self.work = (0, 0)                  # (ADMM iterations, polishes) of the last solve, failed or not
         self._polishes = 0
-        self._polish_reserve = 5e-4          # [s] see _run
+        self._polish_reserve = POLISH_RESERVE_S   # [s] follows what the polishes cost (_run)
         if self.polish_after:
             self.solver.update_settings(max_iter=min(self.polish_after, self._max_iter))
 
@@ -260,10 +260,8 @@ class CheckedQP:
         if self.polish_after and not solved and source != "active-set" and res.info.status_val in _GO_ON:
             try:
                 while iters < self._max_iter:
-                    # ADMM stops early enough for the polish of its iterate to end within the limit (the
-                    # reserve at most 40 % of it: one polish caught in a stall of the machine must not starve
-                    # the next solves' ADMM)
-                    reserve = min(self._polish_reserve, 0.4 * self._time_limit)
+                    # ADMM stops early enough for the polish of its iterate to end within the limit
+                    reserve = min(self._polish_reserve, POLISH_SHARE * self._time_limit)
                     left = (self._time_limit - (time.perf_counter() - t) - reserve
                             if self._time_limit > 0 else 0.0)
                     if self._time_limit > 0 and left <= 1e-4:

@@ -125,9 +125,9 @@ def planned(draw):
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(planned(), st.floats(0.0, 0.099))
 def test_consistent_trajectories_pass_after_can_rounding_and_resampling(tr, offset):
-    from gateway.app import _from_time
+    from gateway.snapshot import from_time
 
     p = Params()
     assert first_inconsistency(tr, p.vehicle, p.failsafe) is None
-    shifted = _from_time(_quantised(tr), tr.t0 + offset, 0.1)
+    shifted = from_time(_quantised(tr), tr.t0 + offset, 0.1)
     assert first_inconsistency(shifted, p.vehicle, p.failsafe) is None

@@ -1,0 +1,64 @@
+"""What the gateway sends: GatewayCommand, the adopted trajectory (VerifiedTrajHeader + points) and
+GatewayStatus, as the DBC lays them out."""
+
+from __future__ import annotations
+
+import enum
+import math
+
+import numpy as np
+
+from verifier import Verdict
+
+from .command import Command
+from .faults import Fault
+from .records import Stats
+from .tx import Transmitter
+
+MAX_VERIFIED_POINTS = 255     # NumPoints is 8 bits
+
+
+class State(enum.IntEnum):
+    STARTING = 0
+    RUNNING = 1
+    DEGRADED = 2
+    FAULT = 3
+
+
+def gateway_state(has_trajectory: bool, f: Fault) -> State:
+    """STARTING until a trajectory was adopted, then RUNNING, DEGRADED with a fault, FAULT on the bus's."""
+    if f & (Fault.TX_CONFLICT | Fault.BUS_ERROR):
+        return State.FAULT
+    if not has_trajectory:
+        return State.STARTING
+    return State.RUNNING if not f else State.DEGRADED
+
+
+def send_command(tx: Transmitter, cmd: Command, stamp: int, now: float) -> bool:
+    """GatewayCommand (after the FreshnessSync when one is due); False if the bus refused it."""
+    tx.sync_freshness(now)
+    return tx.send("GatewayCommand", {"TimestampMs": stamp, "Mode": int(cmd.mode), "TrajId": cmd.traj_id,
+                                      "AccelRequest": cmd.accel, "CurvatureRequest": cmd.curvature})
+
+
+def send_verified(tx: Transmitter, verdict: Verdict, traj_id: int, stamp: int) -> None:
+    """The adopted trajectory and where its fail-safe part starts (the signals clipped to their ranges)."""
+    tr = verdict.trajectory
+    n = min(len(tr), MAX_VERIFIED_POINTS)
+    tx.send("VerifiedTrajHeader", {"TimestampMs": stamp, "TrajId": traj_id, "NumPoints": n,
+                                   "DtMs": int(round(tr.dt * 1000)),
+                                   "FailSafeStartIndex": min(verdict.failsafe_start_index, MAX_VERIFIED_POINTS - 1),
+                                   "Verdict": 0})
+    for i in range(n):
+        tx.send("VerifiedTrajPoint", {"TrajId": traj_id, "PointIndex": i, "PosX": float(tr.x[i]),
+                                      "PosY": float(tr.y[i]), "Yaw": float(math.remainder(tr.yaw[i], 2 * math.pi)),
+                                      "Speed": float(np.clip(tr.v[i], -100, 100)),
+                                      "LonAccel": float(np.clip(tr.a[i], -20, 20)),
+                                      "Curvature": float(np.clip(tr.kappa[i], -0.3, 0.3))})
+
+
+def send_status(tx: Transmitter, state: State, f: Fault, cycle_ms: float, stats: Stats) -> None:
+    tx.send("GatewayStatus", {"State": int(state), "FaultFlags": int(f),
+                              "CycleTimeUs": min(int(cycle_ms * 1e3), 2 ** 32 - 1),
+                              "DeadlineMisses": stats.deadline_misses % 2 ** 32,
+                              "Interventions": stats.interventions % 2 ** 32})

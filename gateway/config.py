@@ -20,7 +20,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-from verifier import Params
+from verifier import MapRef, Params, RoadMap
 from verifier.errors import ParameterError
 
 from .command import CommandLaw
@@ -131,14 +131,16 @@ class Config:
         """The command law with full braking at the vehicle's own limit."""
         return replace(self.command, brake_accel=self.params.vehicle.a_lon_min)
 
-    def road_map(self, trusted_only: bool = True):
-        from verifier import load_road_map, sample_map_path
+    @property
+    def map_ref(self) -> MapRef:
+        return MapRef.parse(self.map_path)
 
-        if self.map_path.startswith("sample:"):
-            return load_road_map(sample_map_path(self.map_path.split(":", 1)[1]))
-        if trusted_only:
-            check_trusted(self.map_path, "road map")
-        return load_road_map(self.map_path)
+    def road_map(self, trusted_only: bool = True) -> RoadMap:
+        """The map ``map.path`` names (a map file only if no one but its owner could have written it)."""
+        ref = self.map_ref
+        if ref.path is not None and trusted_only:
+            check_trusted(ref.path, "road map")
+        return ref.load()
 
 
 def check_trusted(path: str | os.PathLike, what: str) -> None:
@@ -182,22 +184,45 @@ def load_config(path: str | os.PathLike, trusted_only: bool = True) -> Config:
 
 
 def parse_config(data: Mapping[str, Any], base: Path | None = None) -> Config:
+    """A Config from a decoded TOML document; relative paths are taken from ``base`` (the file's folder).
+    Every problem is a ConfigError naming the key."""
     unknown = set(data) - _TOP
     if unknown:
         raise ConfigError(f"unknown key(s): {', '.join(sorted(unknown))}")
+    return Config(vehicle_id=_vehicle_id(data), map_path=_map_path(data, base), can=_can(data), **_cycle(data),
+                  **_timeouts(data), command=_command(data), zenoh=_zenoh(data, base), params=_params(data),
+                  adoption=_adoption(data, base), plausibility=_plausibility(data), secoc=_secoc(data, base),
+                  record=_record(data, base))
+
+
+def _under(base: Path | None, path: str) -> str:
+    """``path`` as given if absolute (or no base), else resolved from ``base``."""
+    return path if not path or base is None or Path(path).is_absolute() else str((base / path).resolve())
+
+
+def _vehicle_id(data: Mapping) -> str:
     vid = _get(data, "vehicle_id", str, "ego")
     if not vid or not all(c.isalnum() or c in "-_" for c in vid):
         raise ConfigError("vehicle_id: use letters, digits, '-' and '_' only (it is a Zenoh key segment)")
+    return vid
+
+
+def _can(data: Mapping) -> CanConfig:
     can_t = _table(data, "can", {"interface", "channel", "fd"})
     iface = _get(can_t, "can.interface", str, "virtual", key="interface")
     if iface not in ("virtual", "socketcan", "udp_multicast"):
         raise ConfigError(f"can.interface: expected virtual, socketcan or udp_multicast, got {iface!r}")
-    can_cfg = CanConfig(iface, _get(can_t, "can.channel", str, "fsgw", key="channel"),
-                        _get(can_t, "can.fd", bool, True, key="fd"))
+    return CanConfig(interface=iface, channel=_get(can_t, "can.channel", str, "fsgw", key="channel"),
+                     fd=_get(can_t, "can.fd", bool, True, key="fd"))
+
+
+def _map_path(data: Mapping, base: Path | None) -> str:
     map_t = _table(data, "map", {"path"})
     map_path = _get(map_t, "map.path", str, "sample:straight_2lane_shoulder", key="path")
-    if not map_path.startswith("sample:") and base is not None and not Path(map_path).is_absolute():
-        map_path = str((base / map_path).resolve())
+    return map_path if MapRef.parse(map_path).sample is not None else _under(base, map_path)
+
+
+def _cycle(data: Mapping) -> dict:
     cyc = _table(data, "cycle", {"period_ms", "budget_ms", "status_period_ms", "align_to_objects",
                                  "align_offset_ms", "budget_mode"})
     mode = _get(cyc, "cycle.budget_mode", str, "wall_clock", key="budget_mode")
@@ -207,23 +232,38 @@ def parse_config(data: Mapping[str, Any], base: Path | None = None) -> Config:
     budget = _num(cyc, "cycle.budget_ms", 30, 1, 1000, key="budget_ms") / 1e3
     if budget >= period:
         raise ConfigError("cycle.budget_ms must be smaller than cycle.period_ms")
-    status = _num(cyc, "cycle.status_period_ms", 100, 10, 10000, key="status_period_ms") / 1e3
-    align = _get(cyc, "cycle.align_to_objects", bool, True, key="align_to_objects")
-    align_offset = _num(cyc, "cycle.align_offset_ms", 1.0, 0.0, period * 1e3 - budget * 1e3,
-                        key="align_offset_ms") / 1e3
+    return dict(period_s=period, budget_s=budget, budget_mode=BudgetMode(mode),
+                status_period_s=_num(cyc, "cycle.status_period_ms", 100, 10, 10000, key="status_period_ms") / 1e3,
+                align_to_objects=_get(cyc, "cycle.align_to_objects", bool, True, key="align_to_objects"),
+                align_offset_s=_num(cyc, "cycle.align_offset_ms", 1.0, 0.0, period * 1e3 - budget * 1e3,
+                                    key="align_offset_ms") / 1e3)
+
+
+def _timeouts(data: Mapping) -> dict:
     to = _table(data, "timeouts", {"ego_state_ms", "object_list_ms", "intended_traj_ms", "sensor_latency_ms",
                                    "max_delay_ms"})
+    return dict(ego_timeout_s=_num(to, "timeouts.ego_state_ms", 60, 1, 10000, key="ego_state_ms") / 1e3,
+                objects_timeout_s=_num(to, "timeouts.object_list_ms", 150, 1, 10000, key="object_list_ms") / 1e3,
+                traj_timeout_s=_num(to, "timeouts.intended_traj_ms", 300, 1, 10000, key="intended_traj_ms") / 1e3,
+                sensor_latency_s=_num(to, "timeouts.sensor_latency_ms", 50, 0, 5000, key="sensor_latency_ms") / 1e3,
+                max_delay_s=_num(to, "timeouts.max_delay_ms", 100, 1, 10000, key="max_delay_ms") / 1e3)
+
+
+def _command(data: Mapping) -> CommandLaw:
     cmd = _table(data, "command", {"hold_accel", "accel_lookahead_ms", "curvature_lookahead_ms",
                                    "feedback_accel_max", "feedback_curvature_max"})
-    law = CommandLaw(hold_accel=_num(cmd, "command.hold_accel", -3.0, -10.0, 0.0, key="hold_accel"),
-                     accel_lookahead=_num(cmd, "command.accel_lookahead_ms", 175, 0, 1000,
-                                          key="accel_lookahead_ms") / 1e3,
-                     curvature_lookahead=_num(cmd, "command.curvature_lookahead_ms", 125, 0, 1000,
-                                              key="curvature_lookahead_ms") / 1e3,
-                     feedback_accel_max=_num(cmd, "command.feedback_accel_max", 1.5, 0.0, 5.0,
-                                             key="feedback_accel_max"),
-                     feedback_curvature_max=_num(cmd, "command.feedback_curvature_max", 0.02, 0.0, 0.2,
-                                                 key="feedback_curvature_max"))
+    return CommandLaw(hold_accel=_num(cmd, "command.hold_accel", -3.0, -10.0, 0.0, key="hold_accel"),
+                      accel_lookahead=_num(cmd, "command.accel_lookahead_ms", 175, 0, 1000,
+                                           key="accel_lookahead_ms") / 1e3,
+                      curvature_lookahead=_num(cmd, "command.curvature_lookahead_ms", 125, 0, 1000,
+                                               key="curvature_lookahead_ms") / 1e3,
+                      feedback_accel_max=_num(cmd, "command.feedback_accel_max", 1.5, 0.0, 5.0,
+                                              key="feedback_accel_max"),
+                      feedback_curvature_max=_num(cmd, "command.feedback_curvature_max", 0.02, 0.0, 0.2,
+                                                  key="feedback_curvature_max"))
+
+
+def _zenoh(data: Mapping, base: Path | None) -> ZenohConfig:
     zt = _table(data, "zenoh", {"enabled", "listen", "connect", "queue_size", "allow_remote", "tls"})
     listen = tuple(_list(zt, "zenoh.listen", ["tcp/127.0.0.1:7447"], key="listen"))
     connect = tuple(_list(zt, "zenoh.connect", [], key="connect"))
@@ -235,59 +275,60 @@ def parse_config(data: Mapping[str, Any], base: Path | None = None) -> Config:
         if not allow_remote and not is_loopback_endpoint(ep):
             raise ConfigError(f"zenoh.listen: {ep!r} is not a loopback address; diagnostics stay on the vehicle "
                               "PC unless zenoh.allow_remote = true (then prefer a tls/ endpoint)")
+    tls = _zenoh_tls(zt, base, listen, connect)
+    return ZenohConfig(enabled=_get(zt, "zenoh.enabled", bool, True, key="enabled"), listen=listen,
+                       connect=connect, queue_size=int(_num(zt, "zenoh.queue_size", 256, 1, 100000, key="queue_size")),
+                       allow_remote=allow_remote, tls_certificate=tls["certificate"],
+                       tls_private_key=tls["private_key"], tls_root_ca=tls["root_ca"])
+
+
+def _zenoh_tls(zt: Mapping, base: Path | None, listen: tuple, connect: tuple) -> dict[str, str]:
     tls = _table(zt, "zenoh.tls", {"certificate", "private_key", "root_ca"}, key="tls")
-    tls_files = {k: _get(tls, f"zenoh.tls.{k}", str, "", key=k) for k in ("certificate", "private_key", "root_ca")}
-    for k, v in tls_files.items():
-        if v and base is not None and not Path(v).is_absolute():
-            tls_files[k] = str((base / v).resolve())
-    if any(ep.startswith("tls/") for ep in listen) and not (tls_files["certificate"] and tls_files["private_key"]):
+    files = {k: _under(base, _get(tls, f"zenoh.tls.{k}", str, "", key=k))
+             for k in ("certificate", "private_key", "root_ca")}
+    if any(ep.startswith("tls/") for ep in listen) and not (files["certificate"] and files["private_key"]):
         raise ConfigError("zenoh.tls: a tls/ listen endpoint needs zenoh.tls.certificate and zenoh.tls.private_key")
-    if any(ep.startswith("tls/") for ep in connect) and not tls_files["root_ca"]:
+    if any(ep.startswith("tls/") for ep in connect) and not files["root_ca"]:
         raise ConfigError("zenoh.tls: a tls/ connect endpoint needs zenoh.tls.root_ca")
-    zen = ZenohConfig(_get(zt, "zenoh.enabled", bool, True, key="enabled"), listen, connect,
-                      int(_num(zt, "zenoh.queue_size", 256, 1, 100000, key="queue_size")), allow_remote,
-                      tls_files["certificate"], tls_files["private_key"], tls_files["root_ca"])
+    return files
+
+
+def _adoption(data: Mapping, base: Path | None) -> AdoptionConfig:
     ad = _table(data, "adoption", {"check", "scene_dir", "max_scene_files"})
-    scene_dir = _get(ad, "adoption.scene_dir", str, AdoptionConfig.scene_dir, key="scene_dir")
-    if base is not None and not Path(scene_dir).is_absolute():
-        scene_dir = str((base / scene_dir).resolve())
-    adoption = AdoptionConfig(check=_get(ad, "adoption.check", bool, True, key="check"), scene_dir=scene_dir,
-                              max_scene_files=int(_num(ad, "adoption.max_scene_files", 100, 0, 100000,
-                                                       key="max_scene_files")))
+    return AdoptionConfig(check=_get(ad, "adoption.check", bool, True, key="check"),
+                          scene_dir=_under(base, _get(ad, "adoption.scene_dir", str, AdoptionConfig.scene_dir,
+                                                      key="scene_dir")),
+                          max_scene_files=int(_num(ad, "adoption.max_scene_files", 100, 0, 100000,
+                                                   key="max_scene_files")))
+
+
+def _secoc(data: Mapping, base: Path | None) -> SecOCConfig:
     sec_t = _table(data, "secoc", {"enabled", "key_file"})
-    key_file = _get(sec_t, "secoc.key_file", str, "", key="key_file")
-    if key_file and base is not None and not Path(key_file).is_absolute():
-        key_file = str((base / key_file).resolve())
-    secoc = SecOCConfig(enabled=_get(sec_t, "secoc.enabled", bool, False, key="enabled"), key_file=key_file)
+    secoc = SecOCConfig(enabled=_get(sec_t, "secoc.enabled", bool, False, key="enabled"),
+                        key_file=_under(base, _get(sec_t, "secoc.key_file", str, "", key="key_file")))
     secoc.check()
-    rec = _record(data, base)
+    return secoc
+
+
+def _plausibility(data: Mapping) -> EgoPlausibility:
     pl = _table(data, "plausibility", set(_PLAUSIBILITY))
-    plaus = EgoPlausibility(**{k: _num(pl, f"plausibility.{k}", getattr(EgoPlausibility, k), lo, hi, key=k)
-                               for k, (lo, hi) in _PLAUSIBILITY.items()})
+    return EgoPlausibility(**{k: _num(pl, f"plausibility.{k}", getattr(EgoPlausibility, k), lo, hi, key=k)
+                              for k, (lo, hi) in _PLAUSIBILITY.items()})
+
+
+def _params(data: Mapping) -> Params:
     ver = data.get("verifier", {})
     if not isinstance(ver, Mapping):
         raise ConfigError("verifier: expected a table")
     try:
-        params = Params.from_dict(ver)
+        return Params.from_dict(ver)
     except ParameterError as exc:
         raise ConfigError(f"verifier.{exc}") from exc
-    return Config(
-        vehicle_id=vid, map_path=map_path, can=can_cfg, period_s=period, budget_s=budget,
-        ego_timeout_s=_num(to, "timeouts.ego_state_ms", 60, 1, 10000, key="ego_state_ms") / 1e3,
-        objects_timeout_s=_num(to, "timeouts.object_list_ms", 150, 1, 10000, key="object_list_ms") / 1e3,
-        traj_timeout_s=_num(to, "timeouts.intended_traj_ms", 300, 1, 10000, key="intended_traj_ms") / 1e3,
-        sensor_latency_s=_num(to, "timeouts.sensor_latency_ms", 50, 0, 5000, key="sensor_latency_ms") / 1e3,
-        zenoh=zen, params=params, status_period_s=status,
-        max_delay_s=_num(to, "timeouts.max_delay_ms", 100, 1, 10000, key="max_delay_ms") / 1e3,
-        align_to_objects=align, align_offset_s=align_offset, command=law, budget_mode=BudgetMode(mode),
-        adoption=adoption, plausibility=plaus, secoc=secoc, record=rec)
 
 
 def _record(data: Mapping, base: Path | None) -> RecordConfig:
     rt = _table(data, "record", {"path", "max_mb", "max_minutes"})
-    path = _get(rt, "record.path", str, "", key="path")
-    if path and base is not None and not Path(path).is_absolute():
-        path = str((base / path).resolve())
+    path = _under(base, _get(rt, "record.path", str, "", key="path"))
     if path and Path(path).suffix.lower() not in FORMATS:
         raise ConfigError(f"record.path: {path!r} must end in one of {', '.join(FORMATS)} (the log format)")
     return RecordConfig(path=path, max_mb=_num(rt, "record.max_mb", 0, 0, 1e6, key="max_mb"),

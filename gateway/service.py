@@ -10,6 +10,8 @@ import time
 
 import can
 
+from verifier import RoadMap, Verifier
+
 from .app import Gateway, realtime_tuning
 from .codec import Codec, receive_filters
 from .config import Config
@@ -33,55 +35,32 @@ def open_bus(cfg: Config) -> can.BusABC:
     return can.Bus(**kw)
 
 
-def run_service(cfg: Config, stop: threading.Event | None = None, bus: can.BusABC | None = None) -> int:
+def run_service(cfg: Config, stop: threading.Event | None = None, bus: can.BusABC | None = None,
+                road: RoadMap | None = None) -> int:
+    """The gateway as a service until ``stop`` (or SIGTERM/SIGINT): ``road`` is the configured map if the
+    caller has loaded it already."""
     stop = stop or threading.Event()
+    road = road or cfg.road_map()
     notifier = Notifier()
-    diag = None
-    if cfg.zenoh.enabled:
-        diag = Diagnostics(cfg.vehicle_id, cfg.zenoh, road=cfg.road_map())
+    diag = Diagnostics(cfg.vehicle_id, cfg.zenoh, road=road) if cfg.zenoh.enabled else None
+    if diag is not None:
         diag.start()
     own_bus = bus is None
     recorder = recorder_for(cfg)
     bus = recorded(bus or open_bus(cfg), recorder)
-    ping_every = notifier.watchdog_interval() or 0.5
-    last_ping = [0.0]
-
-    def watchdog() -> None:                       # from the control loop, only when a cycle completed
-        t = time.monotonic()
-        if t - last_ping[0] >= min(ping_every, 1.0):
-            last_ping[0] = t
-            notifier.watchdog()
-
-    gw = Gateway(bus, cfg, diagnostics=diag.publish if diag else None, watchdog=watchdog,
+    gw = Gateway(bus, cfg, verifier=Verifier(road, cfg.params), diagnostics=diag.publish if diag else None,
+                 watchdog=_watchdog(notifier),
                  bus_factory=(lambda: recorded(open_bus(cfg), recorder)) if own_bus else None)
     realtime_tuning()
     gw.start_receiver()
-
-    def on_signal(signum, _frame) -> None:
-        log.info("signal %d: stopping", signum)
-        notifier.stopping()
-        stop.set()
-
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, on_signal)
-        signal.signal(signal.SIGINT, on_signal)
+    _stop_on_signals(stop, notifier)
     notifier.ready(f"running on {cfg.can.interface}:{cfg.can.channel}, map {cfg.map_path}")
     log.info("fsgw running: vehicle %s, %s:%s, period %.0f ms, budget %.0f ms", cfg.vehicle_id, cfg.can.interface,
              cfg.can.channel, cfg.period_s * 1e3, cfg.budget_s * 1e3)
-    status_t = [0.0]
-
-    def status(now: float) -> None:
-        if now - status_t[0] >= 5.0:
-            status_t[0] = now
-            s = gw.stats
-            notifier.status(f"cycles {s.cycles}, verified {s.verified}/{s.verifications}, "
-                            f"deadline misses {s.deadline_misses}, interventions {s.interventions}, "
-                            f"cycle errors {s.cycle_errors}")
-
     try:
         # a cycle that raises is logged and the loop goes on; it sends no WATCHDOG=1, so a persistent
         # failure lets systemd's watchdog restart the service
-        gw.run(stop, keep_going=True, after_cycle=status)
+        gw.run(stop, keep_going=True, after_cycle=_status_line(gw, notifier))
     finally:
         notifier.stopping()
         gw.close()
@@ -94,6 +73,47 @@ def run_service(cfg: Config, stop: threading.Event | None = None, bus: can.BusAB
         if recorder is not None:
             recorder.stop()
     return 0
+
+
+def _watchdog(notifier: Notifier):
+    """WATCHDOG=1 from the control loop, only when a cycle completed, at most every half interval."""
+    ping_every = notifier.watchdog_interval() or 0.5
+    last_ping = [0.0]
+
+    def ping() -> None:
+        t = time.monotonic()
+        if t - last_ping[0] >= min(ping_every, 1.0):
+            last_ping[0] = t
+            notifier.watchdog()
+
+    return ping
+
+
+def _status_line(gw: Gateway, notifier: Notifier):
+    """systemd's STATUS= line with the counters, every 5 s."""
+    status_t = [0.0]
+
+    def status(now: float) -> None:
+        if now - status_t[0] >= 5.0:
+            status_t[0] = now
+            s = gw.stats
+            notifier.status(f"cycles {s.cycles}, verified {s.verified}/{s.verifications}, "
+                            f"deadline misses {s.deadline_misses}, interventions {s.interventions}, "
+                            f"cycle errors {s.cycle_errors}")
+
+    return status
+
+
+def _stop_on_signals(stop: threading.Event, notifier: Notifier) -> None:
+    """SIGTERM and SIGINT set ``stop`` (when running on the main thread)."""
+    def on_signal(signum, _frame) -> None:
+        log.info("signal %d: stopping", signum)
+        notifier.stopping()
+        stop.set()
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, on_signal)
+        signal.signal(signal.SIGINT, on_signal)
 
 
 def recorder_for(cfg: Config) -> RotatingRecorder | None:

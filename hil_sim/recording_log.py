@@ -4,11 +4,12 @@ the scenario's map, the simulation's SecOC keys, the modelled budget."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
+from gateway.config import BudgetMode
 from gateway.record import RecordingBus, RotatingRecorder
-from gateway.secoc import Keys, write_keys
+
+from .gateway_config import write_gateway_config
 
 from .runner import RunResult, run_scenario
 from .scenario import Scenario
@@ -16,14 +17,8 @@ from .scenario import Scenario
 
 def replay_config(sc: Scenario, log: Path) -> Path:
     """``LOG.toml`` (and ``LOG.keys``) beside the log: the live run's gateway configuration."""
-    keys = log.with_suffix(".keys")
-    write_keys(keys, Keys.for_simulation())
-    cfg = log.with_suffix(".toml")
-    map_path = sc.map if sc.map.endswith(".json") else f"sample:{sc.map}"
-    cfg.write_text(f'vehicle_id = "hil"\n[map]\npath = "{map_path}"\n[cycle]\nbudget_mode = "modelled"\n'
-                   f'[zenoh]\nenabled = false\n[secoc]\nenabled = true\nkey_file = "{keys.resolve()}"\n')
-    os.chmod(cfg, 0o644)
-    return cfg
+    return write_gateway_config(log.with_suffix(".toml"), sc.map_ref, log.with_suffix(".keys"),
+                                budget_mode=BudgetMode.MODELLED)
 
 
 def run_recorded(sc: Scenario, log: str | Path, **kw) -> tuple[RunResult, Path]:

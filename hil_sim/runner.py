@@ -138,7 +138,7 @@ def run_scenario(sc: Scenario, gateway: bool = True, realtime: bool = False, con
                     declared_range_m=None if declared is None else float(declared))
     cfg = config or Config(zenoh=ZenohConfig(enabled=False))
     mode = budget_mode or (BudgetMode.WALL_CLOCK if realtime else BudgetMode.MODELLED)
-    cfg = replace(cfg, map_path=sc.map if sc.map.endswith(".json") else f"sample:{sc.map}", budget_mode=mode)
+    cfg = replace(cfg, map_path=str(sc.map_ref), budget_mode=mode)
     gw_codec, codec = signing_codecs() if signed else (Codec(), Codec())
     own = bus_pair is None
     if own:

@@ -15,7 +15,7 @@ else:  # pragma: no cover
 
 import numpy as np
 
-from verifier import load_road_map, sample_map_path
+from verifier import MapRef, load_road_map, sample_map_path
 
 from .traffic import CutIn, IDMAgent, LeaderBrake, OvertakingCutIn, Pedestrian, Replayed, Scripted, Static
 
@@ -40,10 +40,13 @@ class Scenario:
     seed: int = 0
     description: str = ""
 
+    @property
+    def map_ref(self) -> MapRef:
+        """``map``: a sample map's bare name or a map file (``.json``)."""
+        return MapRef.parse(self.map, bare_is_sample=True)
+
     def road(self):
-        if self.map.endswith(".json"):
-            return load_road_map(self.map)
-        return load_road_map(sample_map_path(self.map))
+        return self.map_ref.load()
 
 
 EXPECT_KEYS = ("collision", "final_lane", "failsafe_lane", "final_mode", "stop_before_x", "min_interventions")

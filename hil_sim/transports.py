@@ -21,7 +21,8 @@ from pathlib import Path
 import can
 
 from gateway.command import Mode
-from gateway.secoc import Keys, write_keys
+
+from .gateway_config import write_gateway_config
 
 UDP_GROUP = "239.74.163.2"
 SLOWDOWN = 40                  # an emulated VM on a busy host runs the simulator up to this much slower
@@ -69,17 +70,6 @@ def bus_for(transport: str, channel: str | None) -> can.BusABC:
     raise TransportError(f"unknown transport {transport!r}")
 
 
-def _gateway_config(transport: str, channel: str, map_name: str, path: Path) -> None:
-    """The external gateway's config, with SecOC under the simulation keys (the simulator signs with them)."""
-    keys = path.with_name("secoc.keys")
-    if not keys.exists():
-        write_keys(keys, Keys.for_simulation())
-    path.write_text(f'vehicle_id = "hil"\n[can]\ninterface = "{transport}"\nchannel = "{channel}"\nfd = true\n'
-                    f'[map]\npath = "sample:{map_name}"\n[zenoh]\nenabled = false\n'
-                    f'[secoc]\nenabled = true\nkey_file = "{keys}"\n')
-    os.chmod(path, 0o644)
-
-
 def run_external(sc, transport: str, channel: str | None = None, log_dir: Path | None = None,
                  kill_after_nominal: float | None = None, restart_after: float = 1.0):
     """Run scenario ``sc`` with the gateway as a separate process on ``transport``; returns RunResult.
@@ -90,7 +80,7 @@ def run_external(sc, transport: str, channel: str | None = None, log_dir: Path |
     channel = channel or (UDP_GROUP if transport == "udp_multicast" else "vcan0")
     tmp = Path(tempfile.mkdtemp(prefix="fsgw-hil-"))
     cfg = tmp / "gateway.toml"
-    _gateway_config(transport, channel, sc.map, cfg)
+    write_gateway_config(cfg, sc.map_ref, tmp / "secoc.keys", can=(transport, channel))
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     if transport == "udp_multicast":
         with Netns() as ns:

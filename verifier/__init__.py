@@ -10,7 +10,7 @@ from .frame import CurvilinearFrame
 from .model import (EgoState, FailSafeTrajectory, Failure, Maneuver, ObjClass, Obstacle, Scene, Terminal, Trajectory,
                     Verdict)
 from .params import FailSafeParams, Params, PredictionParams, VehicleParams
-from .road import Lane, RoadMap, load_road_map, parse_road_map, sample_map_path
+from .road import Lane, MapRef, RoadMap, load_road_map, parse_road_map, sample_map_path
 from .verify import Verifier
 
 __all__ = [
@@ -19,5 +19,5 @@ __all__ = [
     "Maneuver", "ObjClass", "Obstacle", "ParameterError", "Params", "PredictionParams", "RoadMap", "RoadMapError",
     "Scene", "SolverError", "Terminal", "Trajectory", "UNLIMITED", "VehicleParams", "Verdict", "Verifier",
     "VerifierError",
-    "load_road_map", "parse_road_map", "sample_map_path",
+    "MapRef", "load_road_map", "parse_road_map", "sample_map_path",
 ]

@@ -148,8 +148,25 @@ def load_road_map(path: str | os.PathLike) -> RoadMap:
     return parse_road_map(data, source=str(p))
 
 
+LANE_KEYS = {"id", "centerline", "width", "speed_limit", "kind", "left", "right", "successors"}
+
+
 def parse_road_map(data: Any, source: str = "<map>") -> RoadMap:
     """Validate a decoded map document (see maps/README.md)."""
+    name, raw = _document(data, source)
+    lanes: dict[str, Lane] = {}
+    for i, item in enumerate(raw):
+        lane = _lane(item, f"{source}: lanes[{i}]", source)
+        if lane.id in lanes:
+            raise RoadMapError(f"{source}: lane {lane.id!r}: duplicate id")
+        lanes[lane.id] = lane
+    for lane in lanes.values():
+        _check_links(lane, lanes, source)
+    return RoadMap(name, lanes, _repairs(lanes))
+
+
+def _document(data: Any, source: str) -> tuple[str, list]:
+    """The map's name and its raw lane list, after the document's own keys are checked."""
     if not isinstance(data, dict):
         raise RoadMapError(f"{source}: top level must be an object")
     if data.get("format") != FORMAT:
@@ -165,56 +182,56 @@ def parse_road_map(data: Any, source: str = "<map>") -> RoadMap:
     unknown_top = set(data) - {"format", "version", "name", "lanes", "description"}
     if unknown_top:
         raise RoadMapError(f"{source}: unknown key(s) {sorted(unknown_top)}")
-    lanes: dict[str, Lane] = {}
-    for i, item in enumerate(raw):
-        where = f"{source}: lanes[{i}]"
-        if not isinstance(item, dict):
-            raise RoadMapError(f"{where}: expected an object")
-        unknown = set(item) - {"id", "centerline", "width", "speed_limit", "kind", "left", "right", "successors"}
-        if unknown:
-            raise RoadMapError(f"{where}: unknown key(s) {sorted(unknown)}")
-        lid = item.get("id")
-        if not isinstance(lid, str) or not lid:
-            raise RoadMapError(f"{where}.id: expected a non-empty string")
-        where = f"{source}: lane {lid!r}"
-        if lid in lanes:
-            raise RoadMapError(f"{where}: duplicate id")
-        pts = _points(item.get("centerline"), f"{where}.centerline")
-        width = _number(item.get("width"), f"{where}.width", 0.5, 20.0)
-        limit = _number(item.get("speed_limit"), f"{where}.speed_limit", 0.1, 100.0)
-        kind = item.get("kind", "driving")
-        if kind not in LANE_KINDS:
-            raise RoadMapError(f"{where}.kind: expected one of {LANE_KINDS}, got {kind!r}")
-        refs = {}
-        for key in ("left", "right"):
-            v = item.get(key)
-            if v is not None and not isinstance(v, str):
-                raise RoadMapError(f"{where}.{key}: expected a lane id or null")
-            refs[key] = v
-        succ = item.get("successors", [])
-        if not isinstance(succ, list) or not all(isinstance(s, str) for s in succ):
-            raise RoadMapError(f"{where}.successors: expected a list of lane ids")
-        lane = Lane(lid, pts, width, limit, kind, refs["left"], refs["right"], tuple(succ))
-        try:
-            lane.frame  # noqa: B018 - builds and checks the geometry
-        except FrameError as exc:
-            raise RoadMapError(f"{where}.centerline: {exc}") from exc
-        lanes[lid] = lane
-    for lane in lanes.values():
-        for key in ("left", "right"):
-            ref = getattr(lane, key)
-            if ref is not None and ref not in lanes:
-                raise RoadMapError(f"{source}: lane {lane.id!r}.{key}: unknown lane {ref!r}")
-            if ref == lane.id:
-                raise RoadMapError(f"{source}: lane {lane.id!r}.{key}: a lane cannot neighbour itself")
-        for s in lane.successors:
-            if s not in lanes:
-                raise RoadMapError(f"{source}: lane {lane.id!r}.successors: unknown lane {s!r}")
-            gap = float(np.hypot(*(lanes[s].centerline[0] - lane.centerline[-1])))
-            if gap > 0.5:
-                raise RoadMapError(f"{source}: lane {lane.id!r}.successors: {s!r} starts {gap:.2f} m from "
-                                   "the end of this lane (must be < 0.5 m)")
-    return RoadMap(name, lanes, _repairs(lanes))
+    return name, raw
+
+
+def _lane(item: Any, where: str, source: str) -> Lane:
+    """One lane of the document, its geometry built and checked (its links are checked later)."""
+    if not isinstance(item, dict):
+        raise RoadMapError(f"{where}: expected an object")
+    unknown = set(item) - LANE_KEYS
+    if unknown:
+        raise RoadMapError(f"{where}: unknown key(s) {sorted(unknown)}")
+    lid = item.get("id")
+    if not isinstance(lid, str) or not lid:
+        raise RoadMapError(f"{where}.id: expected a non-empty string")
+    where = f"{source}: lane {lid!r}"
+    pts = _points(item.get("centerline"), f"{where}.centerline")
+    width = _number(item.get("width"), f"{where}.width", 0.5, 20.0)
+    limit = _number(item.get("speed_limit"), f"{where}.speed_limit", 0.1, 100.0)
+    kind = item.get("kind", "driving")
+    if kind not in LANE_KINDS:
+        raise RoadMapError(f"{where}.kind: expected one of {LANE_KINDS}, got {kind!r}")
+    for key in ("left", "right"):
+        if item.get(key) is not None and not isinstance(item.get(key), str):
+            raise RoadMapError(f"{where}.{key}: expected a lane id or null")
+    succ = item.get("successors", [])
+    if not isinstance(succ, list) or not all(isinstance(s, str) for s in succ):
+        raise RoadMapError(f"{where}.successors: expected a list of lane ids")
+    lane = Lane(id=lid, centerline=pts, width=width, speed_limit=limit, kind=kind, left=item.get("left"),
+                right=item.get("right"), successors=tuple(succ))
+    try:
+        lane.frame  # noqa: B018 - builds and checks the geometry
+    except FrameError as exc:
+        raise RoadMapError(f"{where}.centerline: {exc}") from exc
+    return lane
+
+
+def _check_links(lane: Lane, lanes: Mapping[str, Lane], source: str) -> None:
+    """The lane's neighbours and successors exist, and each successor starts where the lane ends."""
+    for key in ("left", "right"):
+        ref = getattr(lane, key)
+        if ref is not None and ref not in lanes:
+            raise RoadMapError(f"{source}: lane {lane.id!r}.{key}: unknown lane {ref!r}")
+        if ref == lane.id:
+            raise RoadMapError(f"{source}: lane {lane.id!r}.{key}: a lane cannot neighbour itself")
+    for s in lane.successors:
+        if s not in lanes:
+            raise RoadMapError(f"{source}: lane {lane.id!r}.successors: unknown lane {s!r}")
+        gap = float(np.hypot(*(lanes[s].centerline[0] - lane.centerline[-1])))
+        if gap > 0.5:
+            raise RoadMapError(f"{source}: lane {lane.id!r}.successors: {s!r} starts {gap:.2f} m from "
+                               "the end of this lane (must be < 0.5 m)")
 
 
 def _repairs(lanes: Mapping[str, Lane]) -> tuple[str, ...]:
@@ -258,6 +275,37 @@ def _number(value: Any, where: str, lo: float, hi: float) -> float:
     if not (lo <= value <= hi):
         raise RoadMapError(f"{where}: {value} outside [{lo}, {hi}]")
     return float(value)
+
+
+SAMPLE_PREFIX = "sample:"
+
+
+@dataclass(frozen=True)
+class MapRef:
+    """Where a road map comes from: a sample map shipped in ``verifier/maps`` (by name) or a map file.
+    Written as ``sample:NAME`` or as the file's path (a configuration's ``map.path``); a scenario's ``map``
+    may also give a sample by its bare name."""
+
+    sample: str | None = None
+    path: Path | None = None
+
+    @classmethod
+    def parse(cls, ref: str, bare_is_sample: bool = False) -> "MapRef":
+        """``sample:NAME``, a path, or (``bare_is_sample``: a scenario's form) NAME without ``.json``."""
+        if ref.startswith(SAMPLE_PREFIX):
+            return cls(sample=ref[len(SAMPLE_PREFIX):])
+        if bare_is_sample and not ref.endswith(".json"):
+            return cls(sample=ref)
+        return cls(path=Path(ref))
+
+    def __str__(self) -> str:
+        return f"{SAMPLE_PREFIX}{self.sample}" if self.sample is not None else str(self.path)
+
+    def file(self) -> Path:
+        return sample_map_path(self.sample) if self.sample is not None else self.path
+
+    def load(self) -> RoadMap:
+        return load_road_map(self.file())
 
 
 def sample_map_path(name: str) -> Path:

@@ -1,0 +1,29 @@
+"""The configuration of a gateway that talks to the simulator: the scenario's map, SecOC under the
+simulation's keys (the simulator signs with them), no Zenoh; the bus and budget mode as the run needs."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from gateway.config import BudgetMode
+from gateway.secoc import Keys, write_keys
+from verifier import MapRef
+
+
+def write_gateway_config(path: Path, map_ref: MapRef, keys: Path, can: tuple[str, str] | None = None,
+                         budget_mode: BudgetMode | None = None) -> Path:
+    """``path`` (TOML, mode 0644) and the simulation's key file ``keys`` beside it; ``can``: (interface,
+    channel) of an external gateway's bus."""
+    keys.unlink(missing_ok=True)                      # ours: the simulation's keys, written afresh
+    write_keys(keys, Keys.for_simulation())
+    lines = ['vehicle_id = "hil"']
+    if can is not None:
+        lines += ["[can]", f'interface = "{can[0]}"', f'channel = "{can[1]}"', "fd = true"]
+    lines += ["[map]", f'path = "{map_ref}"']
+    if budget_mode is not None:
+        lines += ["[cycle]", f'budget_mode = "{budget_mode.value}"']
+    lines += ["[zenoh]", "enabled = false", "[secoc]", "enabled = true", f'key_file = "{keys.resolve()}"']
+    path.write_text("\n".join(lines) + "\n")
+    os.chmod(path, 0o644)
+    return path

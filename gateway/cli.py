@@ -67,12 +67,12 @@ def cmd_run(args: argparse.Namespace) -> int:
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:
         cfg = load_config(args.config)
-        cfg.road_map()
+        road = cfg.road_map()
     except (ConfigError, ValueError) as exc:
         print(f"fsgw: invalid configuration: {exc}", file=sys.stderr)
         return 2
     try:
-        return run_service(cfg)
+        return run_service(cfg, road=road)
     except RecordError as exc:                # the [record] file cannot be written
         print(f"fsgw: {exc}", file=sys.stderr)
         return 2
@@ -120,7 +120,8 @@ def cmd_record(args: argparse.Namespace) -> int:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     """Replay recorded CAN logs through this gateway in lock-step; a report per log (JSON to stdout or
-    ``--json``). Exit 1 if a log's replayed commands differ from its recorded ones, 2 on a bad input."""
+    ``--json``; ``--html``: a page with plots too).
+    Exit 1 if a log's replayed commands differ from its recorded ones, 2 on a bad input."""
     import json
     from pathlib import Path
 
@@ -129,10 +130,15 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
     try:
         cfg = load_config(args.config) if args.config else Config(zenoh=ZenohConfig(enabled=False))
-        reports = [replay(log, cfg).as_dict() for log in args.logs]
+        replayed = [replay(log, cfg) for log in args.logs]
     except (ConfigError, ReplayError, OSError) as exc:
         print(f"fsgw replay: {exc}", file=sys.stderr)
         return 2
+    reports = [r.as_dict() for r in replayed]
+    if args.html:
+        from .report_page import render
+
+        Path(args.html).write_text(render(replayed), encoding="utf-8")
     doc = {"logs": reports, "interventions": sum(len(r["interventions"]) for r in reports)}
     text = json.dumps(doc, indent=1, default=str)
     if args.json:
@@ -262,6 +268,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("logs", nargs="+", metavar="LOG", help="python-can logs (.blf .asc .log .csv .mf4)")
     p.add_argument("--config", help="the live gateway's configuration (map, parameters, SecOC keys)")
     p.add_argument("--json", metavar="PATH", help="write the report here instead of stdout")
+    p.add_argument("--html", metavar="PATH", help="also write the report as an HTML page with plots")
     p.set_defaults(func=cmd_replay)
     p = sub.add_parser("check-config", help="validate a configuration file")
     p.add_argument("file")

@@ -41,8 +41,27 @@ class Intervention:
 
 
 @dataclass
+class Series:
+    """Per replayed cycle: its time [s], mode, cycle time and budget [ms], and the time-to-react of the
+    trajectory it adopted [s] (NaN if it adopted none): the plots of ``fsgw replay --html``."""
+
+    t: list[float] = field(default_factory=list)
+    mode: list[str] = field(default_factory=list)
+    cycle_ms: list[float] = field(default_factory=list)
+    budget_ms: list[float] = field(default_factory=list)
+    time_to_react: list[float] = field(default_factory=list)
+
+    def add(self, rec) -> None:
+        self.t.append(rec.t)
+        self.mode.append(rec.mode)
+        self.cycle_ms.append(rec.cycle_ms)
+        self.budget_ms.append(rec.budget_ms)
+        self.time_to_react.append(rec.time_to_react if rec.adopted else math.nan)
+
+
+@dataclass
 class ReplayReport:
-    """One log's replay (``fsgw replay --json``)."""
+    """One log's replay (``fsgw replay --json``; ``series`` only in the HTML page)."""
 
     log: str
     cycles: int = 0
@@ -57,9 +76,11 @@ class ReplayReport:
     inputs_rejected: int = 0
     cycle_ms_median: float = float("nan")
     duration_s: float = 0.0
+    series: Series = field(default_factory=Series, repr=False)
 
     def as_dict(self) -> dict:
         d = asdict(self)
+        del d["series"]
         d["verified_share"] = self.verified / self.verifications if self.verifications else None
         d["same_commands_as_recorded"] = self.commands_compared > 0 and self.commands_differing == 0
         return d
@@ -167,6 +188,7 @@ def _run(msgs, steps, out_ids, gw: Gateway, feed: can.BusABC, now: list[float], 
         rec = gw.last_record
         replayed = _own_outputs(gw, feed)
         _count(report, rec, prev_mode, t_prev, why, ttr)
+        report.series.add(rec)
         why = why if rec.adopted or not rec.reason else rec.reason
         ttr = rec.time_to_react if rec.adopted else ttr
         cycle_ms.append(rec.cycle_ms)

@@ -7,7 +7,9 @@ from __future__ import annotations
 import json
 import threading
 import tomllib
+from html.parser import HTMLParser
 from pathlib import Path
+from types import SimpleNamespace
 
 import can
 import pytest
@@ -15,7 +17,8 @@ import pytest
 from gateway.cli import main
 from gateway.config import load_config, parse_config
 from gateway.record import RotatingRecorder, record
-from gateway.replay import replay
+from gateway.replay import ReplayReport, Series, replay
+from gateway.report_page import render
 from hil_sim.recording_log import replay_config, run_recorded
 from hil_sim.runner import run_scenario
 from hil_sim.scenario import load_scenario
@@ -101,3 +104,73 @@ def test_a_corrupt_log_is_a_clear_error(cut_in_log, tmp_path):
     garbled.write_text("date Mon Dec 21 00:00:00.000 am 2026\nbase hex  timestamps absolute\n 0.1 1 200 Rx d 8 zz\n")
     assert main(["replay", str(garbled), "--config", str(cfg)]) == 2
     assert main(["replay", str(tmp_path / "missing.blf"), "--config", str(cfg)]) == 2
+
+
+class _Page(HTMLParser):
+    """The tags of a page with their attributes, and its text."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.tags: list[tuple[str, dict]] = []
+        self.text: list[str] = []
+        self._open: list[str] = []
+
+    def handle_starttag(self, tag, attrs):
+        self.tags.append((tag, dict(attrs), tuple(self._open)))
+        self._open.append(f"{tag}.{dict(attrs).get('class', '')}")
+
+    def handle_endtag(self, tag):
+        while self._open and not self._open.pop().startswith(tag + "."):
+            pass
+
+    def handle_data(self, data):
+        self.text.append(data)
+
+    def inside(self, tag: str, within: str) -> list[dict]:
+        return [a for t, a, ctx in self.tags if t == tag and within in ctx]
+
+
+def test_fsgw_replay_html_page(cut_in_log, tmp_path):
+    """The page: one summary, the interventions as table rows, the mode bands covering the whole timeline,
+    an intervention marker in each of the three panels, axis labels with units, nothing loaded from
+    elsewhere."""
+    _, log, cfg = cut_in_log
+    page, out = tmp_path / "report.html", tmp_path / "report.json"
+    assert main(["replay", str(log), "--config", str(cfg), "--json", str(out), "--html", str(page)]) == 0
+    rep = json.loads(out.read_text())["logs"][0]
+    p = _Page()
+    p.feed(page.read_text())
+    rows = p.inside("tr", "table.interventions")
+    assert len(rows) == 1 + len(rep["interventions"]) > 1                     # header + one per intervention
+    bands = p.inside("rect", "svg.modes")
+    assert {b["data-mode"] for b in bands} >= {"NOMINAL", "FAILSAFE"}
+    covered = sum(float(b["width"]) for b in bands)
+    assert covered == pytest.approx(900 - 70 - 20, abs=len(bands))          # the whole time axis, once
+    for panel in ("svg.modes", "svg.cycle-time", "svg.time-to-react"):
+        marks = [a for a in p.inside("line", panel) if a.get("stroke") == "#d32f2f"]
+        assert len(marks) == len(rep["interventions"]), panel
+    points = p.inside("polyline", "svg.cycle-time")[0]["points"].split()
+    assert len(points) == rep["cycles"]
+    assert len(p.inside("circle", "svg.time-to-react")) == rep["verified"]
+    text = " ".join(p.text)
+    assert "time [s]" in text and "compute [ms]" in text and "time-to-react [s]" in text
+    assert "intervention" in text and "FAILSAFE" in text and "budget" in text
+    assert not [a for t, a, _ in p.tags if t == "script" or str(a.get("src", "")).startswith("http")
+                or str(a.get("href", "")).startswith("http")]
+
+
+def test_a_single_long_cycle_does_not_flatten_the_cycle_time_plot():
+    """One 1.8 s cycle among 20 ms ones: the axis ends near the budget, the spike is marked at the top."""
+    s = Series()
+    for i in range(200):
+        s.add(SimpleNamespace(t=0.05 * i, mode="NOMINAL", cycle_ms=1800.0 if i == 100 else 20.0, budget_ms=30.0,
+                              time_to_react=2.0, adopted=True))
+    p = _Page()
+    p.feed(render([ReplayReport(log="spike", cycles=200, series=s)]))
+    assert len(p.inside("path", "svg.cycle-time")) == 1                     # the clipped spike
+    ys = [float(xy.split(",")[1]) for xy in p.inside("polyline", "svg.cycle-time")[0]["points"].split()]
+    budget_y = float(p.inside("line", "svg.cycle-time")[0]["y1"])          # the dashed budget line
+    axis_y = 130 - 25                                                       # the panel's time axis
+    ordinary = {y for i, y in enumerate(ys) if i != 100}
+    assert len(ordinary) == 1 and budget_y < ordinary.pop() < axis_y - 15  # 20 ms: visible, under the budget
+    assert min(ys) == 10.0                                                  # the spike, clipped at the top

@@ -56,15 +56,38 @@ class LongitudinalQP:
         N = fp.steps
         self.N = N
         self.h = fp.secant_count
-        dt = fp.dt
-        self.Ad, self.Bd = discretisation(dt)
-        nx = 4 * N
+        self.Ad, self.Bd = discretisation(fp.dt)
         self.n = 7 * N
-        ix = lambda k, c: 4 * (k - 1) + c          # noqa: E731  state c of x_k, k = 1..N
-        iu = lambda k: nx + k                       # noqa: E731  u_k, k = 0..N-1
+        self.ix = lambda k, c: 4 * (k - 1) + c      # state c of x_k, k = 1..N
+        self.iu = lambda k: 4 * N + k               # u_k, k = 0..N-1
+        alpha, _ = secants(vp.a_lon_min, fp.delta_brake, vp.v_max, self.h)
+        A = self._constraints(alpha)
+        self.q0 = np.zeros(self.n)
+        self.q0[5 * N:6 * N] = fp.w_slack1
+        l, u = self._bounds(np.zeros(4), np.full(N, -1e3), np.full(N, 1e3), vp.a_lon_min, np.inf, np.inf,
+                            alpha, 1.0)
+        # each comfort slack (eq. 11) with its own bound row and its coupling row a_k + s_k >= a_lim
+        ks = np.arange(N)
+        hinges = np.r_[np.c_[5 * N + ks, self.r_pos + ks, self.r_slack + ks],
+                       np.c_[6 * N + ks, self.r_pos + N + ks, self.r_slack + N + ks]]
+        self.qp = qp_class(sp.diags(self._cost_diagonal(), format="csc"), self.q0, A, l, u,
+                            residual_tolerance=fp.residual_tolerance, name='longitudinal QP', eps_abs=fp.osqp_eps_abs,
+                            eps_rel=fp.osqp_eps_rel, max_iter=fp.osqp_max_iter, time_limit=fp.osqp_time_limit,
+                            adaptive_rho=True, adaptive_rho_interval=25, scaling=10,
+                            check_termination=10, polishing=True,
+                            polisher=ReducedPolisher(A, np.arange(4 * N), np.arange(4 * N), hinges=hinges,
+                                                     max_iter=POLISH_ITER),
+                            polish_after=fp.polish_after)
+        self._alpha = alpha
+        self._teva = 1.0
+
+    def _constraints(self, alpha: np.ndarray) -> sp.csc_matrix:
+        """A: dynamics rows (4 per step), state box rows, the slack coupling rows (a_k + s_k), the slacks'
+        own rows, input rows, the terminal secant rows (eq. 25-26) and the evasive one (eq. 24); the offsets
+        (r_box, r_slack, r_pos, r_u, r_term, r_eva, m) and where the terminal rows' speed entries sit."""
+        N, ix, iu = self.N, self.ix, self.iu
         is1 = lambda k: 5 * N + k - 1               # noqa: E731
         is2 = lambda k: 6 * N + k - 1               # noqa: E731
-        self.ix, self.iu = ix, iu
         rows, cols, vals = [], [], []
 
         def add(r, c, v):
@@ -88,27 +111,21 @@ class LongitudinalQP:
                 add(r, ix(k, c), 1.0)
                 r += 1
         self.r_slack = r
-        for k in range(1, N + 1):
-            add(r, ix(k, 2), 1.0)
-            add(r, is1(k), 1.0)
-            r += 1
-        for k in range(1, N + 1):
-            add(r, ix(k, 2), 1.0)
-            add(r, is2(k), 1.0)
-            r += 1
+        for slack in (is1, is2):
+            for k in range(1, N + 1):
+                add(r, ix(k, 2), 1.0)
+                add(r, slack(k), 1.0)
+                r += 1
         self.r_pos = r
-        for k in range(1, N + 1):
-            add(r, is1(k), 1.0)
-            r += 1
-        for k in range(1, N + 1):
-            add(r, is2(k), 1.0)
-            r += 1
+        for slack in (is1, is2):
+            for k in range(1, N + 1):
+                add(r, slack(k), 1.0)
+                r += 1
         self.r_u = r
         for k in range(N):
             add(r, iu(k), 1.0)
             r += 1
         self.r_term = r
-        alpha, _ = secants(vp.a_lon_min, fp.delta_brake, vp.v_max, self.h)
         for i in range(self.h):
             add(r, ix(N, 0), 1.0)
             add(r, ix(N, 1), float(alpha[i]))
@@ -116,39 +133,27 @@ class LongitudinalQP:
         self.r_eva = r
         add(r, ix(N, 0), 1.0)
         add(r, ix(N, 1), 1.0)
-        r += 1
-        self.m = r
+        self.m = r + 1
         A = sp.csc_matrix((vals, (rows, cols)), shape=(self.m, self.n))
         self._pos_alpha = csc_positions(A, np.arange(self.r_term, self.r_term + self.h),
                                         np.full(self.h, ix(N, 1)))
         self._pos_teva = csc_positions(A, np.array([self.r_eva]), np.array([ix(N, 1)]))
         self.Ax0 = A.copy()
         self.Ax0.sort_indices()
+        return A
+
+    def _cost_diagonal(self) -> np.ndarray:
+        """P's diagonal: eq. 12's weights on a, j and v (small ones on s and u keep P positive definite) and
+        the quadratic comfort slacks."""
+        fp, N, ix = self.params.failsafe, self.N, self.ix
         pdiag = np.zeros(self.n)
         pdiag[[ix(k, 2) for k in range(1, N + 1)]] = 2 * fp.w_a
         pdiag[[ix(k, 3) for k in range(1, N + 1)]] = 2 * fp.w_j
         pdiag[[ix(k, 1) for k in range(1, N + 1)]] = 2 * fp.w_v + 1e-6
         pdiag[[ix(k, 0) for k in range(1, N + 1)]] = 1e-6
-        pdiag[nx:nx + N] = 2e-3
+        pdiag[4 * N:5 * N] = 2e-3
         pdiag[6 * N:7 * N] = 2 * fp.w_slack2
-        self.q0 = np.zeros(self.n)
-        self.q0[5 * N:6 * N] = fp.w_slack1
-        l, u = self._bounds(np.zeros(4), np.full(N, -1e3), np.full(N, 1e3), vp.a_lon_min, np.inf, np.inf,
-                            alpha, 1.0)
-        # each comfort slack (eq. 11) with its own bound row and its coupling row a_k + s_k >= a_lim
-        ks = np.arange(N)
-        hinges = np.r_[np.c_[5 * N + ks, self.r_pos + ks, self.r_slack + ks],
-                       np.c_[6 * N + ks, self.r_pos + N + ks, self.r_slack + N + ks]]
-        self.qp = qp_class(sp.diags(pdiag, format="csc"), self.q0, A, l, u,
-                            residual_tolerance=fp.residual_tolerance, name='longitudinal QP', eps_abs=fp.osqp_eps_abs,
-                            eps_rel=fp.osqp_eps_rel, max_iter=fp.osqp_max_iter, time_limit=fp.osqp_time_limit,
-                            adaptive_rho=True, adaptive_rho_interval=25, scaling=10,
-                            check_termination=10, polishing=True,
-                            polisher=ReducedPolisher(A, np.arange(4 * N), np.arange(4 * N), hinges=hinges,
-                                                     max_iter=POLISH_ITER),
-                            polish_after=fp.polish_after)
-        self._alpha = alpha
-        self._teva = 1.0
+        return pdiag
 
     def _bounds(self, x0, s_min, s_max, a_min, s1_rhs, eva_rhs, alpha, t_eva):
         fp, vp = self.params.failsafe, self.params.vehicle

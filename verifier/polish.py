@@ -49,6 +49,7 @@ class ReducedPolisher:
 
     def __init__(self, A: sp.csc_matrix, eq_rows: np.ndarray, dep_cols: np.ndarray, max_iter: int = 8,
                  hinges: np.ndarray | None = None) -> None:
+        # long: one pass over A's fixed pattern, as every position map below indexes the same sorted A.data
         n, m = A.shape[1], A.shape[0]
         self.eq_rows = np.asarray(eq_rows)
         self.dep = np.asarray(dep_cols)
@@ -162,6 +163,9 @@ class ReducedPolisher:
         state, can miss the bounds by metres, while the multipliers' pattern still fits). ``deadline``
         (time.perf_counter() seconds): no working-set update starts after it (a real-time solve's budget).
         """
+        # long: the working-set iteration's steps (state elimination, hinge fixing, KKT solve,
+        # certificate, update) share about twenty arrays on the QP hot path; split, they would be passed
+        # around or read from attributes inside the inner loop
         E, I, dep, ind = self.eq_rows, self.ineq, self.dep, self.ind
         lE = l[E]
         if A.shape != self.shape or A.nnz != self.nnz or not (lE == u[E]).all():

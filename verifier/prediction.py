@@ -387,6 +387,8 @@ class Predictor:
         left out (the caller's bound on where the ego can be; verify.py). None: every box.
         ``phantoms``: unseen road users beyond the sensor range (verifier.unseen), after the obstacles.
         """
+        # long: the per-class dispatch and the gathering of the lane-following obstacles' columns are one
+        # pass over the obstacles (their rows are then assembled at once, vectorised, in _lane_following)
         p = self.p
         margin = (p.frame_margin + p.tracking_margin_lon, p.frame_margin + p.tracking_margin_lat)   # (s, d)
         k = np.arange(steps)
@@ -532,6 +534,8 @@ class Predictor:
         whose least s exceeds relevant[k] are dropped before the M1 clipping (see ``predict``). ``attrs``:
         the (x, y, yaw, v, length, width) rows of the lane-following obstacles (None: from the obstacles).
         """
+        # long: every step is a whole-array operation over all (pair, interval) boxes at once; the shared
+        # (P, K) arrays would otherwise be passed between helpers on the prediction's hot path
         row, chain, s0, cut_in_p = pairs
         P = row.size
         K = len(k)

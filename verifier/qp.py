@@ -253,34 +253,48 @@ class CheckedQP:
             self.work = (0, self._polishes)
             return direct
         deadline = t + self._time_limit if self._time_limit > 0 else None
-        res, solved, x, y, source = self._run(deadline)
-        iters = int(res.info.iter)
+        run = self._run(deadline)
+        iters = int(run[0].info.iter)
         self.work = (iters, self._polishes)
-        step = self.polish_after
+        res, solved, x, y, source = run
         if self.polish_after and not solved and source != "active-set" and res.info.status_val in _GO_ON:
-            try:
-                while iters < self._max_iter:
-                    # ADMM stops early enough for the polish of its iterate to end within the limit
-                    reserve = min(self._polish_reserve, POLISH_SHARE * self._time_limit)
-                    left = (self._time_limit - (time.perf_counter() - t) - reserve
-                            if self._time_limit > 0 else 0.0)
-                    if self._time_limit > 0 and left <= 1e-4:
-                        break
-                    step = min(2 * step, self._max_iter - iters)
-                    self.solver.update_settings(max_iter=step, **({"time_limit": left} if self._time_limit > 0 else {}))
-                    res, solved, x, y, source = self._run(deadline)
-                    iters += int(res.info.iter)
-                    self.work = (iters, self._polishes)
-                    if solved or source == "active-set" or res.info.status_val not in _GO_ON:
-                        break
-            finally:
-                self.solver.update_settings(max_iter=min(self.polish_after, self._max_iter),
-                                            **({"time_limit": self._time_limit} if self._time_limit > 0 else {}))
-        status = res.info.status
+            run, iters = self._continued(t, deadline, run, iters)
+        return self._accepted(t, run, iters)
+
+    def _continued(self, t: float, deadline: float | None, run: tuple, iters: int) -> tuple[tuple, int]:
+        """ADMM on from where ``run`` stopped, 2k, 4k, ... iterations at a time with a polish after each,
+        until a certificate, a status it cannot go on from, ``max_iter`` or the time limit; the last run and
+        the iterations in all."""
+        step = self.polish_after
+        try:
+            while iters < self._max_iter:
+                # ADMM stops early enough for the polish of its iterate to end within the limit
+                reserve = min(self._polish_reserve, POLISH_SHARE * self._time_limit)
+                left = (self._time_limit - (time.perf_counter() - t) - reserve
+                        if self._time_limit > 0 else 0.0)
+                if self._time_limit > 0 and left <= 1e-4:
+                    break
+                step = min(2 * step, self._max_iter - iters)
+                self.solver.update_settings(max_iter=step, **({"time_limit": left} if self._time_limit > 0 else {}))
+                run = self._run(deadline)
+                res, solved, _, _, source = run
+                iters += int(res.info.iter)
+                self.work = (iters, self._polishes)
+                if solved or source == "active-set" or res.info.status_val not in _GO_ON:
+                    break
+        finally:
+            self.solver.update_settings(max_iter=min(self.polish_after, self._max_iter),
+                                        **({"time_limit": self._time_limit} if self._time_limit > 0 else {}))
+        return run, iters
+
+    def _accepted(self, t: float, run: tuple, iters: int) -> QPResult:
+        """The run's answer if it is certified and within tolerance, else SolverError (and no warm start
+        from its iterate)."""
+        res, solved, x, y, source = run
         ms = (time.perf_counter() - t) * 1e3
         try:
             if not solved and source != "active-set":
-                raise SolverError(f"{self.name}: OSQP status {status!r} after {iters} iterations")
+                raise SolverError(f"{self.name}: OSQP status {res.info.status!r} after {iters} iterations")
             if not np.all(np.isfinite(x)):
                 raise SolverError(f"{self.name}: OSQP returned non-finite x")
             viol, within = self._violation(x)

@@ -427,74 +427,59 @@ class Verifier:
         else the latest braking start on the cheap closed-form test, a later evasive start above it, and
         the full plan there, stepping back a bounded number of times.
         """
-        fp = self.params.failsafe
-        budget = ctx.budget
         best, why = attempt(k_max)
         if best is not None:
             return best, k_max, why
-        # 1. the latest braking start by bisection on the cheap closed-form test (no QP). Online, the time-
-        #    to-react changes little from cycle to cycle: a galloping search from last cycle's boundary
-        #    brackets it first (two tests when it has not moved), then the bisection narrows the bracket.
-        #    The same boundary as a plain bisection whenever feasibility is monotone in the start.
-        lo, hi = k_min - 1, k_max                # invariant: brake feasible at lo (or lo < k_min), not at hi
+        k_brake = self._latest_braking_start(ctx, start, k_min, k_max)
+        k_eva = self._latest_evasive_start(attempt, k_brake, k_min, k_max)
+        # 3. the full plan at the chosen start (comfort QPs); step back if it still fails
+        candidates = [k_eva] if k_eva > k_brake else []
+        # (the braking test is only sufficient: with no start passing it, the full plan at the earliest one)
+        candidates += list(range(max(k_brake, k_min), k_min - 1, -1))
+        for k in candidates[:self.params.failsafe.max_step_back + 1]:
+            fs, why_k = cache[(k, True)] if k == k_eva else attempt(k)
+            if fs is not None:
+                return fs, k, ""
+            why = why_k
+        return None, -1, why
+
+    def _latest_braking_start(self, ctx: PlanningContext, start, k_min: int, k_max: int) -> int:
+        """1. The latest braking start by bisection on the cheap closed-form test (no QP); k_min - 1 if none.
+        Online, the time-to-react changes little from cycle to cycle: a galloping search from last cycle's
+        boundary brackets it first (two tests when it has not moved), then the bisection narrows the bracket.
+        The same boundary as a plain bisection whenever feasibility is monotone in the start."""
+        budget = ctx.budget
         feasible = lambda k: self.planner.brake_feasible(ctx, start(k))     # noqa: E731
-        g = self._brake_hint
-        self._brake_hint = None
-        if g is not None and k_min <= g < k_max:
-            step = 1
-            if feasible(g):
-                lo = g
-                while lo + step < hi:
-                    if budget.remaining() <= 0:
-                        raise BudgetExhausted("compute budget exhausted in the braking search")
-                    if feasible(lo + step):
-                        lo, step = lo + step, 2 * step
-                    else:
-                        hi = lo + step
-                        break
-            else:
-                hi = g
-                while hi - step >= k_min:
-                    if budget.remaining() <= 0:
-                        raise BudgetExhausted("compute budget exhausted in the braking search")
-                    if feasible(hi - step):
-                        lo = hi - step
-                        break
-                    hi, step = hi - step, 2 * step
+        g, self._brake_hint = self._brake_hint, None
+        # invariant: brake feasible at lo (or lo < k_min), not at hi
+        lo, hi = _gallop(feasible, g, k_min, k_max, budget) if g is not None and k_min <= g < k_max else \
+            (k_min - 1, k_max)
         if lo >= k_min or (hi > k_min and feasible(k_min)):
             lo = max(lo, k_min)
             while hi - lo > 1:
-                if budget.remaining() <= 0:
-                    raise BudgetExhausted("compute budget exhausted in the braking search")
+                _check_budget(budget)
                 mid = (lo + hi) // 2
                 if feasible(mid):
                     lo = mid
                 else:
                     hi = mid
-        k_brake = lo
-        if k_brake >= k_min:
-            self._brake_hint = k_brake
-        # 2. evasion may start later than braking (Sec. VI-B): bisection above the braking start
+        if lo >= k_min:
+            self._brake_hint = lo
+        return lo
+
+    def _latest_evasive_start(self, attempt, k_brake: int, k_min: int, k_max: int) -> int:
+        """2. Evasion may start later than braking (Sec. VI-B): bisection above the braking start; -1 if no
+        later evasive start was found within the probes."""
         e_lo, e_hi = max(k_brake, k_min - 1), k_max
-        k_eva = -1
-        probes = 0
-        while e_hi - e_lo > 1 and probes < fp.max_evasive_probes:
+        k_eva, probes = -1, 0
+        while e_hi - e_lo > 1 and probes < self.params.failsafe.max_evasive_probes:
             probes += 1
             mid = (e_lo + e_hi) // 2
             if attempt(mid, evasive_only=True)[0] is not None:
                 e_lo, k_eva = mid, mid
             else:
                 e_hi = mid
-        # 3. the full plan at the chosen start (comfort QPs); step back if it still fails
-        candidates = [k_eva] if k_eva > k_brake else []
-        # (the braking test is only sufficient: with no start passing it, the full plan at the earliest one)
-        candidates += list(range(max(k_brake, k_min), k_min - 1, -1))
-        for k in candidates[:fp.max_step_back + 1]:
-            fs, why_k = cache[(k, True)] if k == k_eva else attempt(k)
-            if fs is not None:
-                return fs, k, ""
-            why = why_k
-        return None, -1, why
+        return k_eva
 
     def _unseen(self, scene: Scene, route: _Route) -> tuple[Phantom, ...]:
         """Road users that may be beyond the sensor range (verifier.unseen); traffic on the route's lanes
@@ -581,3 +566,32 @@ def _corners(ego: EgoState, vp) -> tuple[np.ndarray, np.ndarray]:
     u = np.array([-vp.rear_overhang, vp.length - vp.rear_overhang])[:, None].repeat(2, 1).ravel()
     w = np.array([-0.5 * vp.width, 0.5 * vp.width] * 2)
     return ego.x + c * u - s * w, ego.y + s * u + c * w
+
+
+def _check_budget(budget) -> None:
+    if budget.remaining() <= 0:
+        raise BudgetExhausted("compute budget exhausted in the braking search")
+
+
+def _gallop(feasible, g: int, k_min: int, k_max: int, budget) -> tuple[int, int]:
+    """A bracket (lo, hi) of the braking boundary found from the guess ``g`` in steps doubling away from it:
+    feasible at lo (or lo < k_min), not at hi."""
+    lo, hi, step = k_min - 1, k_max, 1
+    if feasible(g):
+        lo = g
+        while lo + step < hi:
+            _check_budget(budget)
+            if feasible(lo + step):
+                lo, step = lo + step, 2 * step
+            else:
+                hi = lo + step
+                break
+    else:
+        hi = g
+        while hi - step >= k_min:
+            _check_budget(budget)
+            if feasible(hi - step):
+                lo = hi - step
+                break
+            hi, step = hi - step, 2 * step
+    return lo, hi

@@ -3,8 +3,10 @@
 watchdog brakes), the first commands after the restart are STANDSTILL until something is verified again,
 then NOMINAL; no collision. The run lasts in wall-clock time, unlike the lock-step runs, so its events are
 placed by what happened rather than by the clock: the kill comes 3 s after the vehicle first received
-NOMINAL (a start slowed by a busy machine does not decide the outcome), and the scenario runs 30 s so that
-the restarted gateway still has time to verify."""
+NOMINAL (a start slowed by a busy machine does not decide the outcome), and the scenario runs 90 s on a
+1.6 km road so that the restarted gateway still has time to verify: with both cores busy, a gateway's
+first NOMINAL came 22 s after its start (its real-time verifications missing their budget), and the
+restarted one needs as long again."""
 
 from __future__ import annotations
 
@@ -19,9 +21,21 @@ from hil_sim.transports import run_external
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def test_sigkill_and_restart():
+def long_road(tmp: Path) -> Path:
+    """The sample two-lane road stretched to 1.6 km (cruise at 12 m/s for 90 s stays on it)."""
+    doc = json.loads((ROOT / "verifier" / "maps" / "straight_2lane_shoulder.json").read_text())
+    for lane in doc["lanes"]:
+        lane["centerline"] = [[4.0 * x, y] for x, y in lane["centerline"]]
+    doc["name"] = "straight_2lane_shoulder_1600m"
+    path = tmp / "long_road.json"
+    path.write_text(json.dumps(doc))
+    path.chmod(0o644)
+    return path
+
+
+def test_sigkill_and_restart(tmp_path):
     assert os.geteuid() == 0, "this test creates a network namespace: it needs root (CI runs as root)"
-    sc = dataclasses.replace(load_scenario("cruise"), duration=30.0)
+    sc = dataclasses.replace(load_scenario("cruise"), map=str(long_road(tmp_path)), duration=90.0)
     r = run_external(sc, "udp_multicast", kill_after_nominal=3.0, restart_after=1.0)
     tr = r.trace
     assert "killed_at" in tr, "the gateway never became NOMINAL, so it was not killed"

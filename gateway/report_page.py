@@ -79,7 +79,7 @@ def _plots(s: Series, r: ReplayReport) -> str:
     marks = [iv.t for iv in r.interventions]
     return (_mode_panel(s, ax, marks) + _cycle_panel(s, ax, marks) + _ttr_panel(s, ax, marks)
             + _legend([(c, m) for m, c in MODE_COLOURS.items()] + [(INTERVENTION_COLOUR, "intervention"),
-                                                                   ("#1565c0", "compute time per cycle"),
+                                                                   ("#1565c0", "wall time per replayed cycle"),
                                                                    ("#000", "budget (dashed)"),
                                                                    ("#6a1b9a", "time-to-react")]))
 

@@ -36,9 +36,10 @@ def long_road(tmp: Path) -> Path:
 def test_sigkill_and_restart(tmp_path):
     assert os.geteuid() == 0, "this test creates a network namespace: it needs root (CI runs as root)"
     sc = dataclasses.replace(load_scenario("cruise"), map=str(long_road(tmp_path)), duration=90.0)
-    r = run_external(sc, "udp_multicast", kill_after_nominal=3.0, restart_after=1.0)
+    r = run_external(sc, "udp_multicast", log_dir=tmp_path, kill_after_nominal=3.0, restart_after=1.0)
     tr = r.trace
-    assert "killed_at" in tr, "the gateway never became NOMINAL, so it was not killed"
+    log = (tmp_path / "gateway.log").read_text()[-3000:]
+    assert "killed_at" in tr, f"the gateway never became NOMINAL, so it was not killed; its log ends:\n{log}"
     killed, restarted = tr["killed_at"], tr["restarted_at"]
     cmds = list(zip(tr["cmd_t"], tr["cmd_mode"]))
     before = [m for t, m in cmds if killed - 2.5 < t < killed]
@@ -49,7 +50,7 @@ def test_sigkill_and_restart(tmp_path):
     assert after, "no command after the restart"
     assert after[0][1] == 0, f"first command after the restart is mode {after[0][1]}, not STANDSTILL"
     nominal = [t for t, m in after if m == 1]
-    assert nominal, "never NOMINAL again after the restart"
+    assert nominal, f"never NOMINAL again after the restart; the gateway's log ends:\n{log}"
     first_nominal = nominal[0]
     assert all(m == 0 for t, m in after if t < first_nominal)   # STANDSTILL until verified, nothing else
     assert not r.collision

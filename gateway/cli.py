@@ -73,7 +73,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         return 2
     try:
         return run_service(cfg, road=road)
-    except RecordError as exc:                # the [record] file cannot be written
+    except (RecordError, ConfigError) as exc:   # the [record] file cannot be written, [metrics] cannot listen
         print(f"fsgw: {exc}", file=sys.stderr)
         return 2
 

@@ -60,6 +60,20 @@ class RecordConfig:
 
 
 @dataclass(frozen=True)
+class MetricsConfig:
+    """The Prometheus endpoint (gateway/metrics.py): off when ``listen`` is empty, loopback unless
+    ``allow_remote``."""
+
+    listen: str = ""                    # host:port, e.g. 127.0.0.1:9108
+    allow_remote: bool = False
+
+    @property
+    def host_port(self) -> tuple[str, int]:
+        host, port = self.listen.rsplit(":", 1)
+        return host.strip("[]"), int(port)
+
+
+@dataclass(frozen=True)
 class CanConfig:
     interface: str = "virtual"          # virtual | socketcan | udp_multicast
     channel: str = "fsgw"
@@ -126,6 +140,7 @@ class Config:
     plausibility: EgoPlausibility = field(default_factory=EgoPlausibility)
     secoc: SecOCConfig = field(default_factory=SecOCConfig)
     record: RecordConfig = field(default_factory=RecordConfig)
+    metrics: MetricsConfig = field(default_factory=MetricsConfig)
 
     def command_law(self) -> CommandLaw:
         """The command law with full braking at the vehicle's own limit."""
@@ -165,7 +180,7 @@ def check_trusted(path: str | os.PathLike, what: str) -> None:
 
 
 _TOP = {"vehicle_id", "can", "map", "cycle", "timeouts", "zenoh", "verifier", "command", "adoption",
-        "plausibility", "secoc", "record"}
+        "plausibility", "secoc", "record", "metrics"}
 _PLAUSIBILITY = {"a_bound": (0.1, 100.0), "yaw_rate_bound": (0.01, 10.0), "kappa_max": (0.001, 2.0),
                  "position_noise": (0.0, 100.0), "speed_noise": (0.0, 50.0), "heading_noise": (0.0, 3.2),
                  "reanchor_after": (0.1, 3600.0)}
@@ -192,7 +207,7 @@ def parse_config(data: Mapping[str, Any], base: Path | None = None) -> Config:
     return Config(vehicle_id=_vehicle_id(data), map_path=_map_path(data, base), can=_can(data), **_cycle(data),
                   **_timeouts(data), command=_command(data), zenoh=_zenoh(data, base), params=_params(data),
                   adoption=_adoption(data, base), plausibility=_plausibility(data), secoc=_secoc(data, base),
-                  record=_record(data, base))
+                  record=_record(data, base), metrics=_metrics(data))
 
 
 def _under(base: Path | None, path: str) -> str:
@@ -333,6 +348,21 @@ def _record(data: Mapping, base: Path | None) -> RecordConfig:
         raise ConfigError(f"record.path: {path!r} must end in one of {', '.join(FORMATS)} (the log format)")
     return RecordConfig(path=path, max_mb=_num(rt, "record.max_mb", 0, 0, 1e6, key="max_mb"),
                         max_minutes=_num(rt, "record.max_minutes", 0, 0, 1e6, key="max_minutes"))
+
+
+def _metrics(data: Mapping) -> MetricsConfig:
+    mt = _table(data, "metrics", {"listen", "allow_remote"})
+    listen = _get(mt, "metrics.listen", str, "", key="listen")
+    allow_remote = _get(mt, "metrics.allow_remote", bool, False, key="allow_remote")
+    if not listen:
+        return MetricsConfig()
+    host, sep, port = listen.rpartition(":")
+    if not sep or not port.isdigit() or not 0 < int(port) < 65536 or not host:
+        raise ConfigError(f"metrics.listen: {listen!r} is not host:port (e.g. 127.0.0.1:9108)")
+    if not allow_remote and not is_loopback_endpoint(f"tcp/{listen}"):
+        raise ConfigError(f"metrics.listen: {listen!r} is not a loopback address; the metrics stay on the vehicle "
+                          "PC unless metrics.allow_remote = true")
+    return MetricsConfig(listen=listen, allow_remote=allow_remote)
 
 
 def is_loopback_endpoint(ep: str) -> bool:

@@ -1,5 +1,5 @@
-"""``fsgw run``: the gateway as a long-running service (bus from the config, Zenoh diagnostics,
-sd_notify, clean shutdown on SIGTERM within a second)."""
+"""``fsgw run``: the gateway as a long-running service (bus from the config, Zenoh diagnostics, the
+Prometheus endpoint, sd_notify, clean shutdown on SIGTERM within a second)."""
 
 from __future__ import annotations
 
@@ -14,8 +14,9 @@ from verifier import RoadMap, Verifier
 
 from .app import Gateway, realtime_tuning
 from .codec import Codec, receive_filters
-from .config import Config
+from .config import Config, ConfigError
 from .diagnostics import Diagnostics
+from .metrics import GatewayMetrics
 from .notify import Notifier
 from .record import RecordingBus, RotatingRecorder
 
@@ -51,19 +52,23 @@ def run_service(cfg: Config, stop: threading.Event | None = None, bus: can.BusAB
     gw = Gateway(bus, cfg, verifier=Verifier(road, cfg.params), diagnostics=diag.publish if diag else None,
                  watchdog=_watchdog(notifier),
                  bus_factory=(lambda: recorded(open_bus(cfg), recorder)) if own_bus else None)
-    realtime_tuning()
-    gw.start_receiver()
-    _stop_on_signals(stop, notifier)
-    notifier.ready(f"running on {cfg.can.interface}:{cfg.can.channel}, map {cfg.map_path}")
-    log.info("fsgw running: vehicle %s, %s:%s, period %.0f ms, budget %.0f ms", cfg.vehicle_id, cfg.can.interface,
-             cfg.can.channel, cfg.period_s * 1e3, cfg.budget_s * 1e3)
+    metrics = None
     try:
+        metrics = _metrics(cfg, gw)
+        realtime_tuning()
+        gw.start_receiver()
+        _stop_on_signals(stop, notifier)
+        notifier.ready(f"running on {cfg.can.interface}:{cfg.can.channel}, map {cfg.map_path}")
+        log.info("fsgw running: vehicle %s, %s:%s, period %.0f ms, budget %.0f ms", cfg.vehicle_id,
+                 cfg.can.interface, cfg.can.channel, cfg.period_s * 1e3, cfg.budget_s * 1e3)
         # a cycle that raises is logged and the loop goes on; it sends no WATCHDOG=1, so a persistent
         # failure lets systemd's watchdog restart the service
-        gw.run(stop, keep_going=True, after_cycle=_status_line(gw, notifier))
+        gw.run(stop, keep_going=True, after_cycle=_after_cycle(gw, notifier, metrics))
     finally:
         notifier.stopping()
         gw.close()
+        if metrics is not None:
+            metrics.stop()
         if diag is not None:
             diag.stop(0.5)
         try:
@@ -87,6 +92,34 @@ def _watchdog(notifier: Notifier):
             notifier.watchdog()
 
     return ping
+
+
+def _metrics(cfg: Config, gw: Gateway) -> GatewayMetrics | None:
+    """The ``[metrics]`` endpoint, serving, or None when it is off."""
+    if not cfg.metrics.listen:
+        return None
+    try:
+        metrics = GatewayMetrics(gw)
+    except ImportError as exc:
+        raise ConfigError("metrics.listen needs prometheus-client: pip install 'fsgw[metrics]'") from exc
+    try:
+        metrics.serve(*cfg.metrics.host_port)
+    except OSError as exc:
+        raise ConfigError(f"metrics.listen: cannot listen on {cfg.metrics.listen} ({exc.strerror})") from exc
+    return metrics
+
+
+def _after_cycle(gw: Gateway, notifier: Notifier, metrics: GatewayMetrics | None):
+    """What follows every cycle: the metrics, and systemd's status line."""
+    status = _status_line(gw, notifier)
+    if metrics is None:
+        return status
+
+    def after(now: float) -> None:
+        metrics.observe()
+        status(now)
+
+    return after
 
 
 def _status_line(gw: Gateway, notifier: Notifier):

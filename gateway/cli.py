@@ -211,7 +211,7 @@ def cmd_dash(args: argparse.Namespace) -> int:
         return 2
     store, src = _source(args)
     try:
-        server = DashServer(addr, store)
+        server = DashServer(addr, store, allowed_hosts=tuple(args.allow_host or ()))
     except OSError as exc:
         src.close()
         print(f"fsgw dash: cannot listen on {args.listen}: {exc}", file=sys.stderr)
@@ -290,6 +290,9 @@ def main(argv: list[str] | None = None) -> int:
         p.add_argument("--tls-root-ca", metavar="PEM", help="CA certificate for tls/ gateway endpoints")
         if name == "dash":
             p.add_argument("--listen", default="127.0.0.1:8765", help="HTTP address (default 127.0.0.1:8765)")
+            p.add_argument("--allow-host", action="append", metavar="NAME",
+                           help="a host name the page may be reached by besides IP addresses and localhost "
+                                "(repeatable)")
         else:
             p.add_argument("--interval", type=float, default=0.5, help="refresh period in s")
             p.add_argument("--iterations", type=int, default=None, help="stop after N refreshes")

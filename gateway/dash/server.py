@@ -1,12 +1,15 @@
 """``fsgw dash``: a small web server streaming the fleet's diagnostics to a single page (server-sent events).
 
-Every asset is served from the package (no build step, no CDN). Binds 127.0.0.1 by default. Read-only:
-the only routes are GETs of the page, its assets, the fleet snapshot, a vehicle's lanes and the event
-stream; nothing here talks back to a gateway.
+Every asset is served from the package (no build step, no CDN). Binds 127.0.0.1 by default (another
+address is logged as a warning: anyone who reaches it sees the fleet). Read-only: the only routes are GETs
+of the page, its assets, the fleet snapshot, a vehicle's lanes and the event stream; nothing here talks
+back to a gateway. A request whose Host header names neither an IP address, localhost nor an allowed host
+name is refused (403), so a web page cannot reach the dashboard through DNS rebinding.
 """
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import logging
 import threading
@@ -35,12 +38,28 @@ class DashServer(ThreadingHTTPServer):
     daemon_threads = True
     allow_reuse_address = True
 
-    def __init__(self, addr: tuple[str, int], store: FleetStore, interval: float = 0.25) -> None:
+    def __init__(self, addr: tuple[str, int], store: FleetStore, interval: float = 0.25,
+                 allowed_hosts: tuple[str, ...] = ()) -> None:
         super().__init__(addr, _Handler)
         self.store = store
         self.interval = interval
+        self.allowed_hosts = frozenset(h.lower() for h in allowed_hosts) | {"localhost"}
         self.stopping = threading.Event()
         self.clients = threading.BoundedSemaphore(MAX_CLIENTS)
+        if not is_loopback(addr[0]):
+            log.warning("fsgw dash listens on %s, not a loopback address: anyone who reaches it sees the fleet's "
+                        "diagnostics (no authentication)", addr[0])
+
+    def host_allowed(self, header: str | None) -> bool:
+        """The Host header names an IP address, localhost or an allowed host name (not a rebound name)."""
+        if not header:
+            return False
+        name = header[1:header.find("]")] if header.startswith("[") else header.rsplit(":", 1)[0]
+        try:
+            ipaddress.ip_address(name)
+            return True
+        except ValueError:
+            return name.lower() in self.allowed_hosts
 
     @property
     def url(self) -> str:
@@ -74,7 +93,9 @@ class _Handler(BaseHTTPRequestHandler):
 
     def do_GET(self) -> None:  # noqa: N802 - the http.server API
         url = urlparse(self.path)
-        if url.path in ASSETS:
+        if not self.server.host_allowed(self.headers.get("Host")):
+            self._send(HTTPStatus.FORBIDDEN, b"host not allowed (fsgw dash --allow-host NAME)", "text/plain")
+        elif url.path in ASSETS:
             name, ctype = ASSETS[url.path]
             self._send(HTTPStatus.OK, _asset(name), ctype)
         elif url.path == "/api/fleet":
@@ -112,6 +133,13 @@ class _Handler(BaseHTTPRequestHandler):
             pass                                     # the viewer went away
         finally:
             self.server.clients.release()
+
+
+def is_loopback(host: str) -> bool:
+    try:
+        return host == "localhost" or ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 def parse_listen(text: str) -> tuple[str, int]:

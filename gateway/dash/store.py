@@ -105,6 +105,8 @@ class VehicleView:
     fault_events: deque = field(default_factory=lambda: deque(maxlen=EVENTS_LEN))
     interventions: deque = field(default_factory=lambda: deque(maxlen=EVENTS_LEN))
     interventions_total: int = 0
+    run: int = 1                            # a gateway that restarted (its clock or cycle count went back) is a new run
+    restarts: deque = field(default_factory=lambda: deque(maxlen=EVENTS_LEN))
 
 
 class FleetStore:
@@ -219,6 +221,8 @@ class FleetStore:
         budget = _num(d, "budget_ms")
         if budget is not None:
             v.budget_ms = budget
+        if v.last and (t < v.last["t"] or cyc < v.last["cycle"]):
+            self._new_run(v, t)
         prev_mode = v.last.get("mode")
         if ttr is not None and verdict == "VERIFIED":
             v.ttr_in_execution = ttr
@@ -242,6 +246,19 @@ class FleetStore:
         if mode == "FAILSAFE" and prev_mode == "NOMINAL":     # the gateway's definition of an intervention
             v.interventions_total += 1
             v.interventions.append({"t": t, "cycle": cyc, "reason": reason, "time_to_react": v.ttr_in_execution})
+
+    def _new_run(self, v: VehicleView, t: float) -> None:
+        """The gateway restarted: its histories start again (the old run's times are another clock's);
+        the totals and the event lists carry on, the restart noted in both."""
+        v.restarts.append({"run": v.run + 1, "after_t": v.last["t"], "t": t, "local_t": self.clock()})
+        v.fault_events.append({"t": t, "fault": "RESTART", "event": f"run {v.run + 1}"})
+        v.run += 1
+        v.series.clear()
+        v.timeline.clear()
+        v.faults = set()
+        v.trajectory = None
+        v.ttr_in_execution = None
+        v.last = {}
 
     def _status(self, v: VehicleView, d: dict) -> None:
         keep = {}
@@ -305,7 +322,7 @@ class FleetStore:
                        "faults": sorted(v.faults), "budget_ms": v.budget_ms, "ttr_in_execution": v.ttr_in_execution,
                        "cycle_ms": {"median": _percentile(ms, 50), "p99": _percentile(ms, 99), "n": len(ms)},
                        "interventions_total": v.interventions_total, "interventions": list(v.interventions)[-20:],
-                       "status": dict(v.status)}
+                       "status": dict(v.status), "run": v.run, "restarts": list(v.restarts)[-10:]}
                 if detail:
                     doc.update(series=[list(s) for s in v.series], timeline=[list(s) for s in v.timeline],
                                fault_events=list(v.fault_events)[-30:], trajectory=v.trajectory,

@@ -177,3 +177,39 @@ def test_malformed_and_oversized_payloads_are_counted_and_dropped(procs, browser
         card.locator('.alive[data-state="lost"]').wait_for(timeout=5_000)
     finally:
         s.close()
+
+
+def test_a_long_cycle_is_clipped_and_a_restart_is_a_new_run(browser):
+    """Fed a known stream: one 1.8 s cycle among 30 ms-budget cycles does not set the axis (it ends at
+    three budgets and marks the cycle), and a gateway whose cycle count starts again is shown as a new run."""
+    import threading
+
+    from gateway.dash.server import DashServer
+    from gateway.dash.store import FleetStore
+
+    store = FleetStore()
+    srv = DashServer(("127.0.0.1", 0), store, interval=0.1)
+    th = threading.Thread(target=srv.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True)
+    th.start()
+
+    def cycle(i: int, t: float, ms: float) -> bytes:
+        return json.dumps({"cycle": i, "t": t, "mode": "NOMINAL", "verdict": "VERIFIED", "reason": "",
+                           "time_to_react": 1.0, "faults": [], "stages_ms": {"total": ms}, "cycle_ms": ms,
+                           "budget_ms": 30.0}).encode()
+    try:
+        for i in range(100):
+            assert store.ingest("fsgw/car9/diag/cycle", cycle(i, 10 + 0.05 * i, 1800.0 if i == 50 else 8.0))
+        page, errors = new_page(browser, srv.url)
+        card = page.locator('section.vehicle[data-vehicle="car9"]')
+        card.locator("canvas.stages[data-clipped='1']").wait_for(timeout=20_000)
+        assert float(card.locator("canvas.stages").get_attribute("data-ymax")) == 37.5     # 1.25 budgets
+        assert card.locator(".run").text_content() == ""
+        for i in range(1, 30):                         # the restarted process counts from 1 again
+            store.ingest("fsgw/car9/diag/cycle", cycle(i, 20 + 0.05 * i, 9.0))
+        card.locator('.run[data-run="2"]').wait_for(timeout=20_000)
+        assert "restarted" in card.locator(".run").text_content()
+        card.locator("canvas.stages[data-clipped='0']").wait_for(timeout=20_000)   # the old run's spike is gone
+        assert not errors, errors
+        page.close()
+    finally:
+        srv.stop()

@@ -137,3 +137,26 @@ def test_top_renders_one_row_per_vehicle():
     rows = [ln.split() for ln in text.splitlines() if ln[:2] in ("a ", "b ")]
     assert [r[0] for r in rows] == ["a", "b"]
     assert rows[0][1:5] == ["alive", "FAILSAFE", "VERIFIED", "7"] and "TRAJ_STALE" in text
+
+
+def test_a_restarted_gateway_is_a_new_run():
+    clk = Clock()
+    fs = FleetStore(clk)
+    for i in range(20):
+        fs.ingest("fsgw/v/diag/cycle", cycle(i, "FAILSAFE" if i >= 15 else "NOMINAL"))
+    # the new process counts its cycles from 1 again on the same (system-wide) monotonic clock
+    for i in range(1, 6):
+        fs.ingest("fsgw/v/diag/cycle", cycle(i, "STANDSTILL", ("OBJECTS_STALE",), "NOT_VERIFIED", t=200 + 0.05 * i))
+    v = fs.snapshot()["vehicles"][0]
+    assert v["run"] == 2 and len(v["restarts"]) == 1 and v["restarts"][0]["after_t"] == cycle_t(19)
+    assert len(v["series"]) == 5 and all(s[0] >= 200 for s in v["series"])    # the old run's cycles are gone
+    assert [seg[2] for seg in v["timeline"]] == ["STANDSTILL"]
+    assert v["interventions_total"] == 1                                      # totals carry on
+    assert ("RESTART", "run 2") in [(e["fault"], e["event"]) for e in v["fault_events"]]
+    # a clock going back at the same cycle count is a restart too
+    fs.ingest("fsgw/v/diag/cycle", cycle(6, t=150.0))
+    assert fs.snapshot()["vehicles"][0]["run"] == 3
+
+
+def cycle_t(i: int) -> float:
+    return json.loads(cycle(i))["t"]

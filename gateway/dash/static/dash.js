@@ -67,6 +67,9 @@ function renderVehicle(v) {
   setText(q(el, ".p99"), fmt(v.cycle_ms && v.cycle_ms.p99) + " ms");
   setText(q(el, ".budget"), fmt(v.budget_ms, 0) + " ms");
   setText(q(el, ".ninterventions"), String(v.interventions_total || 0));
+  const runs = q(el, ".run");
+  runs.dataset.run = String(v.run || 1);
+  setText(runs, (v.run || 1) > 1 ? `run ${v.run}: the gateway restarted (history since then)` : "");
   setText(q(el, ".reason"), last.reason ? "reason: " + last.reason : "");
   renderFaults(el, v);
   renderInterventions(el, v);
@@ -157,16 +160,26 @@ function drawTimeline(cv, tl) {
   }
 }
 
+// the y axis: the budget with room above it, or the p99 if higher, never beyond three budgets, so that one
+// long cycle does not flatten the chart (the cycles above it are marked at the top)
+function stagesAxis(series, budget) {
+  const vals = series.map(s => s[1]).filter(y => typeof y === "number").sort((a, b) => a - b);
+  const p99 = vals.length ? vals[Math.floor(0.99 * (vals.length - 1))] : 0;      // of the whole cycle
+  const hasBudget = typeof budget === "number" && budget > 0;
+  let ymax = Math.max(hasBudget ? 1.25 * budget : 0, 1.1 * p99, 1);
+  if (hasBudget) ymax = Math.min(ymax, 3 * budget);
+  return ymax;
+}
+
 function drawStages(cv, series, budget) {
   const g = ctx2d(cv);
   const W = cv.width, H = cv.height, L = 36, B = 18;
   g.fillStyle = "#0d1115"; g.fillRect(0, 0, W, H);
+  cv.dataset.clipped = "0";
   if (series.length < 2) return;
-  let ymax = (typeof budget === "number" ? budget : 0) * 1.25;
-  for (const s of series) for (let i = 1; i < s.length; i++) if (typeof s[i] === "number") ymax = Math.max(ymax, s[i]);
-  ymax = Math.max(ymax, 1);
+  const ymax = stagesAxis(series, budget);
   const t0 = series[0][0], t1 = series[series.length - 1][0], span = Math.max(t1 - t0, 1e-3);
-  const X = t => L + (t - t0) / span * (W - L - 4), Y = y => H - B - y / ymax * (H - B - 6);
+  const X = t => L + (t - t0) / span * (W - L - 4), Y = y => H - B - Math.min(y, ymax) / ymax * (H - B - 6);
   g.strokeStyle = "#2a3642"; g.fillStyle = "#8a949e"; g.font = "11px sans-serif"; g.lineWidth = 1;
   for (let k = 0; k <= 4; k++) {
     const y = ymax * k / 4; g.beginPath(); g.moveTo(L, Y(y)); g.lineTo(W, Y(y)); g.stroke();
@@ -184,6 +197,18 @@ function drawStages(cv, series, budget) {
     }
     g.stroke();
   });
+  const over = series.filter(s => typeof s[1] === "number" && s[1] > ymax);
+  g.fillStyle = "#d9443a";
+  for (const s of over) {
+    const x = X(s[0]);
+    g.beginPath(); g.moveTo(x - 4, 10); g.lineTo(x + 4, 10); g.lineTo(x, 3); g.fill();
+  }
+  if (over.length) {
+    const worst = Math.max(...over.map(s => s[1]));
+    g.fillText(`${over.length} above ${ymax.toFixed(0)} ms (longest ${worst.toFixed(0)} ms)`, L + 6, 22);
+  }
+  cv.dataset.clipped = String(over.length);
+  cv.dataset.ymax = ymax.toFixed(3);
   if (typeof budget === "number") {
     g.strokeStyle = "#d9443a"; g.setLineDash([6, 4]); g.lineWidth = 1.5;
     g.beginPath(); g.moveTo(L, Y(budget)); g.lineTo(W, Y(budget)); g.stroke(); g.setLineDash([]);

@@ -19,7 +19,7 @@ import math
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import can
@@ -46,6 +46,7 @@ log = logging.getLogger("fsgw")
 PRE_COMMAND_FRAMES = 256  # lock-step: frames read before the command (a cycle's own inputs are < 200); the
                           # rest after it, so that a flood delays the verification, never the command
 MAX_DRAIN_FRAMES = 10000  # per cycle
+OBJECTS_PERIOD_S = 0.1  # the scene's objects to the diagnostics at most this often (10 Hz)
 GC_FULL_EVERY = 600       # cycles between the full collections a cycle runs after its work (30 s at 20 Hz)
 
 
@@ -69,6 +70,7 @@ class Outcome:
     reason: str = ""
     adopted: bool = False
     stages: dict = field(default_factory=dict)
+    scene: Scene | None = None          # the scene verified (for the diagnostics' objects)
 
 
 class Gateway:
@@ -108,6 +110,7 @@ class Gateway:
         self.started = clock()
         self._last_status = -math.inf
         self._last_diag_status = -math.inf
+        self._last_diag_objects = -math.inf
         if sys.getswitchinterval() > 0.001:
             sys.setswitchinterval(0.001)          # the control loop must get the GIL back quickly
         # frames queued while starting up (the map and lane tables take a while) are of unknown age
@@ -237,8 +240,8 @@ class Gateway:
         self.stats.verifications += 1
         verdict, reason = self.worker.verify(scene, t_start, now)
         if verdict is None:
-            return Outcome(reason=reason, stages=stages)
-        return self._adopt(scene, verdict, intended_id, now)
+            return Outcome(reason=reason, stages=stages, scene=scene)
+        return replace(self._adopt(scene, verdict, intended_id, now), scene=scene)
 
     def _adopt(self, scene: Scene, verdict: Verdict, intended_id: int, now: float) -> Outcome:
         """A verified trajectory that passes the independent check becomes the one in execution."""
@@ -308,6 +311,9 @@ class Gateway:
         self.diag("cycle", self.last_record)
         if out.adopted:
             self.diag("trajectory", out.verdict)
+        if out.scene is not None and now - self._last_diag_objects >= OBJECTS_PERIOD_S - 1e-9:
+            self._last_diag_objects = now
+            self.diag("objects", out.scene)
         if now - self._last_diag_status >= 1.0:
             self._last_diag_status = now
             self.diag("status", self.status_record(now, f))

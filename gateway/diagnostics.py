@@ -71,6 +71,19 @@ def trajectory_payload(verdict) -> dict:
             "x": tr.x, "y": tr.y, "yaw": tr.yaw, "v": tr.v, "a": tr.a, "kappa": tr.kappa}
 
 
+MAX_OBJECTS = 64              # objects per payload: the nearest to the ego
+
+
+def objects_payload(scene) -> dict:
+    """The verified scene's objects (map frame; at verification time), the nearest MAX_OBJECTS to the ego."""
+    ego = scene.ego
+    near = sorted(scene.obstacles, key=lambda o: math.hypot(o.x - ego.x, o.y - ego.y))[:MAX_OBJECTS]
+    return {"schema": SCHEMA_VERSION, "t": ego.t, "count": len(scene.obstacles),
+            "objects": [{"id": o.obj_id, "class": o.obj_class.name, "x": round(o.x, 2), "y": round(o.y, 2),
+                         "yaw": round(o.yaw, 3), "v": round(o.v, 2), "length": o.length, "width": o.width}
+                        for o in near]}
+
+
 def map_payload(road, max_points: int = 200) -> dict:
     """The lanes as boundary polylines (map frame), decimated to at most ``max_points`` per lane."""
     lanes = []
@@ -134,7 +147,7 @@ class Diagnostics:
         pubs = {}
         try:
             token = session.liveliness().declare_token(f"fsgw/{self.vid}/alive")
-            for kind in ("cycle", "status", "trajectory", "map"):
+            for kind in ("cycle", "status", "trajectory", "objects", "map"):
                 pubs[kind] = session.declare_publisher(f"fsgw/{self.vid}/diag/{kind}",
                                                        congestion_control=zenoh.CongestionControl.DROP)
             self.ready.set()
@@ -170,6 +183,8 @@ class Diagnostics:
     def _encode(self, kind: str, payload: Any) -> bytes:
         if kind == "trajectory":
             doc = trajectory_payload(payload)
+        elif kind == "objects":
+            doc = objects_payload(payload)
         else:
             doc = _clean(payload)
             if isinstance(doc, dict):

@@ -25,11 +25,12 @@ EVENTS_LEN = 100                      # fault changes and interventions kept per
 SILENT_LOST_S = 2.0                   # alive but nothing received for this long: shown lost
 MAX_POINTS = 400                      # per polyline kept from a trajectory or a lane
 MAX_LANES = 128
+MAX_OBJECTS = 64                      # objects kept from one objects payload
 MODES = ("STANDSTILL", "NOMINAL", "FAILSAFE")
 VERDICTS = ("VERIFIED", "NOT_VERIFIED")
 STAGES = ("frame", "prediction", "intended_check", "failsafe", "total")
 _VID = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
-_KEY = re.compile(r"^fsgw/([^/]+)/(?:diag/(cycle|status|trajectory|map)|(alive))$")
+_KEY = re.compile(r"^fsgw/([^/]+)/(?:diag/(cycle|status|trajectory|objects|map)|(alive))$")
 
 
 class Malformed(ValueError):
@@ -94,6 +95,7 @@ class VehicleView:
     last: dict = field(default_factory=dict)          # the latest cycle record (validated subset)
     status: dict = field(default_factory=dict)
     trajectory: dict | None = None
+    objects: list = field(default_factory=list)      # [x, y, yaw, length, width, class] of the verified scene
     lanes: list = field(default_factory=list)
     map_rev: int = 0
     ego: dict | None = None
@@ -154,7 +156,7 @@ class FleetStore:
             if v is None:
                 return False
             {"cycle": self._cycle, "status": self._status, "trajectory": self._trajectory,
-             "map": self._map}[kind](v, doc)
+             "objects": self._objects, "map": self._map}[kind](v, doc)
         except (ValueError, TypeError, KeyError, RecursionError) as exc:
             self.counters["malformed"] += 1
             self.last_error = f"{key}: {exc}"[:300]
@@ -257,6 +259,7 @@ class FleetStore:
         v.timeline.clear()
         v.faults = set()
         v.trajectory = None
+        v.objects = []
         v.ttr_in_execution = None
         v.last = {}
 
@@ -270,6 +273,20 @@ class FleetStore:
             keep["rejected"] = {str(k)[:40]: int(x) for k, x in list(rej.items())[:32]
                                 if isinstance(x, int) and not isinstance(x, bool)}
         v.status = keep
+
+    def _objects(self, v: VehicleView, d: dict) -> None:
+        objs = d.get("objects")
+        if not isinstance(objs, list):
+            raise Malformed("objects: expected a list")
+        kept = []
+        for o in objs[:MAX_OBJECTS]:
+            if not isinstance(o, dict):
+                raise Malformed("objects: expected objects")
+            box = [_num(o, k, required=True) for k in ("x", "y", "yaw", "length", "width")]
+            if not (0 < box[3] <= 100 and 0 < box[4] <= 20):
+                raise Malformed("objects: length/width out of range")
+            kept.append(box + [_str(o, "class", maxlen=20)])
+        v.objects = kept
 
     def _trajectory(self, v: VehicleView, d: dict) -> None:
         pts = _polyline(d.get("x"), d.get("y"))
@@ -325,7 +342,7 @@ class FleetStore:
                        "status": dict(v.status), "run": v.run, "restarts": list(v.restarts)[-10:]}
                 if detail:
                     doc.update(series=[list(s) for s in v.series], timeline=[list(s) for s in v.timeline],
-                               fault_events=list(v.fault_events)[-30:], trajectory=v.trajectory,
+                               fault_events=list(v.fault_events)[-30:], trajectory=v.trajectory, objects=v.objects,
                                map_rev=v.map_rev, ego=v.ego)
                 out.append(doc)
             return {"t": time.time(), "vehicles": out, "counters": dict(self.counters), "last_error": self.last_error}

@@ -195,12 +195,18 @@ def test_a_long_cycle_is_clipped_and_a_restart_is_a_new_run(browser):
     def cycle(i: int, t: float, ms: float) -> bytes:
         return json.dumps({"cycle": i, "t": t, "mode": "NOMINAL", "verdict": "VERIFIED", "reason": "",
                            "time_to_react": 1.0, "faults": [], "stages_ms": {"total": ms}, "cycle_ms": ms,
-                           "budget_ms": 30.0}).encode()
+                           "budget_ms": 30.0, "ego": {"x": 0.0, "y": 0.0, "yaw": 0.0, "v": 10.0}}).encode()
     try:
         for i in range(100):
             assert store.ingest("fsgw/car9/diag/cycle", cycle(i, 10 + 0.05 * i, 1800.0 if i == 50 else 8.0))
+        objs = [{"id": 1, "class": "CAR", "x": 20.0, "y": 0.0, "yaw": 0.0, "v": 9.0, "length": 4.5, "width": 1.9},
+                {"id": 2, "class": "PEDESTRIAN", "x": 30.0, "y": 4.0, "yaw": 0.0, "v": 1.0, "length": 0.8,
+                 "width": 0.8},
+                {"id": 3, "class": "CAR", "x": 900.0, "y": 0.0, "yaw": 0.0, "v": 9.0, "length": 4.5, "width": 1.9}]
+        assert store.ingest("fsgw/car9/diag/objects", json.dumps({"t": 15.0, "count": 3, "objects": objs}))
         page, errors = new_page(browser, srv.url)
         card = page.locator('section.vehicle[data-vehicle="car9"]')
+        card.locator("canvas.xy[data-objects='2']").wait_for(timeout=20_000)    # the one 900 m away is off view
         card.locator("canvas.stages[data-clipped='1']").wait_for(timeout=20_000)
         assert float(card.locator("canvas.stages").get_attribute("data-ymax")) == 37.5     # 1.25 budgets
         assert card.locator(".run").text_content() == ""

@@ -160,3 +160,19 @@ def test_a_restarted_gateway_is_a_new_run():
 
 def cycle_t(i: int) -> float:
     return json.loads(cycle(i))["t"]
+
+
+def test_objects_are_validated_bounded_and_reset_by_a_restart():
+    fs = FleetStore(Clock())
+    fs.ingest("fsgw/v/diag/cycle", cycle(1))
+    objs = [{"id": i, "class": "CAR", "x": 10.0 + i, "y": 0.0, "yaw": 0.1, "v": 5.0, "length": 4.5, "width": 1.9}
+            for i in range(100)]
+    assert fs.ingest("fsgw/v/diag/objects", json.dumps({"t": 100.0, "count": 100, "objects": objs}))
+    kept = fs.snapshot()["vehicles"][0]["objects"]
+    assert len(kept) == S.MAX_OBJECTS and kept[0] == [10.0, 0.0, 0.1, 4.5, 1.9, "CAR"]
+    for bad in ({"objects": "x"}, {"objects": [{"x": 1, "y": 2}]},
+                {"objects": [dict(objs[0], length=1e6)]}, {"objects": [dict(objs[0], x=float("nan"))]}):
+        assert not fs.ingest("fsgw/v/diag/objects", json.dumps(bad))
+    assert len(fs.snapshot()["vehicles"][0]["objects"]) == S.MAX_OBJECTS     # the bad ones changed nothing
+    fs.ingest("fsgw/v/diag/cycle", cycle(0))                                  # restarted
+    assert fs.snapshot()["vehicles"][0]["objects"] == []

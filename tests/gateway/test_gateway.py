@@ -446,3 +446,25 @@ def test_cycles_collect_garbage_after_their_work_when_the_automatic_gc_is_off(mo
         lp.close()
         if not was_on:
             gc.disable()
+
+
+def test_diagnostics_get_the_verified_scenes_objects_at_10_hz():
+    from gateway.diagnostics import objects_payload
+
+    from .harness import car
+
+    lp = Loop(obstacles=[static(90.0, -1.75, obj_id=7), car(60.0, 1.75, 9.0, obj_id=8)])
+    sent: list = []
+    lp.gw.diag = lambda kind, payload: sent.append((kind, payload))
+    try:
+        lp.run(40)                                         # 2 s at 20 Hz
+        scenes = [p for k, p in sent if k == "objects"]
+        assert 19 <= len(scenes) <= 21                     # every other cycle: 10 Hz
+        doc = objects_payload(scenes[-1])
+        assert doc["count"] == 2
+        by_id = {o["id"]: o for o in doc["objects"]}
+        assert by_id[7]["class"] == "STATIC" and abs(by_id[7]["x"] - 90.0) < 0.05 and abs(by_id[7]["y"] + 1.75) < 0.05
+        assert by_id[8]["class"] == "CAR" and by_id[8]["length"] == pytest.approx(4.5, abs=0.05)
+        assert abs(by_id[8]["x"] - 60.0) < 9.0 * 0.2        # as sent (the harness repeats its list), within latency
+    finally:
+        lp.close()

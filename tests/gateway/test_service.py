@@ -291,7 +291,8 @@ def test_zenoh_diagnostics_schema_and_liveliness():
     finally:
         lp.close()
     keys = {k for k, _ in got}
-    assert {"fsgw/veh-test/diag/cycle", "fsgw/veh-test/diag/status", "fsgw/veh-test/diag/trajectory"} <= keys
+    assert {"fsgw/veh-test/diag/cycle", "fsgw/veh-test/diag/status", "fsgw/veh-test/diag/trajectory",
+            "fsgw/veh-test/diag/objects"} <= keys
     cyc = [json.loads(b) for k, b in got if k.endswith("/cycle")]
     assert len(cyc) >= 25
     for field in ("cycle", "t", "mode", "verdict", "reason", "time_to_react", "faults", "stages_ms", "cycle_ms",
@@ -303,6 +304,8 @@ def test_zenoh_diagnostics_schema_and_liveliness():
         assert field in st
     tr = json.loads([b for k, b in got if k.endswith("/trajectory")][-1])
     assert len(tr["x"]) == len(tr["v"]) and 0 <= tr["failsafe_start_index"] < len(tr["x"])
+    ob = json.loads([b for k, b in got if k.endswith("/objects")][-1])
+    assert ob["count"] == 1 and ob["objects"][0]["class"] == "STATIC" and abs(ob["objects"][0]["x"] - 150.0) < 0.05
     assert ("fsgw/veh-test/alive", "SampleKind.PUT") in live
     diag.stop()
     end = time.monotonic() + 30.0

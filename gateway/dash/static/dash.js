@@ -76,7 +76,7 @@ function renderVehicle(v) {
   drawTimeline(q(el, "canvas.timeline"), v.timeline || []);
   drawStages(q(el, "canvas.stages"), v.series || [], v.budget_ms);
   if (v.map_rev !== c.mapRev && !c.fetching) fetchMap(c, v.vid, v.map_rev);
-  drawXY(q(el, "canvas.xy"), c.lanes, v.ego, v.trajectory);
+  drawXY(q(el, "canvas.xy"), c.lanes, v.ego, v.trajectory, v.objects || []);
 }
 
 function renderFaults(el, v) {
@@ -215,7 +215,7 @@ function drawStages(cv, series, budget) {
   }
 }
 
-function drawXY(cv, lanes, ego, traj) {
+function drawXY(cv, lanes, ego, traj, objects) {
   const g = ctx2d(cv);
   const W = cv.width, H = cv.height;
   g.fillStyle = "#0d1115"; g.fillRect(0, 0, W, H);
@@ -236,6 +236,17 @@ function drawXY(cv, lanes, ego, traj) {
     const c = lane.kind === "shoulder" ? "#3a4754" : "#5b6a78";
     line(lane.left, c, 1); line(lane.right, c, 1);
   }
+  let drawn = 0;
+  for (const o of objects) {                      // [x, y, yaw, length, width, class], centre of the box
+    if (!Array.isArray(o) || o.length < 5 || !o.slice(0, 5).every(x => typeof x === "number")) continue;
+    const [u, v] = P(o[0], o[1]);
+    if (u < -50 || u > W + 50 || v < -50 || v > H + 50) continue;
+    g.save(); g.translate(u, v); g.rotate(-o[2]);
+    g.fillStyle = o[5] === "PEDESTRIAN" ? "#e08a3c" : "#c9a227";
+    g.fillRect(-o[3] / 2 * k, -o[4] / 2 * k, o[3] * k, o[4] * k); g.restore();
+    drawn += 1;
+  }
+  cv.dataset.objects = String(drawn);
   if (traj) { line(traj.intended, "#4aa3df", 2.5); line(traj.failsafe, "#d9443a", 2.5, [5, 3]); }
   if (ego && typeof ego.x === "number") {
     const [u, v] = P(ego.x, ego.y);

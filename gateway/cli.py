@@ -126,11 +126,11 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from .config import Config, ConfigError, ZenohConfig, load_config
-    from .replay import ReplayError, replay
+    from .replay import ReplayError
 
     try:
         cfg = load_config(args.config) if args.config else Config(zenoh=ZenohConfig(enabled=False))
-        replayed = [replay(log, cfg) for log in args.logs]
+        replayed = [_replay_one(log, cfg, args.mcap, len(args.logs)) for log in args.logs]
     except (ConfigError, ReplayError, OSError) as exc:
         print(f"fsgw replay: {exc}", file=sys.stderr)
         return 2
@@ -150,6 +150,27 @@ def cmd_replay(args: argparse.Namespace) -> int:
               f"{len(r['interventions'])} interventions, commands compared {r['commands_compared']}, "
               f"differing {r['commands_differing']}", file=sys.stderr)
     return 1 if any(r["commands_differing"] for r in reports) else 0
+
+
+def _replay_one(log: str, cfg, mcap: str | None, logs: int):
+    """One log replayed; with ``mcap``, its scene written there (OUT-<log>.mcap when there are several)."""
+    from pathlib import Path
+
+    from .config import ConfigError
+    from .replay import replay
+
+    if not mcap:
+        return replay(log, cfg)
+    try:
+        from .foxglove_view import FoxgloveView
+    except ImportError as exc:
+        raise ConfigError("--mcap needs foxglove-sdk: pip install 'fsgw[foxglove]'") from exc
+    out = Path(mcap) if logs == 1 else Path(mcap).with_name(f"{Path(mcap).stem}-{Path(log).stem}.mcap")
+    view = FoxgloveView(cfg.road_map(), cfg.params.vehicle, mcap_path=str(out))
+    try:
+        return replay(log, cfg, tap=view)
+    finally:
+        view.close()
 
 
 def cmd_replay_scene(args: argparse.Namespace) -> int:
@@ -269,6 +290,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--config", help="the live gateway's configuration (map, parameters, SecOC keys)")
     p.add_argument("--json", metavar="PATH", help="write the report here instead of stdout")
     p.add_argument("--html", metavar="PATH", help="also write the report as an HTML page with plots")
+    p.add_argument("--mcap", metavar="OUT", help="also write the replayed scene for Foxglove (OUT-<log>.mcap for "
+                                                  "several logs; needs fsgw[foxglove])")
     p.set_defaults(func=cmd_replay)
     p = sub.add_parser("check-config", help="validate a configuration file")
     p.add_argument("file")

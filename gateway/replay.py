@@ -17,6 +17,7 @@ import math
 from collections import Counter
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import Callable
 
 import can
 
@@ -90,8 +91,9 @@ class ReplayError(ValueError):
     """A log that cannot be read (missing, an unknown format, corrupt)."""
 
 
-def replay(log: str | Path, cfg: Config) -> ReplayReport:
-    """Replay ``log`` through a gateway configured by ``cfg`` (the live run's map, parameters and keys)."""
+def replay(log: str | Path, cfg: Config, tap: Callable[[str, object], None] | None = None) -> ReplayReport:
+    """Replay ``log`` through a gateway configured by ``cfg`` (the live run's map, parameters and keys);
+    ``tap`` gets the replaying gateway's diagnostics (as the Zenoh diagnostics would)."""
     try:
         msgs = list(can.LogReader(str(log)))
     except Exception as exc:  # noqa: BLE001 - each reader of python-can fails its own way on a bad file
@@ -107,7 +109,7 @@ def replay(log: str | Path, cfg: Config) -> ReplayReport:
     gw_bus = can.Bus(interface="virtual", channel=ch, receive_own_messages=False, ignore_config=True)
     feed = can.Bus(interface="virtual", channel=ch, receive_own_messages=False, ignore_config=True)
     now = [steps[0][1]]                          # the live gateway started at its first cycle's time
-    gw = Gateway(gw_bus, replace(cfg, budget_mode=BudgetMode.MODELLED), clock=lambda: now[0])
+    gw = Gateway(gw_bus, replace(cfg, budget_mode=BudgetMode.MODELLED), clock=lambda: now[0], diagnostics=tap)
     try:
         _run(msgs, steps, out_ids, gw, feed, now, report)
     finally:

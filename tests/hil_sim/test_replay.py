@@ -174,3 +174,59 @@ def test_a_single_long_cycle_does_not_flatten_the_cycle_time_plot():
     ordinary = {y for i, y in enumerate(ys) if i != 100}
     assert len(ordinary) == 1 and budget_y < ordinary.pop() < axis_y - 15  # 20 ms: visible, under the budget
     assert min(ys) == 10.0                                                  # the spike, clipped at the top
+
+
+def _decoders(reader):
+    """Per schema id, bytes -> message: protobuf schemas through google.protobuf's descriptor pool (the
+    schema data is a FileDescriptorSet), JSON ones through json; independent of the writer."""
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    out = {}
+    for sid, schema in reader.get_summary().schemas.items():
+        if schema.encoding == "protobuf":
+            fds = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
+            pool = descriptor_pool.DescriptorPool()
+            for fd in fds.file:
+                pool.Add(fd)
+            cls = message_factory.MessageFactory(pool).GetPrototype(pool.FindMessageTypeByName(schema.name))
+            out[sid] = cls.FromString
+        else:
+            out[sid] = json.loads
+    return out
+
+
+def test_fsgw_replay_writes_the_scene_as_mcap(cut_in_log, tmp_path):
+    from mcap.reader import make_reader
+
+    _, log, cfg = cut_in_log
+    out, mcap_path = tmp_path / "report.json", tmp_path / "cut-in.mcap"
+    assert main(["replay", str(log), "--config", str(cfg), "--json", str(out), "--mcap", str(mcap_path)]) == 0
+    rep = json.loads(out.read_text())["logs"][0]
+    with open(mcap_path, "rb") as f:
+        reader = make_reader(f)
+        decode = _decoders(reader)
+        channels = reader.get_summary().channels
+        topics = {ch.topic: reader.get_summary().schemas[ch.schema_id].name for ch in channels.values()}
+        assert topics == {"/fsgw/scene": "foxglove.SceneUpdate", "/fsgw/cycle": "fsgw.Cycle"}
+        msgs = [(channels[m.channel_id].topic, m.log_time, decode[channels[m.channel_id].schema_id](m.data))
+                for _, _, m in reader.iter_messages(log_time_order=True)]
+    cycles = [(t, d) for topic, t, d in msgs if topic == "/fsgw/cycle"]
+    assert len(cycles) == rep["cycles"]
+    assert [d["cycle"] for _, d in cycles] == list(range(1, rep["cycles"] + 1))
+    assert all(t == round(d["t"] * 1e9) for t, d in cycles)              # message times are the log's
+    assert {d["mode"] for _, d in cycles} >= {"NOMINAL", "FAILSAFE"}
+    assert sum(d["verdict"] == "VERIFIED" for _, d in cycles) == rep["verified"]
+    entities = {}
+    for topic, t, m in msgs:
+        if topic == "/fsgw/scene":
+            for e in m.entities:
+                assert e.frame_id == "map"
+                entities.setdefault(e.id, []).append((t, e))
+    assert set(entities) == {"lanes", "ego", "objects", "trajectory"}
+    assert len(entities["ego"]) == rep["cycles"] and len(entities["trajectory"]) == rep["verified"]
+    lanes = entities["lanes"][0][1]
+    assert len(lanes.lines) == 2 * len(load_config(cfg).road_map().lanes)       # two boundaries per lane
+    traj = entities["trajectory"][-1][1]
+    assert len(traj.lines) == 2 and all(len(ln.points) >= 2 for ln in traj.lines)   # intended, fail-safe
+    # the cut-in car is in the scene: a box of a car's size ahead of the ego at some point
+    assert any(len(e.cubes) and 3.0 < e.cubes[0].size.x < 6.0 for _, e in entities["objects"])

@@ -60,8 +60,9 @@ class RecordConfig:
 
 
 @dataclass(frozen=True)
-class MetricsConfig:
-    """The Prometheus endpoint (gateway/metrics.py): off when ``listen`` is empty, loopback unless
+class EndpointConfig:
+    """A server the gateway may run beside its loop ([metrics]: Prometheus, gateway/metrics.py;
+    [foxglove]: the live scene, gateway/foxglove_view.py): off when ``listen`` is empty, loopback unless
     ``allow_remote``."""
 
     listen: str = ""                    # host:port, e.g. 127.0.0.1:9108
@@ -140,7 +141,8 @@ class Config:
     plausibility: EgoPlausibility = field(default_factory=EgoPlausibility)
     secoc: SecOCConfig = field(default_factory=SecOCConfig)
     record: RecordConfig = field(default_factory=RecordConfig)
-    metrics: MetricsConfig = field(default_factory=MetricsConfig)
+    metrics: EndpointConfig = field(default_factory=EndpointConfig)
+    foxglove: EndpointConfig = field(default_factory=EndpointConfig)
 
     def command_law(self) -> CommandLaw:
         """The command law with full braking at the vehicle's own limit."""
@@ -180,7 +182,7 @@ def check_trusted(path: str | os.PathLike, what: str) -> None:
 
 
 _TOP = {"vehicle_id", "can", "map", "cycle", "timeouts", "zenoh", "verifier", "command", "adoption",
-        "plausibility", "secoc", "record", "metrics"}
+        "plausibility", "secoc", "record", "metrics", "foxglove"}
 _PLAUSIBILITY = {"a_bound": (0.1, 100.0), "yaw_rate_bound": (0.01, 10.0), "kappa_max": (0.001, 2.0),
                  "position_noise": (0.0, 100.0), "speed_noise": (0.0, 50.0), "heading_noise": (0.0, 3.2),
                  "reanchor_after": (0.1, 3600.0)}
@@ -207,7 +209,8 @@ def parse_config(data: Mapping[str, Any], base: Path | None = None) -> Config:
     return Config(vehicle_id=_vehicle_id(data), map_path=_map_path(data, base), can=_can(data), **_cycle(data),
                   **_timeouts(data), command=_command(data), zenoh=_zenoh(data, base), params=_params(data),
                   adoption=_adoption(data, base), plausibility=_plausibility(data), secoc=_secoc(data, base),
-                  record=_record(data, base), metrics=_metrics(data))
+                  record=_record(data, base), metrics=_endpoint(data, "metrics", 9108),
+                  foxglove=_endpoint(data, "foxglove", 8765))
 
 
 def _under(base: Path | None, path: str) -> str:
@@ -350,19 +353,19 @@ def _record(data: Mapping, base: Path | None) -> RecordConfig:
                         max_minutes=_num(rt, "record.max_minutes", 0, 0, 1e6, key="max_minutes"))
 
 
-def _metrics(data: Mapping) -> MetricsConfig:
-    mt = _table(data, "metrics", {"listen", "allow_remote"})
-    listen = _get(mt, "metrics.listen", str, "", key="listen")
-    allow_remote = _get(mt, "metrics.allow_remote", bool, False, key="allow_remote")
+def _endpoint(data: Mapping, name: str, example_port: int) -> EndpointConfig:
+    t = _table(data, name, {"listen", "allow_remote"})
+    listen = _get(t, f"{name}.listen", str, "", key="listen")
+    allow_remote = _get(t, f"{name}.allow_remote", bool, False, key="allow_remote")
     if not listen:
-        return MetricsConfig()
+        return EndpointConfig()
     host, sep, port = listen.rpartition(":")
     if not sep or not port.isdigit() or not 0 < int(port) < 65536 or not host:
-        raise ConfigError(f"metrics.listen: {listen!r} is not host:port (e.g. 127.0.0.1:9108)")
+        raise ConfigError(f"{name}.listen: {listen!r} is not host:port (e.g. 127.0.0.1:{example_port})")
     if not allow_remote and not is_loopback_endpoint(f"tcp/{listen}"):
-        raise ConfigError(f"metrics.listen: {listen!r} is not a loopback address; the metrics stay on the vehicle "
-                          "PC unless metrics.allow_remote = true")
-    return MetricsConfig(listen=listen, allow_remote=allow_remote)
+        raise ConfigError(f"{name}.listen: {listen!r} is not a loopback address; it stays on the vehicle PC unless "
+                          f"{name}.allow_remote = true")
+    return EndpointConfig(listen=listen, allow_remote=allow_remote)
 
 
 def is_loopback_endpoint(ep: str) -> bool:

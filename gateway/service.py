@@ -1,5 +1,5 @@
 """``fsgw run``: the gateway as a long-running service (bus from the config, Zenoh diagnostics, the
-Prometheus endpoint, sd_notify, clean shutdown on SIGTERM within a second)."""
+Prometheus endpoint, the Foxglove live view, sd_notify, clean shutdown on SIGTERM within a second)."""
 
 from __future__ import annotations
 
@@ -19,6 +19,7 @@ from .diagnostics import Diagnostics
 from .metrics import GatewayMetrics
 from .notify import Notifier
 from .record import RecordingBus, RotatingRecorder
+from .taps import QueuedTap, fan_out
 
 log = logging.getLogger("fsgw")
 
@@ -43,13 +44,14 @@ def run_service(cfg: Config, stop: threading.Event | None = None, bus: can.BusAB
     stop = stop or threading.Event()
     road = road or cfg.road_map()
     notifier = Notifier()
+    view = _foxglove(cfg, road)
     diag = Diagnostics(cfg.vehicle_id, cfg.zenoh, road=road) if cfg.zenoh.enabled else None
     if diag is not None:
         diag.start()
     own_bus = bus is None
     recorder = recorder_for(cfg)
     bus = recorded(bus or open_bus(cfg), recorder)
-    gw = Gateway(bus, cfg, verifier=Verifier(road, cfg.params), diagnostics=diag.publish if diag else None,
+    gw = Gateway(bus, cfg, verifier=Verifier(road, cfg.params), diagnostics=fan_out(diag and diag.publish, view),
                  watchdog=_watchdog(notifier),
                  bus_factory=(lambda: recorded(open_bus(cfg), recorder)) if own_bus else None)
     metrics = None
@@ -69,6 +71,9 @@ def run_service(cfg: Config, stop: threading.Event | None = None, bus: can.BusAB
         gw.close()
         if metrics is not None:
             metrics.stop()
+        if view is not None:
+            view.close()
+            view.fn.close()
         if diag is not None:
             diag.stop(0.5)
         try:
@@ -107,6 +112,22 @@ def _metrics(cfg: Config, gw: Gateway) -> GatewayMetrics | None:
     except OSError as exc:
         raise ConfigError(f"metrics.listen: cannot listen on {cfg.metrics.listen} ({exc.strerror})") from exc
     return metrics
+
+
+def _foxglove(cfg: Config, road: RoadMap) -> QueuedTap | None:
+    """The ``[foxglove]`` live view, serving on its own thread, or None when it is off."""
+    if not cfg.foxglove.listen:
+        return None
+    try:
+        from .foxglove_view import FoxgloveView
+    except ImportError as exc:
+        raise ConfigError("foxglove.listen needs foxglove-sdk: pip install 'fsgw[foxglove]'") from exc
+    try:
+        view = FoxgloveView(road, cfg.params.vehicle, listen=cfg.foxglove.host_port)
+    except (OSError, RuntimeError) as exc:
+        raise ConfigError(f"foxglove.listen: cannot listen on {cfg.foxglove.listen} ({exc})") from exc
+    log.info("Foxglove live view on ws://%s:%d", cfg.foxglove.host_port[0], view.port)
+    return QueuedTap(view, name="fsgw-foxglove")
 
 
 def _after_cycle(gw: Gateway, notifier: Notifier, metrics: GatewayMetrics | None):

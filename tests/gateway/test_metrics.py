@@ -8,7 +8,7 @@ import urllib.request
 import pytest
 from prometheus_client.parser import text_string_to_metric_families
 
-from gateway.config import CanConfig, Config, ConfigError, MetricsConfig, ZenohConfig, parse_config
+from gateway.config import CanConfig, Config, ConfigError, EndpointConfig, ZenohConfig, parse_config
 from gateway.metrics import GatewayMetrics
 from tests.gateway.harness import Loop
 from tests.gateway.test_gateway import _ego_signals, _frame
@@ -74,7 +74,7 @@ def test_service_serves_metrics_and_stops_them():
 
     port = _free_port()
     cfg = Config(zenoh=ZenohConfig(enabled=False), can=CanConfig("virtual", "fsgw-metrics-test"),
-                 metrics=MetricsConfig(listen=f"127.0.0.1:{port}"))
+                 metrics=EndpointConfig(listen=f"127.0.0.1:{port}"))
     stop = threading.Event()
     th = threading.Thread(target=service.run_service, args=(cfg, stop), daemon=True)
     th.start()
@@ -107,7 +107,7 @@ def test_service_reports_a_port_in_use():
         busy.bind(("127.0.0.1", 0))
         busy.listen()
         cfg = Config(zenoh=ZenohConfig(enabled=False), can=CanConfig("virtual", "fsgw-metrics-busy"),
-                     metrics=MetricsConfig(listen=f"127.0.0.1:{busy.getsockname()[1]}"))
+                     metrics=EndpointConfig(listen=f"127.0.0.1:{busy.getsockname()[1]}"))
         with pytest.raises(ConfigError, match="metrics.listen: cannot listen"):
             service.run_service(cfg, threading.Event())
 

@@ -1,0 +1,61 @@
+"""Diagnostics taps ``(kind, payload) -> None`` called at the end of every cycle: run one on its own thread
+(the control loop only enqueues), and call several."""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections import deque
+from typing import Any, Callable
+
+log = logging.getLogger("fsgw.taps")
+Tap = Callable[[str, Any], None]
+
+
+class QueuedTap:
+    """``fn`` on its own thread behind a bounded drop-oldest queue (``dropped`` counts what it lost)."""
+
+    def __init__(self, fn: Tap, maxlen: int = 256, name: str = "fsgw-tap") -> None:
+        self.fn = fn
+        self.queue: deque = deque(maxlen=maxlen)
+        self.dropped = 0
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def __call__(self, kind: str, payload: Any) -> None:
+        if len(self.queue) == self.queue.maxlen:
+            self.dropped += 1
+        self.queue.append((kind, payload))
+        self._wake.set()
+
+    def _run(self) -> None:
+        while not self._stop.is_set() or self.queue:
+            self._wake.wait(0.2)
+            self._wake.clear()
+            while self.queue:
+                kind, payload = self.queue.popleft()
+                try:
+                    self.fn(kind, payload)
+                except Exception:  # noqa: BLE001 - a viewer's tap must never take the gateway down
+                    log.exception("diagnostics tap failed on %s", kind)
+
+    def close(self, timeout: float = 2.0) -> None:
+        """Deliver what is queued, then stop."""
+        self._stop.set()
+        self._wake.set()
+        self._thread.join(timeout)
+
+
+def fan_out(*taps: Tap | None) -> Tap | None:
+    """One tap calling every given one (None if there is none)."""
+    live = [t for t in taps if t is not None]
+    if len(live) <= 1:
+        return live[0] if live else None
+
+    def tap(kind: str, payload: Any) -> None:
+        for t in live:
+            t(kind, payload)
+
+    return tap

@@ -119,37 +119,68 @@ def cmd_record(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    """Replay recorded CAN logs through this gateway in lock-step; a report per log (JSON to stdout or
-    ``--json``; ``--html``: a page with plots too).
-    Exit 1 if a log's replayed commands differ from its recorded ones, 2 on a bad input."""
+    """Replay recorded CAN logs (a directory: every log in it) through this gateway in lock-step; a report
+    per log and the fleet's totals (JSON to stdout or ``--json``; ``--html``: a page with plots too; ``--ray``:
+    the logs as tasks on a Ray cluster). Exit 1 if a log's replayed commands differ from its recorded ones,
+    2 on a bad input."""
     import json
     from pathlib import Path
 
-    from .config import Config, ConfigError, ZenohConfig, load_config
+    from .config import ConfigError
+    from .fleet import config_for, expand_logs, fleet_report, replay_on_ray
     from .replay import ReplayError
 
+    if args.ray and Path(args.ray).exists():           # --ray DIR: the optional address was a log
+        args.logs, args.ray = [args.ray, *args.logs], ""
+    logs = expand_logs(args.logs)
+    if not logs:
+        print("fsgw replay: no log given (or none in the directories given)", file=sys.stderr)
+        return 2
+    if args.ray is not None and (args.html or args.mcap):
+        print("fsgw replay: --html and --mcap are per log; run them without --ray", file=sys.stderr)
+        return 2
     try:
-        cfg = load_config(args.config) if args.config else Config(zenoh=ZenohConfig(enabled=False))
-        replayed = [_replay_one(log, cfg, args.mcap, len(args.logs)) for log in args.logs]
+        if args.ray is not None:
+            replayed, reports = None, replay_on_ray(logs, args.config, args.ray or None, progress=not args.quiet)
+        else:
+            replayed = [_replay_one(log, config_for(log, args.config), args.mcap, len(logs)) for log in logs]
+            reports = [r.as_dict() for r in replayed]
     except (ConfigError, ReplayError, OSError) as exc:
         print(f"fsgw replay: {exc}", file=sys.stderr)
         return 2
-    reports = [r.as_dict() for r in replayed]
+    except ImportError as exc:
+        print(f"fsgw replay: --ray needs Ray: pip install 'fsgw[fleet]' ({exc})", file=sys.stderr)
+        return 2
     if args.html:
         from .report_page import render
 
         Path(args.html).write_text(render(replayed), encoding="utf-8")
-    doc = {"logs": reports, "interventions": sum(len(r["interventions"]) for r in reports)}
+    fleet = fleet_report(reports)
+    doc = {"logs": reports, "interventions": fleet["interventions"], "fleet": fleet}
     text = json.dumps(doc, indent=1, default=str)
     if args.json:
         Path(args.json).write_text(text + "\n")
     else:
         print(text)
+    _print_rows(reports, fleet)
+    if fleet["logs_failed"]:
+        return 2
+    return 1 if any(r.get("commands_differing") for r in reports) else 0
+
+
+def _print_rows(reports: list[dict], fleet: dict) -> None:
     for r in reports:
+        if "error" in r:
+            print(f"{r['log']}: {r['error']}", file=sys.stderr)
+            continue
         print(f"{r['log']}: {r['cycles']} cycles, verified {r['verified']}/{r['verifications']}, "
               f"{len(r['interventions'])} interventions, commands compared {r['commands_compared']}, "
               f"differing {r['commands_differing']}", file=sys.stderr)
-    return 1 if any(r["commands_differing"] for r in reports) else 0
+    if len(reports) > 1:
+        per_h = fleet["interventions_per_hour"]
+        print(f"fleet: {fleet['logs']} logs, {fleet['hours']:.2f} h, {fleet['km']:.1f} km, "
+              f"{fleet['interventions']} interventions"
+              + (f" ({per_h:.1f} per hour)" if per_h is not None else ""), file=sys.stderr)
 
 
 def _replay_one(log: str, cfg, mcap: str | None, logs: int):
@@ -286,10 +317,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-minutes", type=float, default=0.0, help="... or after this much recorded time")
     p.set_defaults(func=cmd_record)
     p = sub.add_parser("replay", help="replay recorded CAN logs through this gateway (lock-step); a report each")
-    p.add_argument("logs", nargs="+", metavar="LOG", help="python-can logs (.blf .asc .log .csv .mf4)")
-    p.add_argument("--config", help="the live gateway's configuration (map, parameters, SecOC keys)")
+    p.add_argument("logs", nargs="*", metavar="LOG", help="python-can logs (.blf .asc .log .csv .mf4) or directories")
+    p.add_argument("--config", help="the live gateway's configuration (map, parameters, SecOC keys); default: "
+                                    "LOG.toml beside each log if there is one")
     p.add_argument("--json", metavar="PATH", help="write the report here instead of stdout")
     p.add_argument("--html", metavar="PATH", help="also write the report as an HTML page with plots")
+    p.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
+                   help="replay the logs as tasks on a Ray cluster (ADDRESS, e.g. ray://head:10001 or auto; none: "
+                        "a local one; needs fsgw[fleet])")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--mcap", metavar="OUT", help="also write the replayed scene for Foxglove (OUT-<log>.mcap for "
                                                   "several logs; needs fsgw[foxglove])")
     p.set_defaults(func=cmd_replay)

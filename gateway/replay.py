@@ -77,6 +77,7 @@ class ReplayReport:
     inputs_rejected: int = 0
     cycle_ms_median: float = float("nan")
     duration_s: float = 0.0
+    distance_m: float = 0.0                   # the ego's path length, from the accepted ego states
     series: Series = field(default_factory=Series, repr=False)
 
     def as_dict(self) -> dict:
@@ -179,7 +180,7 @@ def _inputs_until(msgs: list[can.Message], out_ids: set[int], i: int) -> int:
 
 def _run(msgs, steps, out_ids, gw: Gateway, feed: can.BusABC, now: list[float], report: ReplayReport) -> None:
     sent = 0
-    prev_mode, t_prev, cycle_ms, why, ttr = None, None, [], "", math.nan
+    prev, t_prev, cycle_ms, why, ttr = None, None, [], "", math.nan
     for upto, t, recorded in steps:
         for m in msgs[sent:upto]:
             if not _is_output(m, out_ids):
@@ -189,14 +190,14 @@ def _run(msgs, steps, out_ids, gw: Gateway, feed: can.BusABC, now: list[float], 
         gw.step(t)
         rec = gw.last_record
         replayed = _own_outputs(gw, feed)
-        _count(report, rec, prev_mode, t_prev, why, ttr)
+        _count(report, rec, prev, t_prev, why, ttr)
         report.series.add(rec)
         why = why if rec.adopted or not rec.reason else rec.reason
         ttr = rec.time_to_react if rec.adopted else ttr
         cycle_ms.append(rec.cycle_ms)
         if recorded is not None:
             _compare(report, t, recorded, replayed)
-        prev_mode, t_prev = rec.mode, t
+        prev, t_prev = rec, t
     report.inputs_rejected = sum(gw.stats.rejected.values())
     report.verified, report.verifications = gw.stats.verified, gw.stats.verifications
     if cycle_ms:
@@ -219,10 +220,13 @@ def _signals(dbc: Codec, m: can.Message) -> dict:
         return {}
 
 
-def _count(report: ReplayReport, rec, prev_mode: str | None, t_prev: float | None, why: str, ttr: float) -> None:
-    """One replayed cycle into the report; ``why``: the latest reason a verification did not adopt, ``ttr``:
-    the time-to-react of the trajectory in execution."""
+def _count(report: ReplayReport, rec, prev, t_prev: float | None, why: str, ttr: float) -> None:
+    """One replayed cycle into the report (``prev``: the cycle before's record or None); ``why``: the latest
+    reason a verification did not adopt, ``ttr``: the time-to-react of the trajectory in execution."""
+    prev_mode = prev.mode if prev is not None else None
     report.cycles += 1
+    if prev is not None and prev.ego and rec.ego:
+        report.distance_m += math.hypot(rec.ego["x"] - prev.ego["x"], rec.ego["y"] - prev.ego["y"])
     if t_prev is not None:
         dt = rec.t - t_prev
         report.time_in_mode_s[prev_mode] = report.time_in_mode_s.get(prev_mode, 0.0) + dt

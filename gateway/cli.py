@@ -296,6 +296,42 @@ def cmd_top(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_replay(sub) -> None:
+    p = sub.add_parser("replay", help="replay recorded CAN logs through this gateway (lock-step); a report each")
+    p.add_argument("logs", nargs="*", metavar="LOG", help="python-can logs (.blf .asc .log .csv .mf4) or directories")
+    p.add_argument("--config", help="the live gateway's configuration (map, parameters, SecOC keys); default: "
+                                    "LOG.toml beside each log if there is one")
+    p.add_argument("--json", metavar="PATH", help="write the report here instead of stdout")
+    p.add_argument("--html", metavar="PATH", help="also write the report as an HTML page with plots")
+    p.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
+                   help="replay the logs as tasks on a Ray cluster (ADDRESS, e.g. ray://head:10001 or auto; none: "
+                        "a local one; needs fsgw[fleet])")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--mcap", metavar="OUT", help="also write the replayed scene for Foxglove (OUT-<log>.mcap for "
+                                                  "several logs; needs fsgw[foxglove])")
+    p.set_defaults(func=cmd_replay)
+
+
+def _add_viewers(sub) -> None:
+    for name, func, helptext in (("dash", cmd_dash, "web dashboard of the gateways' Zenoh diagnostics"),
+                                 ("top", cmd_top, "terminal view of the gateways' Zenoh diagnostics")):
+        p = sub.add_parser(name, help=helptext)
+        p.add_argument("--connect", action="append", metavar="ENDPOINT",
+                       help="Zenoh endpoint of a gateway (repeatable; default tcp/127.0.0.1:7447)")
+        p.add_argument("--zenoh-listen", action="append", metavar="ENDPOINT",
+                       help="also listen for gateways connecting to this viewer")
+        p.add_argument("--tls-root-ca", metavar="PEM", help="CA certificate for tls/ gateway endpoints")
+        if name == "dash":
+            p.add_argument("--listen", default="127.0.0.1:8765", help="HTTP address (default 127.0.0.1:8765)")
+            p.add_argument("--allow-host", action="append", metavar="NAME",
+                           help="a host name the page may be reached by besides IP addresses and localhost "
+                                "(repeatable)")
+        else:
+            p.add_argument("--interval", type=float, default=0.5, help="refresh period in s")
+            p.add_argument("--iterations", type=int, default=None, help="stop after N refreshes")
+        p.set_defaults(func=func)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="fsgw", description="fail-safe verification gateway")
     ap.add_argument("--version", action="version", version=f"%(prog)s {package_version('fsgw')}")
@@ -316,19 +352,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-mb", type=float, default=0.0, help="roll over to a new file at this size (0: never)")
     p.add_argument("--max-minutes", type=float, default=0.0, help="... or after this much recorded time")
     p.set_defaults(func=cmd_record)
-    p = sub.add_parser("replay", help="replay recorded CAN logs through this gateway (lock-step); a report each")
-    p.add_argument("logs", nargs="*", metavar="LOG", help="python-can logs (.blf .asc .log .csv .mf4) or directories")
-    p.add_argument("--config", help="the live gateway's configuration (map, parameters, SecOC keys); default: "
-                                    "LOG.toml beside each log if there is one")
-    p.add_argument("--json", metavar="PATH", help="write the report here instead of stdout")
-    p.add_argument("--html", metavar="PATH", help="also write the report as an HTML page with plots")
-    p.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
-                   help="replay the logs as tasks on a Ray cluster (ADDRESS, e.g. ray://head:10001 or auto; none: "
-                        "a local one; needs fsgw[fleet])")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--mcap", metavar="OUT", help="also write the replayed scene for Foxglove (OUT-<log>.mcap for "
-                                                  "several logs; needs fsgw[foxglove])")
-    p.set_defaults(func=cmd_replay)
+    _add_replay(sub)
     p = sub.add_parser("check-config", help="validate a configuration file")
     p.add_argument("file")
     p.set_defaults(func=cmd_check_config)
@@ -339,23 +363,7 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("replay-scene", help="verify again a scene the independent check refused")
     p.add_argument("file", help="a scene file from adoption.scene_dir")
     p.set_defaults(func=cmd_replay_scene)
-    for name, func, helptext in (("dash", cmd_dash, "web dashboard of the gateways' Zenoh diagnostics"),
-                                 ("top", cmd_top, "terminal view of the gateways' Zenoh diagnostics")):
-        p = sub.add_parser(name, help=helptext)
-        p.add_argument("--connect", action="append", metavar="ENDPOINT",
-                       help="Zenoh endpoint of a gateway (repeatable; default tcp/127.0.0.1:7447)")
-        p.add_argument("--zenoh-listen", action="append", metavar="ENDPOINT",
-                       help="also listen for gateways connecting to this viewer")
-        p.add_argument("--tls-root-ca", metavar="PEM", help="CA certificate for tls/ gateway endpoints")
-        if name == "dash":
-            p.add_argument("--listen", default="127.0.0.1:8765", help="HTTP address (default 127.0.0.1:8765)")
-            p.add_argument("--allow-host", action="append", metavar="NAME",
-                           help="a host name the page may be reached by besides IP addresses and localhost "
-                                "(repeatable)")
-        else:
-            p.add_argument("--interval", type=float, default=0.5, help="refresh period in s")
-            p.add_argument("--iterations", type=int, default=None, help="stop after N refreshes")
-        p.set_defaults(func=func)
+    _add_viewers(sub)
     args = ap.parse_args(argv)
     return args.func(args)
 

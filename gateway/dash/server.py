@@ -18,6 +18,7 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
 from urllib.parse import parse_qs, urlparse
 
+from ..config import is_loopback_endpoint
 from .store import FleetStore
 
 log = logging.getLogger("fsgw.dash")
@@ -46,7 +47,7 @@ class DashServer(ThreadingHTTPServer):
         self.allowed_hosts = frozenset(h.lower() for h in allowed_hosts) | {"localhost"}
         self.stopping = threading.Event()
         self.clients = threading.BoundedSemaphore(MAX_CLIENTS)
-        if not is_loopback(addr[0]):
+        if not is_loopback_endpoint(f"tcp/{addr[0]}:{addr[1]}"):
             log.warning("fsgw dash listens on %s, not a loopback address: anyone who reaches it sees the fleet's "
                         "diagnostics (no authentication)", addr[0])
 
@@ -129,17 +130,10 @@ class _Handler(BaseHTTPRequestHandler):
                 self.wfile.write(b"event: fleet\ndata: " + body.encode() + b"\n\n")
                 self.wfile.flush()
                 self.server.stopping.wait(self.server.interval)
-        except (BrokenPipeError, ConnectionResetError, TimeoutError, OSError):
-            pass                                     # the viewer went away
+        except (BrokenPipeError, ConnectionResetError, TimeoutError, OSError, ValueError):
+            pass                                     # the viewer went away, or the stopping server closed it
         finally:
             self.server.clients.release()
-
-
-def is_loopback(host: str) -> bool:
-    try:
-        return host == "localhost" or ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
 
 
 def parse_listen(text: str) -> tuple[str, int]:

@@ -21,6 +21,7 @@ from verifier import SolverError, Verifier
 from verifier.qp import CheckedQP
 
 from .faults import INPUTS, Fault, FaultyBus
+from .priority import service_priority
 
 T_ON, T_OFF = 4.0, 7.0          # fault window (simulated s after the start)
 T_BASE = 100.0                  # the gateway clock at the scenario start (run_scenario's default)
@@ -259,10 +260,11 @@ def run_case(case: Case) -> Row:
         recs.append((now - T_BASE, r.mode, r.adopted, set(r.faults), id(gw.active) if gw.active else None,
                      r.cycle_ms))
 
+    realtime = case.budget_mode == BudgetMode.WALL_CLOCK
     try:
-        res = run_scenario(sc, wrap_gateway_bus=wrap, on_gateway=on_gateway, on_cycle=on_cycle, config=case.config,
-                           verifier=case.verifier,
-                           budget_mode=case.budget_mode)
+        with service_priority() if realtime else contextlib.nullcontext():    # a wall-clock budget, as deployed
+            res = run_scenario(sc, wrap_gateway_bus=wrap, on_gateway=on_gateway, on_cycle=on_cycle,
+                               config=case.config, verifier=case.verifier, budget_mode=case.budget_mode)
     finally:
         for cm in ctx:
             cm.__exit__(None, None, None)

@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -24,10 +23,10 @@ import can
 from gateway.command import Mode
 
 from .gateway_config import write_gateway_config
+from .priority import niced_command
 
 UDP_GROUP = "239.74.163.2"
 SLOWDOWN = 40                  # an emulated VM on a busy host runs the simulator up to this much slower
-GATEWAY_NICE = -10              # as systemd/fsgw.service: the real-time pair runs ahead of background load
 START_TIMEOUT_S = 600.0        # the gateway's and the simulator's start, until the simulator sees GatewayStatus
 ROOT = Path(__file__).resolve().parents[1]
 NOMINAL_MARK = "nominal"       # the simulator writes when the vehicle first received a NOMINAL command
@@ -124,17 +123,12 @@ def _scenario_file(sc, tmp: Path) -> Path:
     return path
 
 
-def _niced() -> list[str]:
-    """The command prefix that runs a process at the service's priority (unchanged if not permitted)."""
-    return ["nice", "-n", str(GATEWAY_NICE)] if os.geteuid() == 0 and shutil.which("nice") else []
-
-
 def _run_pair(sc, prefix, cfg, transport, channel, env, tmp, log_dir, kill_after_nominal=None, restart_after=1.0):
     from .runner import RunResult
 
     log_dir = Path(log_dir or tmp)
     gw_log = open(log_dir / "gateway.log", "w")
-    prefix = prefix + _niced()
+    prefix = prefix + niced_command()
     gw_cmd = prefix + [sys.executable, "-m", "gateway.cli", "run", "--config", str(cfg)]
     gw = subprocess.Popen(gw_cmd, cwd=ROOT, env=env, stdout=gw_log, stderr=subprocess.STDOUT)
     out = tmp / "result.json"

@@ -239,7 +239,7 @@ def test_systemd_unit_verifies_and_is_hardened(tmp_path):
     text = unit.read_text()
     for key in ("Type=notify", "WatchdogSec=", "Restart=on-failure", "User=fsgw", "CapabilityBoundingSet=\n"):
         assert key in text
-    from hil_sim.transports import GATEWAY_NICE             # the process tests run the gateway as deployed
+    from hil_sim.priority import GATEWAY_NICE             # the process tests run the gateway as deployed
     assert f"Nice={GATEWAY_NICE}\n" in text
 
 

@@ -43,21 +43,36 @@ class Intervention:
 
 @dataclass
 class Series:
-    """Per replayed cycle: its time [s], mode, cycle time and budget [ms], and the time-to-react of the
-    trajectory it adopted [s] (NaN if it adopted none): the plots of ``fsgw replay --html``."""
+    """Per replayed cycle: its time [s], mode, cycle time and budget [ms], the live gateway's compute time
+    from the log's GatewayStatus [ms] (NaN where the log has none), and the time-to-react of the trajectory
+    it adopted [s] (NaN if it adopted none): the plots of ``fsgw replay --html``."""
 
     t: list[float] = field(default_factory=list)
     mode: list[str] = field(default_factory=list)
     cycle_ms: list[float] = field(default_factory=list)
     budget_ms: list[float] = field(default_factory=list)
+    live_cycle_ms: list[float] = field(default_factory=list)
     time_to_react: list[float] = field(default_factory=list)
 
-    def add(self, rec) -> None:
+    def add(self, rec, live_cycle_ms: float = math.nan) -> None:
         self.t.append(rec.t)
         self.mode.append(rec.mode)
         self.cycle_ms.append(rec.cycle_ms)
         self.budget_ms.append(rec.budget_ms)
+        self.live_cycle_ms.append(live_cycle_ms)
         self.time_to_react.append(rec.time_to_react if rec.adopted else math.nan)
+
+
+@dataclass(frozen=True)
+class Step:
+    """One replayed cycle: the log's frames before ``upto`` go first, then the gateway steps at ``t`` (its
+    clock [s]); ``recorded``: the live gateway's compared outputs (None: the log has no commands);
+    ``live_cycle_ms``: the live gateway's compute time from its GatewayStatus (NaN: none in this step)."""
+
+    upto: int
+    t: float
+    recorded: list[tuple[str, dict]] | None = None
+    live_cycle_ms: float = math.nan
 
 
 @dataclass
@@ -75,7 +90,8 @@ class ReplayReport:
     interventions: list[Intervention] = field(default_factory=list)
     faults: dict[str, int] = field(default_factory=dict)        # cycles with each fault raised
     inputs_rejected: int = 0
-    cycle_ms_median: float = float("nan")
+    cycle_ms_median: float = float("nan")     # this replay's wall time per cycle
+    live_cycle_ms_median: float = float("nan")    # the live gateway's, from the log's GatewayStatus
     duration_s: float = 0.0
     distance_m: float = 0.0                   # the ego's path length, from the accepted ego states
     series: Series = field(default_factory=Series, repr=False)
@@ -109,7 +125,7 @@ def replay(log: str | Path, cfg: Config, tap: Callable[[str, object], None] | No
     ch = f"fsgw-replay-{next(_channels)}"
     gw_bus = can.Bus(interface="virtual", channel=ch, receive_own_messages=False, ignore_config=True)
     feed = can.Bus(interface="virtual", channel=ch, receive_own_messages=False, ignore_config=True)
-    now = [steps[0][1]]                          # the live gateway started at its first cycle's time
+    now = [steps[0].t]                          # the live gateway started at its first cycle's time
     gw = Gateway(gw_bus, replace(cfg, budget_mode=BudgetMode.MODELLED), clock=lambda: now[0], diagnostics=tap)
     try:
         _run(msgs, steps, out_ids, gw, feed, now, report)
@@ -143,7 +159,7 @@ def _is_output(m: can.Message, out_ids: set[int]) -> bool:
 
 
 def _steps(msgs: list[can.Message], out_ids: set[int], dbc: Codec, period: float):
-    """(index in the log up to which inputs come first, gateway time, the step's recorded outputs or None)."""
+    """The log as replay steps (``Step``): at its recorded commands, or every period if it has none."""
     cmd_id = dbc.by_name["GatewayCommand"].frame_id
     cmds = [i for i, m in enumerate(msgs)
             if m.arbitration_id == cmd_id and _is_output(m, out_ids) and "TimestampMs" in _signals(dbc, m)]
@@ -154,7 +170,9 @@ def _steps(msgs: list[can.Message], out_ids: set[int], dbc: Codec, period: float
             if last is not None and ms < last - 2 ** 31:     # the 32-bit millisecond stamp wrapped
                 wrap += 2 ** 32
             last = ms
-            yield _inputs_until(msgs, out_ids, i), (ms + wrap) / 1e3, _compared(dbc, msgs[i:nxt], out_ids)
+            yield Step(upto=_inputs_until(msgs, out_ids, i), t=(ms + wrap) / 1e3,
+                       recorded=_compared(dbc, msgs[i:nxt], out_ids),
+                       live_cycle_ms=_live_cycle_ms(dbc, msgs[i:nxt], out_ids))
         return
     inputs = [m for m in msgs if not _is_output(m, out_ids)]
     if not inputs:
@@ -165,7 +183,16 @@ def _steps(msgs: list[can.Message], out_ids: set[int], dbc: Codec, period: float
         t = t0 + k * period
         while j < len(msgs) and msgs[j].timestamp <= t + 1e-9:
             j += 1
-        yield j, t, None
+        yield Step(upto=j, t=t)
+
+
+def _live_cycle_ms(dbc: Codec, msgs: list[can.Message], out_ids: set[int]) -> float:
+    """The compute time the live gateway reported for this step (its GatewayStatus CycleTimeUs) [ms]."""
+    status_id = dbc.by_name["GatewayStatus"].frame_id
+    for m in msgs:
+        if m.arbitration_id == status_id and _is_output(m, out_ids) and "CycleTimeUs" in (sig := _signals(dbc, m)):
+            return sig["CycleTimeUs"] / 1e3
+    return math.nan
 
 
 def _inputs_until(msgs: list[can.Message], out_ids: set[int], i: int) -> int:
@@ -181,27 +208,31 @@ def _inputs_until(msgs: list[can.Message], out_ids: set[int], i: int) -> int:
 def _run(msgs, steps, out_ids, gw: Gateway, feed: can.BusABC, now: list[float], report: ReplayReport) -> None:
     sent = 0
     prev, t_prev, cycle_ms, why, ttr = None, None, [], "", math.nan
-    for upto, t, recorded in steps:
-        for m in msgs[sent:upto]:
+    for step in steps:
+        for m in msgs[sent:step.upto]:
             if not _is_output(m, out_ids):
                 feed.send(m)
-        sent = max(sent, upto)
-        now[0] = t
+        sent = max(sent, step.upto)
+        now[0] = t = step.t
         gw.step(t)
         rec = gw.last_record
         replayed = _own_outputs(gw, feed)
         _count(report, rec, prev, t_prev, why, ttr)
-        report.series.add(rec)
+        report.series.add(rec, step.live_cycle_ms)
         why = why if rec.adopted or not rec.reason else rec.reason
         ttr = rec.time_to_react if rec.adopted else ttr
         cycle_ms.append(rec.cycle_ms)
-        if recorded is not None:
-            _compare(report, t, recorded, replayed)
+        if step.recorded is not None:
+            _compare(report, t, step.recorded, replayed)
         prev, t_prev = rec, t
     report.inputs_rejected = sum(gw.stats.rejected.values())
     report.verified, report.verifications = gw.stats.verified, gw.stats.verifications
-    if cycle_ms:
-        report.cycle_ms_median = sorted(cycle_ms)[len(cycle_ms) // 2]
+    report.cycle_ms_median = _median(cycle_ms)
+    report.live_cycle_ms_median = _median([c for c in report.series.live_cycle_ms if math.isfinite(c)])
+
+
+def _median(xs: list[float]) -> float:
+    return sorted(xs)[len(xs) // 2] if xs else math.nan
 
 
 def _own_outputs(gw: Gateway, feed: can.BusABC) -> list[tuple[str, dict]]:

@@ -1,7 +1,8 @@
 """``fsgw replay --html``: the replay reports as one self-contained HTML page (no scripts, no external
 resources) that a person reads without the terminal: per log a summary, the interventions with time,
-reason and time-to-react, and three plots over the log's time (the mode, the replayed cycle's compute
-time against the budget, the adopted trajectories' time-to-react)."""
+reason and time-to-react, and three plots over the log's time (the mode, the compute time per cycle of the
+live gateway as its GatewayStatus recorded it and of the replay, against the budget, the adopted
+trajectories' time-to-react)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from .replay import ReplayReport, Series
 
 MODE_COLOURS = {"NOMINAL": "#4caf50", "FAILSAFE": "#ff9800", "STANDSTILL": "#9e9e9e"}
 INTERVENTION_COLOUR = "#d32f2f"
+REPLAY_COLOUR, LIVE_COLOUR, BUDGET_COLOUR, TTR_COLOUR = "#1565c0", "#00897b", "#000", "#6a1b9a"
 WIDTH, LEFT, RIGHT = 900, 70, 20          # plot size [px]: the y axis labels sit in LEFT
 PANEL_H = 130
 MAX_POINTS = 1500                         # a long log's polyline keeps each bucket's maximum (spikes stay)
@@ -78,10 +80,22 @@ def _plots(s: Series, r: ReplayReport) -> str:
     ax = _Axis(s.t)
     marks = [iv.t for iv in r.interventions]
     return (_mode_panel(s, ax, marks) + _cycle_panel(s, ax, marks) + _ttr_panel(s, ax, marks)
-            + _legend([(c, m) for m, c in MODE_COLOURS.items()] + [(INTERVENTION_COLOUR, "intervention"),
-                                                                   ("#1565c0", "wall time per replayed cycle"),
-                                                                   ("#000", "budget (dashed)"),
-                                                                   ("#6a1b9a", "time-to-react")]))
+            + _legend(_legend_items(s, marks)))
+
+
+def _legend_items(s: Series, marks: list[float]) -> list[tuple[str, str]]:
+    """(colour, name) of what the panels draw, and only that."""
+    items = [(c, m) for m, c in MODE_COLOURS.items() if m in s.mode]
+    items += [(INTERVENTION_COLOUR, "intervention")] if marks else []
+    items += [(LIVE_COLOUR, "live gateway's compute time (GatewayStatus)")] if _has(s.live_cycle_ms) else []
+    items += [(REPLAY_COLOUR, "wall time per replayed cycle")] if _has(s.cycle_ms) else []
+    items += [(BUDGET_COLOUR, "budget (dashed)")] if _has(s.budget_ms) else []
+    items += [(TTR_COLOUR, "time-to-react")] if _has(s.time_to_react) else []
+    return items
+
+
+def _has(xs: Sequence[float]) -> bool:
+    return any(math.isfinite(x) and x > 0 for x in xs)
 
 
 def _svg(title: str, y_label: str, inner: str, ticks: str, ax: _Axis, marks: list[float], cls: str) -> str:
@@ -151,27 +165,36 @@ def _buckets(t: Sequence[float], v: Sequence[float]) -> list[tuple[float, float]
 
 def _cycle_panel(s: Series, ax: _Axis, marks: list[float]) -> str:
     budget = max((b for b in s.budget_ms if math.isfinite(b)), default=0.0)
-    finite = sorted(c for c in s.cycle_ms if math.isfinite(c))
+    finite = sorted(c for c in [*s.cycle_ms, *s.live_cycle_ms] if math.isfinite(c))
     top = max(CLIP_BUDGETS * budget if budget > 0 else 0.0, finite[int(0.99 * (len(finite) - 1))] if finite else 1.0)
     top = _nice(top)
-    pts = _buckets(s.t, s.cycle_ms)
-    line = " ".join(f"{ax.x(t):.1f},{_y(v, top):.1f}" for t, v in pts)
-    clipped = [(t, v) for t, v in pts if v > top]
-    over = "".join(f"<path class='clipped' d='M{ax.x(t):.1f},10 l-4,6 h8 z' fill='#1565c0'><title>{v:.1f} ms at "
-                   f"{t - ax.t0:.2f} s (off the scale)</title></path>" for t, v in clipped)
-    budget_line = (f"<line class='budget' x1='{LEFT}' x2='{WIDTH - RIGHT}' y1='{_y(budget, top):.1f}' "
-                   f"y2='{_y(budget, top):.1f}' stroke='#000' stroke-dasharray='5,4'/>" if budget > 0 else "")
-    inner = (f"<polyline class='cycle' points='{line}' fill='none' stroke='#1565c0' stroke-width='1'/>"
-             f"{budget_line}{over}")
-    title = (f"wall time per replayed cycle on this machine; a replay's budget is charged by the work model "
-             f"(axis to {top:g} ms; {len(clipped)} above, marked at the top)")
-    return _svg(title, "compute [ms]", inner, _y_ticks(top, 0), ax, marks, "cycle-time")
+    y_budget = _y(budget, top)
+    budget_line = (f"<line class='budget' x1='{LEFT}' x2='{WIDTH - RIGHT}' y1='{y_budget:.1f}' y2='{y_budget:.1f}' "
+                   f"stroke='{BUDGET_COLOUR}' stroke-dasharray='5,4'/>" if budget > 0 else "")
+    live, n_live = _trace(s.t, s.live_cycle_ms, top, ax, "live-cycle", LIVE_COLOUR)
+    replayed, n_replayed = _trace(s.t, s.cycle_ms, top, ax, "cycle", REPLAY_COLOUR)
+    title = (f"compute time per cycle: the live gateway's and this machine's replay (its budget is charged by "
+             f"the work model; axis to {top:g} ms; {n_live + n_replayed} above, marked at the top)")
+    return _svg(title, "compute [ms]", budget_line + live + replayed, _y_ticks(top, 0), ax, marks, "cycle-time")
+
+
+def _trace(t: Sequence[float], v: Sequence[float], top: float, ax: _Axis, cls: str, colour: str) -> tuple[str, int]:
+    """A polyline of ``v`` [ms] clipped at ``top`` (the points above it marked at the top), and how many are."""
+    pts = _buckets(t, v)
+    if not pts:
+        return "", 0
+    line = " ".join(f"{ax.x(a):.1f},{_y(b, top):.1f}" for a, b in pts)
+    clipped = [(a, b) for a, b in pts if b > top]
+    over = "".join(f"<path class='clipped' d='M{ax.x(a):.1f},10 l-4,6 h8 z' fill='{colour}'><title>{b:.1f} ms at "
+                   f"{a - ax.t0:.2f} s (off the scale)</title></path>" for a, b in clipped)
+    return f"<polyline class='{cls}' points='{line}' fill='none' stroke='{colour}' stroke-width='1'/>{over}", \
+        len(clipped)
 
 
 def _ttr_panel(s: Series, ax: _Axis, marks: list[float]) -> str:
     pts = _buckets(s.t, s.time_to_react)
     top = _nice(max((v for _, v in pts), default=1.0) or 1.0)
-    dots = "".join(f"<circle class='ttr' cx='{ax.x(t):.1f}' cy='{_y(v, top):.1f}' r='1.6' fill='#6a1b9a'/>"
+    dots = "".join(f"<circle class='ttr' cx='{ax.x(t):.1f}' cy='{_y(v, top):.1f}' r='1.6' fill='{TTR_COLOUR}'/>"
                    for t, v in pts)
     return _svg("time-to-react of each adopted trajectory", "time-to-react [s]", dots, _y_ticks(top, 1), ax,
                 marks, "time-to-react")

@@ -4,6 +4,7 @@ they had live; a gateway with other parameters is told apart; the report counts 
 
 from __future__ import annotations
 
+import html
 import json
 import threading
 import tomllib
@@ -149,14 +150,35 @@ def test_fsgw_replay_html_page(cut_in_log, tmp_path):
     for panel in ("svg.modes", "svg.cycle-time", "svg.time-to-react"):
         marks = [a for a in p.inside("line", panel) if a.get("stroke") == "#d32f2f"]
         assert len(marks) == len(rep["interventions"]), panel
-    points = p.inside("polyline", "svg.cycle-time")[0]["points"].split()
-    assert len(points) == rep["cycles"]
+    traces = {a["class"]: a["points"].split() for a in p.inside("polyline", "svg.cycle-time")}
+    assert len(traces["cycle"]) == rep["cycles"]
+    live = _live_cycle_times_us(log)                    # the live gateway's GatewayStatus, read independently
+    assert len(traces["live-cycle"]) == len(live) > rep["cycles"] // 3
+    assert rep["live_cycle_ms_median"] == pytest.approx(sorted(live)[len(live) // 2] / 1e3)
     assert len(p.inside("circle", "svg.time-to-react")) == rep["verified"]
     text = " ".join(p.text)
     assert "time [s]" in text and "compute [ms]" in text and "time-to-react [s]" in text
     assert "intervention" in text and "FAILSAFE" in text and "budget" in text
+    assert "live gateway's compute time (GatewayStatus)" in _legend(page.read_text())
     assert not [a for t, a, _ in p.tags if t == "script" or str(a.get("src", "")).startswith("http")
                 or str(a.get("href", "")).startswith("http")]
+
+
+def _legend(page: str) -> list[str]:
+    """The names in a page's legend."""
+    import re
+
+    legend = re.search(r"<p class='legend'>(.*?)</p>", page).group(1)
+    return [html.unescape(n) for n in re.findall(r"</i>([^<]*)</span>", legend)]
+
+
+def _live_cycle_times_us(log) -> list[int]:
+    import cantools
+
+    db = cantools.database.load_file(str(Path(__file__).resolve().parents[2] / "gateway" / "fsgw.dbc"))
+    status = db.get_message_by_name("GatewayStatus")
+    return [status.decode(bytes(m.data))["CycleTimeUs"] for m in can.LogReader(str(log))
+            if m.arbitration_id == status.frame_id]
 
 
 def test_a_single_long_cycle_does_not_flatten_the_cycle_time_plot():
@@ -165,8 +187,9 @@ def test_a_single_long_cycle_does_not_flatten_the_cycle_time_plot():
     for i in range(200):
         s.add(SimpleNamespace(t=0.05 * i, mode="NOMINAL", cycle_ms=1800.0 if i == 100 else 20.0, budget_ms=30.0,
                               time_to_react=2.0, adopted=True))
-    p = _Page()
-    p.feed(render([ReplayReport(log="spike", cycles=200, series=s)]))
+    p, page = _Page(), render([ReplayReport(log="spike", cycles=200, series=s)])
+    p.feed(page)
+    assert _legend(page) == ["NOMINAL", "wall time per replayed cycle", "budget (dashed)", "time-to-react"]
     assert len(p.inside("path", "svg.cycle-time")) == 1                     # the clipped spike
     ys = [float(xy.split(",")[1]) for xy in p.inside("polyline", "svg.cycle-time")[0]["points"].split()]
     budget_y = float(p.inside("line", "svg.cycle-time")[0]["y1"])          # the dashed budget line

@@ -88,7 +88,8 @@ def _legend_items(s: Series, marks: list[float]) -> list[tuple[str, str]]:
     items = [(c, m) for m, c in MODE_COLOURS.items() if m in s.mode]
     items += [(INTERVENTION_COLOUR, "intervention")] if marks else []
     items += [(LIVE_COLOUR, "live gateway's compute time (GatewayStatus)")] if _has(s.live_cycle_ms) else []
-    items += [(REPLAY_COLOUR, "wall time per replayed cycle")] if _has(s.cycle_ms) else []
+    items += [(REPLAY_COLOUR, "wall time per replayed cycle (its budget is the work model's)")] \
+        if _has(s.cycle_ms) else []
     items += [(BUDGET_COLOUR, "budget (dashed)")] if _has(s.budget_ms) else []
     items += [(TTR_COLOUR, "time-to-react")] if _has(s.time_to_react) else []
     return items
@@ -173,8 +174,7 @@ def _cycle_panel(s: Series, ax: _Axis, marks: list[float]) -> str:
                    f"stroke='{BUDGET_COLOUR}' stroke-dasharray='5,4'/>" if budget > 0 else "")
     live, n_live = _trace(s.t, s.live_cycle_ms, top, ax, "live-cycle", LIVE_COLOUR)
     replayed, n_replayed = _trace(s.t, s.cycle_ms, top, ax, "cycle", REPLAY_COLOUR)
-    title = (f"compute time per cycle: the live gateway's and this machine's replay (its budget is charged by "
-             f"the work model; axis to {top:g} ms; {n_live + n_replayed} above, marked at the top)")
+    title = f"compute time per cycle, live and replayed (axis to {top:g} ms; {n_live + n_replayed} above, marked)"
     return _svg(title, "compute [ms]", budget_line + live + replayed, _y_ticks(top, 0), ax, marks, "cycle-time")
 
 

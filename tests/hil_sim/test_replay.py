@@ -189,7 +189,8 @@ def test_a_single_long_cycle_does_not_flatten_the_cycle_time_plot():
                               time_to_react=2.0, adopted=True))
     p, page = _Page(), render([ReplayReport(log="spike", cycles=200, series=s)])
     p.feed(page)
-    assert _legend(page) == ["NOMINAL", "wall time per replayed cycle", "budget (dashed)", "time-to-react"]
+    assert _legend(page) == ["NOMINAL", "wall time per replayed cycle (its budget is the work model's)",
+                            "budget (dashed)", "time-to-react"]
     assert len(p.inside("path", "svg.cycle-time")) == 1                     # the clipped spike
     ys = [float(xy.split(",")[1]) for xy in p.inside("polyline", "svg.cycle-time")[0]["points"].split()]
     budget_y = float(p.inside("line", "svg.cycle-time")[0]["y1"])          # the dashed budget line

@@ -15,6 +15,7 @@ import re
 import sys
 from collections import Counter
 from pathlib import Path
+from typing import Callable
 
 LOG_SUFFIXES = (".blf", ".asc", ".log", ".csv", ".mf4")
 MAX_RETRIES = 3          # a task whose worker process died is run again this often
@@ -60,6 +61,13 @@ def replay_serial(logs: list[str], config: str | None) -> list[dict]:
 def replay_on_ray(logs: list[str], config: str | None, address: str | None = None, progress: bool = True) -> list[dict]:
     """Every log as a Ray task on the cluster at ``address`` (a new local one if None), with a progress bar;
     the rows in the order of ``logs``."""
+    return map_on_ray(replay_row, [(log, config) for log in logs], address, progress, "fleet replay", " logs")
+
+
+def map_on_ray(fn: Callable, calls: list[tuple], address: str | None = None, progress: bool = True,
+               desc: str = "ray", unit: str = " tasks") -> list:
+    """``fn(*args)`` for each of ``calls`` as a Ray task (retried if its worker dies) on the cluster at
+    ``address`` (a new local one if None), with a progress bar; the results in the order of ``calls``."""
     import ray
     from tqdm import tqdm
 
@@ -67,10 +75,10 @@ def replay_on_ray(logs: list[str], config: str | None, address: str | None = Non
     if started:
         ray.init(address=address or None, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
     try:
-        task = ray.remote(max_retries=MAX_RETRIES)(replay_row)
-        refs = [task.remote(log, config) for log in logs]
+        task = ray.remote(max_retries=MAX_RETRIES)(fn)
+        refs = [task.remote(*args) for args in calls]
         pending = list(refs)
-        with tqdm(total=len(refs), desc="fleet replay", unit=" logs", disable=not progress, file=sys.stderr) as bar:
+        with tqdm(total=len(refs), desc=desc, unit=unit, disable=not progress, file=sys.stderr) as bar:
             while pending:
                 done, pending = ray.wait(pending, num_returns=1)
                 bar.update(len(done))

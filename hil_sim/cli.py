@@ -1,7 +1,7 @@
 """``hil-sim``: run a scenario or a batch of a randomized family closed-loop against the gateway.
 
     hil-sim run SCENARIO [--transport virtual|udp_multicast|socketcan] [--plot DIR] [--json PATH]
-    hil-sim batch FAMILY --seeds N [--start S] [--json PATH] [--no-gateway] [--jobs J]
+    hil-sim batch FAMILY --seeds N [--start S] [--duration S] [--json PATH] [--no-gateway] [--jobs J | --ray [ADDR]]
     hil-sim faults [--full] [--md PATH]
     hil-sim replay-study FILES... [--json PATH] [--plots DIR] [--egos N] [--jobs J]
     hil-sim run-recording FILE --ego ID [--start T] [--plot DIR] [--json PATH]
@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import multiprocessing as mp
 import sys
@@ -20,19 +21,31 @@ from importlib.metadata import version as package_version
 from pathlib import Path
 
 
-def _one(args):
-    family, seed, gateway = args
+def run_seed(family: str, seed: int, gateway: bool = True, duration: float | None = None):
+    """One seed of a family closed loop (``duration``: this long instead of the family's) [RunResult]."""
     warnings.filterwarnings("ignore")
     from .runner import run_scenario
     from .scenario import family as fam
 
-    return run_scenario(fam(family, seed), gateway=gateway)
+    sc = fam(family, seed)
+    return run_scenario(sc if duration is None else dataclasses.replace(sc, duration=duration), gateway=gateway)
 
 
-def run_batch(family: str, seeds: range, gateway: bool = True, jobs: int = 2, progress=True):
+def _one(args):
+    return run_seed(*args)
+
+
+def run_batch(family: str, seeds: range, gateway: bool = True, jobs: int = 2, progress=True,
+              duration: float | None = None, ray: str | None = None):
+    """The seeds' runs in order, on ``jobs`` local processes or, with ``ray`` (a cluster's address, "" for a
+    new local one), as tasks on Ray (``fsgw[fleet]``)."""
+    work = [(family, s, gateway, duration) for s in seeds]
+    if ray is not None:
+        from gateway.fleet import map_on_ray
+
+        return map_on_ray(run_seed, work, ray or None, progress, f"batch {family}", " seeds")
     results = []
     t0 = time.perf_counter()
-    work = [(family, s, gateway) for s in seeds]
     ctx = mp.get_context("fork" if sys.platform != "win32" else "spawn")
     with ctx.Pool(max(1, jobs)) as pool:
         for i, r in enumerate(pool.imap(_one, work), 1):
@@ -87,7 +100,12 @@ def cmd_run(a) -> int:
 def cmd_batch(a) -> int:
     from .report import summary, table
 
-    res = run_batch(a.family, range(a.start, a.start + a.seeds), gateway=not a.no_gateway, jobs=a.jobs)
+    try:
+        res = run_batch(a.family, range(a.start, a.start + a.seeds), gateway=not a.no_gateway, jobs=a.jobs,
+                        duration=a.duration, ray=a.ray)
+    except ImportError as exc:
+        print(f"hil-sim batch: --ray needs Ray: pip install 'fsgw[fleet]' ({exc})", file=sys.stderr)
+        return 2
     s = summary(res)
     if a.verbose:
         print(table(res))
@@ -95,7 +113,7 @@ def cmd_batch(a) -> int:
     if a.json:
         Path(a.json).parent.mkdir(parents=True, exist_ok=True)
         Path(a.json).write_text(json.dumps(dict(s, family=a.family, gateway=not a.no_gateway,
-                                                seeds=[a.start, a.start + a.seeds],
+                                                seeds=[a.start, a.start + a.seeds], duration=a.duration,
                                                 collided=[r.name for r in res if r.collision],
                                                 results=[r.row() for r in res]), indent=2, default=str))
     return 0
@@ -198,7 +216,11 @@ def main(argv=None) -> int:
     p.add_argument("--start", type=int, default=0)
     p.add_argument("--json", metavar="PATH")
     p.add_argument("--no-gateway", action="store_true", help="control experiment: execute the planner directly")
-    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--jobs", type=int, default=2, help="local worker processes (default 2)")
+    p.add_argument("--duration", type=float, metavar="S", help="each run this long [s] (default: the family's)")
+    p.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
+                   help="run the seeds as tasks on the Ray cluster at ADDRESS (none: a new local one; "
+                   "pip install 'fsgw[fleet]')")
     p.add_argument("-v", "--verbose", action="store_true")
     p.set_defaults(func=cmd_batch)
     p = sub.add_parser("faults", help="the fault-injection matrix (closed loop, in-process)")

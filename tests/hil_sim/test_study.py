@@ -84,6 +84,36 @@ def test_replay_study_cli_writes_report_and_plots(tmp_path):
     report = json.loads(out.read_text())
     assert report["overall"]["cycles"] == len(report["cycles"]) > 0
     assert set(report["files"]) == {CLIP.stem}
-    assert sorted(p.suffix for p in (tmp_path / "plots").iterdir()) and all(
-        p.stat().st_size > 1000 for p in (tmp_path / "plots").iterdir())
+    assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == [
+        "reasons.png", "shares.png", "time-to-react.png", "verification-time.png"]
+    assert all(p.stat().st_size > 1000 for p in (tmp_path / "plots").iterdir())
     assert "verified" in r.stdout
+    _check_study_figures(report)
+    rejected_only = dict(report, cycles=[dict(c, verified=False) for c in report["cycles"]])
+    _check_study_figures(rejected_only)                     # nothing verified: no entry for what is not drawn
+
+
+def _check_study_figures(report: dict) -> None:
+    """Every panel: both axes labelled, the numeric one's unit in brackets; legend entries exactly the
+    labelled artists drawn."""
+    import matplotlib.pyplot as plt
+
+    from hil_sim.study_plots import study_figures
+
+    for name, fig in study_figures(report).items():
+        for ax in fig.axes:
+            assert ax.get_xlabel() and ax.get_ylabel() and "[" in ax.get_xlabel() + ax.get_ylabel(), name
+            drawn = ax.get_legend_handles_labels()[1]
+            shown = [t.get_text() for t in ax.get_legend().get_texts()] if ax.get_legend() else []
+            assert shown == drawn, name
+            if not drawn:
+                assert any(t.get_text() == "no cycles to show" for t in ax.texts), name
+        plt.close(fig)
+    verified = [c for c in report["cycles"] if c["verified"]]
+    figs = study_figures(report)
+    ttr_labels = figs["time-to-react"].axes[0].get_legend_handles_labels()[1]
+    assert ttr_labels == (["verified cycles"] if verified else [])
+    time_labels = figs["verification-time"].axes[0].get_legend_handles_labels()[1]
+    assert ("verified" in time_labels) == bool(verified)
+    assert ("not verified" in time_labels) == (len(verified) < len(report["cycles"]))
+    plt.close("all")

@@ -1,11 +1,6 @@
-"""Set-based prediction of all legal behaviours (SPOT-style; T-RO 2021 Sec. II Def. 2).
-
-Occupancies are over-approximated per time interval [t_k, t_k+1] by axis-aligned boxes in the
-curvilinear frame of the ego's reference path: lane-following occupancy M2 along every lane reachable by
-legal lane changes, intersected with the acceleration-based occupancy M1; pedestrians by an
-acceleration- and speed-bounded disc; static obstacles by their footprint. Boxes are raw (not yet
-enlarged by the ego's circles: ``OccupancySet.enlarged``) and include the frame and tracking margins.
-"""
+"""The predictor (SPOT-style; T-RO 2021 Sec. II Def. 2): the occupancy of every obstacle over the
+horizon, per class: lane-following M2 intersected with M1, M1 alone off the lanes, pedestrians' discs,
+static footprints, and the unseen road users beyond the sensor range."""
 
 from __future__ import annotations
 
@@ -14,113 +9,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError
-from .frame import CurvilinearFrame, FrameSet
-from .model import ObjClass, Obstacle
-from .params import ClassLimits, PredictionParams
-from .road import RoadMap
-from .unseen import Phantom
-
-SLAB = 1.0   # arc-length resolution of the lane tables [m]
-
-
-# ----------------------------------------------------------------------------- 1-D reach formulas
-def closest_distance(v0, t, a_max, backward=False):
-    """ξ_closest(t): least distance travelled along the lane by full braking, no backward driving."""
-    v0 = np.asarray(v0, dtype=float)
-    t = np.asarray(t, dtype=float)
-    if backward:
-        return v0 * t - 0.5 * a_max * t * t
-    v = np.maximum(v0, 0.0)
-    t1 = np.minimum(t, v / a_max)
-    return v * t1 - 0.5 * a_max * t1 * t1
-
-
-def furthest_distance(v0, t, a_max, v_switch, v_max):
-    """ξ_furthest(t): full acceleration up to v_s, then a_max*v_s/v up to v_max, then constant v_max."""
-    # per-obstacle terms stay in their own (smaller) shapes; only the t-dependent ones broadcast
-    v0, t, a_max, v_switch, v_max = (np.asarray(q, dtype=float) for q in (v0, t, a_max, v_switch, v_max))
-    v0 = np.maximum(v0, 0.0)
-    vm = np.maximum(v_max, v0)                      # a faster observation already dropped the cap
-    v1 = np.minimum(np.maximum(v0, np.minimum(v_switch, vm)), vm)
-    t1 = (v1 - v0) / a_max
-    with np.errstate(invalid="ignore", divide="ignore"):
-        av = a_max * v_switch
-        t2 = np.where(np.isfinite(vm), t1 + (vm * vm - v1 * v1) / (2 * av), np.inf)
-        t2 = np.where(v1 >= vm, t1, t2)
-        ta = np.minimum(t, t1)
-        out = v0 * ta + 0.5 * a_max * ta * ta
-        tb = np.clip(t - t1, 0.0, np.maximum(t2 - t1, 0.0))
-        vb = np.sqrt(v1 * v1 + 2 * av * tb)
-        phase2 = np.where(np.isfinite(av) & (tb > 0), (vb ** 3 - v1 ** 3) / (3 * av), 0.0)
-        out = out + phase2
-        v_end2 = np.where(tb > 0, vb, v1)
-        tc = np.maximum(t - np.maximum(t2, t1), 0.0)
-        out = out + np.where(tc > 0, v_end2 * tc, 0.0)
-    return out
-
-
-def pedestrian_reach(v0, t, a_max, v_max):
-    """Radius bound of a pedestrian's reachable disc around its start: speed capped at v_max."""
-    v0 = abs(float(v0))
-    t = np.asarray(t, dtype=float)
-    if not math.isfinite(v_max) or v0 >= v_max:
-        return v0 * t + 0.5 * a_max * t * t if not math.isfinite(v_max) else v0 * t
-    t1 = (v_max - v0) / a_max
-    ta = np.minimum(t, t1)
-    return v0 * ta + 0.5 * a_max * ta * ta + v_max * np.maximum(t - t1, 0.0)
-
-
-# ----------------------------------------------------------------------------- result
-@dataclass(frozen=True, eq=False)
-class OccupancySet:
-    """Boxes [s_lo, s_hi] x [d_lo, d_hi] per time interval k, sorted by k (``offsets`` is CSR).
-
-    ``s_stop``: a lower bound on s_b + v_b^2 / (2 |a_b|) of the obstacle (its earliest possible stop),
-    used by the safe-distance terminal constraint (eq. 4, 26). ``same_dir``: the box comes from a lane
-    running along the reference path. ``follow``: the row comes from lane-following along the reference
-    direction, so its obstacle can be a legal follower (Sec. V-C: rear traffic keeps its distance); never a
-    cut-in row.
-    ``cut_in``: the row is a vehicle's possible position in one of the ego's lanes that it can only reach by
-    changing into that lane ahead of the ego (a vehicle from another lane, or one behind the ego in its
-    lane overtaking and coming back): legal only where rule 2 of the assumptions allows (verifier.cut_in).
-    ``v_hi``: an upper bound on the obstacle's speed at the end of the row's interval (inf: none known).
-    """
-
-    t0: float
-    dt: float
-    steps: int
-    step: np.ndarray
-    obs: np.ndarray
-    s_lo: np.ndarray
-    s_hi: np.ndarray
-    d_lo: np.ndarray
-    d_hi: np.ndarray
-    s_stop: np.ndarray
-    a_brake: np.ndarray
-    follow: np.ndarray
-    cut_in: np.ndarray
-    v_hi: np.ndarray
-    offsets: np.ndarray
-    obstacle_ids: tuple[int, ...]
-
-    def __len__(self) -> int:
-        return int(self.step.shape[0])
-
-    def interval(self, k0: int, k1: int) -> slice:
-        """Rows of time intervals k0 <= k < k1."""
-        k0 = max(0, min(k0, self.steps))
-        k1 = max(0, min(k1, self.steps))
-        return slice(int(self.offsets[k0]), int(self.offsets[k1]))
-
-    def at(self, k: int) -> np.ndarray:
-        """Boxes of interval k as rows (s_lo, s_hi, d_lo, d_hi)."""
-        sl = self.interval(k, k + 1)
-        return np.stack([self.s_lo[sl], self.s_hi[sl], self.d_lo[sl], self.d_hi[sl]], axis=1)
-
-    def enlarged(self, radius: float) -> np.ndarray:
-        """All boxes grown by ``radius`` (Minkowski sum with a disc is inside the grown box; Sec. IV)."""
-        return np.stack([self.s_lo - radius, self.s_hi + radius, self.d_lo - radius, self.d_hi + radius], axis=1)
+from ..errors import InputError
+from ..frame import CurvilinearFrame, FrameSet
+from ..model import ObjClass, Obstacle
+from ..params import ClassLimits, PredictionParams
+from ..road import RoadMap
+from ..unseen import Phantom
+from .lanes import LaneTables
+from .occupancy import OccupancySet, Rows, assemble, boxes
+from .reach import capped_reach, closest_distance, furthest_distance, pedestrian_reach
 
 
 @dataclass(frozen=True)
@@ -134,147 +31,6 @@ class EgoLanes:
     occupied: frozenset[str] = frozenset()
 
 
-# ----------------------------------------------------------------------------- lane tables
-class _RangeTable:
-    """Sparse table for O(1) range max queries over the rows of a (n, c) array (vectorised)."""
-
-    def __init__(self, values: np.ndarray, op) -> None:
-        levels = [values]
-        k = 1
-        while 2 * k <= len(values):
-            prev = levels[-1]
-            levels.append(op(prev[:-k], prev[k:]))
-            k *= 2
-        self.op = op
-        n = len(values)
-        self.stack = np.stack([np.concatenate([lv, np.repeat(lv[-1:], n - len(lv), axis=0)]) for lv in levels])
-        self.flat = self.stack.reshape(len(levels) * n, *values.shape[1:])
-        self.n = n
-        # floor(log2(m)) for every possible range length m (1..n)
-        self.log2 = np.zeros(n + 1, dtype=np.int64)
-        self.log2[1:] = np.floor(np.log2(np.arange(1, n + 1))).astype(np.int64)
-
-    def query(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """op over values[lo..hi] inclusive (lo <= hi)."""
-        lvl = self.log2[hi - lo + 1]
-        base = lvl * self.n
-        # np.take: a row gather with fancy indexing is ~8x slower here (numpy 2.x)
-        return self.op(np.take(self.flat, base + lo, axis=0),
-                       np.take(self.flat, base + hi - np.left_shift(1, lvl) + 1, axis=0))
-
-
-@dataclass(frozen=True, eq=False)
-class _Chain:
-    lanes: tuple[str, ...]
-    offset: int          # index in the concatenated table of its first stored slab
-    count: int           # number of slabs stored
-    length: float
-    same_dir: bool
-    first: int = 0       # chain slab index of the first stored slab (slabs off the band at either end are
-                         # not stored, but for one on each side: boxes there are empty anyway)
-
-
-class LaneTables:
-    """For one reference frame: every lane chain of the map cut into 1 m slabs, each slab's curvilinear box."""
-
-    def __init__(self, road: RoadMap, ref: CurvilinearFrame, chain_length: float, margin: float,
-                 shared: dict | None = None) -> None:
-        """``shared``: a cache of the chains' geometry, which does not depend on the reference frame (one
-        per map: Verifier passes its own to every route's tables)."""
-        self.road = road
-        self.ref = ref
-        self.chains: dict[str, list[_Chain]] = {}
-        shared = {} if shared is None else shared
-        boxes = []
-        offset = 0
-        for lid in road.lanes:
-            out = []
-            key = ("chains", lid, chain_length)
-            if key not in shared:
-                shared[key] = [(chain, *self._chain_samples(chain, lid))
-                               for chain in road.chains_from(lid, chain_length)]
-            for chain, length, n, X, Y, hd, bbox in shared[key]:
-                if not ref.may_contain(bbox):
-                    continue       # wholly away from the reference band: every box would be empty
-                s, d, ok = ref.to_curvilinear(X, Y)
-                if not np.any(ok):
-                    continue       # never within the reference band: every box would be empty (dropped)
-                bad = ~ok
-                s = np.where(bad, np.nan, s)
-                d = np.where(bad, np.nan, d)
-                # slab j spans samples j and j+1
-                S = np.concatenate([s[:, :-1], s[:, 1:]], axis=0)
-                D = np.concatenate([d[:, :-1], d[:, 1:]], axis=0)
-                anybad = np.any(np.isnan(S), axis=0)
-                S = np.where(anybad[None, :], 0.0, S)
-                D = np.where(anybad[None, :], 0.0, D)
-                box = np.stack([S.min(0) - margin, S.max(0) + margin, D.min(0) - margin, D.max(0) + margin], axis=1)
-                box[anybad] = [np.inf, -np.inf, np.inf, -np.inf]   # off the reference band: irrelevant
-                sm = np.where(anybad, 0.0, 0.5 * (S.min(0) + S.max(0)))
-                href = ref.heading_at(sm)
-                align = np.cos(hd - href)
-                same_dir = bool(np.all(align[~anybad] > 0.9)) if np.any(~anybad) else False
-                valid = np.flatnonzero(~anybad)
-                if valid.size == 0:
-                    continue       # no slab within the band: every box would be empty (dropped)
-                a, b = max(int(valid[0]) - 1, 0), min(int(valid[-1]) + 1, n - 1)
-                boxes.append(box[a:b + 1])
-                out.append(_Chain(chain, offset, b - a + 1, length, same_dir, a))
-                offset += b - a + 1
-            self.chains[lid] = out
-        allbox = np.vstack(boxes) if boxes else np.full((1, 4), [np.inf, -np.inf, np.inf, -np.inf])
-        # one sparse table over the four bounds, lower bounds negated so that one max serves all
-        self.boxes = _RangeTable(allbox * np.array([-1.0, 1.0, -1.0, 1.0]), np.maximum)
-        self.d_extent = allbox[:, 2:4]
-        self.slab_s_lo = allbox[:, 0]
-
-    def _chain_samples(self, chain: tuple[str, ...], lid: str):
-        """(length, slab count n, X, Y of the right edge, centre and left edge at n+1 stations, heading at
-        the slab midpoints, bounding box): the chain's geometry in the map frame."""
-        pts = self.road.chain_centerline(chain)
-        cf = CurvilinearFrame(pts, band=max(self.road.lanes[lid].width, 4.0))
-        widths = self._widths(chain, cf)
-        n = max(1, int(math.ceil(cf.length / SLAB)))
-        sig = np.linspace(0.0, cf.length, n + 1)
-        w = np.interp(sig, widths[0], widths[1]) * 0.5
-        xs, ys = [], []
-        for dd in (-w, np.zeros_like(w), w):
-            x, y = cf.to_cartesian(sig, dd)
-            xs.append(x)
-            ys.append(y)
-        X, Y = np.stack(xs), np.stack(ys)
-        bbox = (float(X.min()), float(Y.min()), float(X.max()), float(Y.max()))
-        return cf.length, n, X, Y, cf.heading_at(0.5 * (sig[:-1] + sig[1:])), bbox
-
-    def _widths(self, chain, cf):
-        sig = [0.0]
-        wid = []
-        acc = 0.0
-        for lid in chain:
-            lane = self.road.lanes[lid]
-            wid += [lane.width, lane.width]
-            sig.append(acc + lane.length)
-            acc += lane.length
-        sx = np.repeat(np.array(sig), 2)[1:-1]
-        return sx, np.array(wid)
-
-    @staticmethod
-    def slab(offset: np.ndarray, count: np.ndarray, first: np.ndarray, sig: np.ndarray) -> np.ndarray:
-        """Index (in the concatenated table) of the stored slab of a chain that holds arc length sig (the
-        nearest stored one beyond its stored range: off the band there, so empty)."""
-        return offset + np.clip(np.floor(sig * (1.0 / SLAB)).astype(np.int64) - first, 0, count - 1)
-
-    def query(self, offset: np.ndarray, count: np.ndarray, first: np.ndarray, sig_lo: np.ndarray,
-              sig_hi: np.ndarray):
-        """Curvilinear box of the union of slabs covering [sig_lo, sig_hi] of a chain (vectorised)."""
-        lo = self.slab(offset, count, first, sig_lo)
-        hi = self.slab(offset, count, first, sig_hi)
-        np.maximum(hi, lo, out=hi)
-        box = self.boxes.query(lo, hi)          # (M, 4) of (-s_lo, s_hi, -d_lo, d_hi)
-        return -box[:, 0], box[:, 1], -box[:, 2], box[:, 3]
-
-
-# ----------------------------------------------------------------------------- predictor
 class Predictor:
     """Computes OccupancySets on one road map for one reference frame (tables built once)."""
 
@@ -392,7 +148,7 @@ class Predictor:
         p = self.p
         margin = (p.frame_margin + p.tracking_margin_lon, p.frame_margin + p.tracking_margin_lat)   # (s, d)
         k = np.arange(steps)
-        parts: list[tuple[np.ndarray, ...]] = []
+        parts: list[Rows] = []
         n = len(obstacles)
         on_lane = np.zeros((len(self.lane_ids), n), dtype=bool)    # obstacle i located on lane j
         s_proj = np.full((len(self.lane_ids), n), np.nan)             # its arc length on lane j
@@ -459,13 +215,12 @@ class Predictor:
         if relevant is not None:
             # boxes wholly beyond relevant[k] (the comparison is False for the NaN rows of a masked part)
             # (cut-in rows are kept: where a changer may enter depends on them, verifier.cut_in)
-            parts = [part[:11] + (((part[2] <= relevant[part[0]]) | part[9]) & part[11] if len(part) > 11 else
-                                  (part[2] <= relevant[part[0]]) | part[9],) for part in parts]
+            parts = [part.masked((part.s_lo <= relevant[part.step]) | part.cut_in) for part in parts]
         ids = tuple(o.obj_id for o in obstacles) + tuple(-(i + 1) for i in range(len(phantoms)))
-        return _assemble(parts, t0, dt, steps, ids)
+        return assemble(parts, t0, dt, steps, ids)
 
     def _phantom_rows(self, first: int, phantoms: tuple[Phantom, ...], t0: float, dt: float, k: np.ndarray,
-                      margin: tuple[float, float]):
+                      margin: tuple[float, float]) -> Rows:
         """Rows of the unseen road users: along every chain from a phantom's lane, [s, s + v_max t + length]
         at full lane width (it may have any speed up to v_max, or stand)."""
         K = len(k)
@@ -481,14 +236,14 @@ class Predictor:
                 hi.append(np.clip(ph.s + ph.v_max * tb + ph.length, 0.0, clen))
                 owner.append(np.full(K, first + i))
         if not idx:
-            return _rows_of(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), *([np.zeros(0)] * 4), margin,
+            return boxes(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), *([np.zeros(0)] * 4), margin,
                             0.0)
         c = np.concatenate(idx)
         s_lo, s_hi, d_lo, d_hi = self.tables.query(self._chain_offset[c], self._chain_count[c],
                                                    self._chain_first[c], np.concatenate(lo), np.concatenate(hi))
         a_brake = np.array([self.p.vehicle.a_max if ph.v_max > 0 else 0.0 for ph in phantoms])
         own = np.concatenate(owner)
-        return _rows_of(np.concatenate(step), own, s_lo, s_hi, d_lo, d_hi, margin, a_brake[own - first])
+        return boxes(np.concatenate(step), own, s_lo, s_hi, d_lo, d_hi, margin, a_brake[own - first])
 
     # ------------------------------------------------------------------ lane following (M2 ∩ M1)
     def _pairs(self, lf_i, lf_reach, lf_loc, s_proj, ok_proj, ego: EgoLanes | None, obstacles):
@@ -526,7 +281,7 @@ class Predictor:
         half = 0.5 * np.hypot([o.length for o in obs], [o.width for o in obs])
         return ok & (s + half < ego.rear)
 
-    def _lane_following(self, pairs, obstacles, lf_obs, k, margin, relevant=None, attrs=None):
+    def _lane_following(self, pairs, obstacles, lf_obs, k, margin, relevant=None, attrs=None) -> Rows:
         """M2 along every (obstacle, reachable lane chain) pair, clipped by the obstacle's M1 box.
 
         The reach along the lane (closest / furthest distance) depends only on the
@@ -602,7 +357,8 @@ class Predictor:
         cut = cut_in_p[pair]
         v_hi = np.minimum(np.maximum(v0[obs_row, 0], 0.0) + a[obs_row, 0] * tb[obs_row, step],
                           np.maximum(vm[obs_row, 0], v0[obs_row, 0]))
-        return (step, ob, s_lo - ms, s_hi + ms, d_lo - md, d_hi + md, s_stop - ms, ab, sameK & ~cut, cut, v_hi, keep)
+        return Rows(step=step, obs=ob, s_lo=s_lo - ms, s_hi=s_hi + ms, d_lo=d_lo - md, d_hi=d_hi + md,
+                    s_stop=s_stop - ms, a_brake=ab, follow=sameK & ~cut, cut_in=cut, v_hi=v_hi, keep=keep)
 
     def _disc_boxes(self, obs: list[Obstacle], ta: np.ndarray, tb: np.ndarray, a_max: np.ndarray,
                     limit_width: float, body: np.ndarray | None = None, need: np.ndarray | None = None,
@@ -667,14 +423,14 @@ class Predictor:
         raise InputError(f"obstacle {o.obj_id} at ({o.x:.1f}, {o.y:.1f}) is outside the verification band "
                          f"({self.ref.band:.0f} m) but could reach the road within the horizon")
 
-    def _m1_only(self, i, o, k, ta, tb, lim, a_max, margin):
+    def _m1_only(self, i, o, k, ta, tb, lim, a_max, margin) -> Rows:
         """Vehicles on no lane (or wrong-way, or unknown class): M1 with a speed cap only."""
         cap = lim.v_max_absolute if o.v <= lim.v_max_absolute else math.inf
-        reach = _capped_reach(abs(o.v), tb, a_max, cap)
+        reach = capped_reach(abs(o.v), tb, a_max, cap)
         return self._disc_within_reach(i, o, k, ta, tb, a_max, reach, math.hypot(o.length, o.width) / 2, None,
                                        margin)
 
-    def _pedestrian(self, i, o, k, ta, tb, margin):
+    def _pedestrian(self, i, o, k, ta, tb, margin) -> Rows:
         p = self.p
         vmax = p.pedestrian_v_max if abs(o.v) <= p.pedestrian_v_max else math.inf
         a_max = max(p.pedestrian_a_max, abs(o.a))
@@ -682,7 +438,7 @@ class Predictor:
         reach = pedestrian_reach(o.v, tb, a_max, vmax)
         return self._disc_within_reach(i, o, k, ta, tb, a_max, reach, body, np.array([body]), margin)
 
-    def _disc_within_reach(self, i, o, k, ta, tb, a_max, reach, body, disc_body, margin):
+    def _disc_within_reach(self, i, o, k, ta, tb, a_max, reach, body, disc_body, margin) -> Rows:
         """M1 intersected with the disc of all positions within ``reach`` (+ body) of the start."""
         self._require_in_band(o, float(reach[-1]) if len(reach) else 0.0)
         b = [q[0] for q in self._disc_boxes([o], ta[None], tb[None], np.array([a_max]), limit_width=math.inf,
@@ -695,7 +451,7 @@ class Predictor:
             b[3] = np.minimum(b[3], d0[0] + reach + body)
         return self._rows(i, k, b, margin, a_max)
 
-    def _static(self, i, o, k, margin):
+    def _static(self, i, o, k, margin) -> Rows:
         c, s_ = math.cos(o.yaw), math.sin(o.yaw)
         hl, hw = 0.5 * o.length, 0.5 * o.width
         # footprint corners plus edge midpoints (curved frames bend straight edges slightly)
@@ -711,59 +467,12 @@ class Predictor:
             b = [np.full(K, s.min()), np.full(K, s.max()), np.full(K, d.min()), np.full(K, d.max())]
         return self._rows(i, k, b, margin, 0.0)
 
-    def _rows(self, i, k, b, margin, a_brake):
+    def _rows(self, i, k, b, margin, a_brake) -> Rows:
         """Rows of one obstacle's boxes, grown by ``margin`` = (along s, along d)."""
         s_lo, s_hi, d_lo, d_hi = b
         ms, md = margin
         keep = np.isfinite(s_lo) & np.isfinite(s_hi) & np.isfinite(d_lo) & np.isfinite(d_hi) & (s_lo <= s_hi)
         n = int(np.sum(keep))
-        return (k[keep], np.full(n, i), s_lo[keep] - ms, s_hi[keep] + ms, d_lo[keep] - md,
-                d_hi[keep] + md, s_lo[keep] - ms, np.full(n, a_brake), np.zeros(n, dtype=bool), np.zeros(n, dtype=bool),
-                np.full(n, np.inf))
-
-
-
-def _rows_of(step, obs, s_lo, s_hi, d_lo, d_hi, margin, a_brake):
-    """A part of an OccupancySet (see _assemble) from box columns, grown by ``margin`` = (along s, along d)
-    and masked to the non-empty boxes."""
-    ms, md = margin
-    keep = (s_lo <= s_hi) & (d_lo <= d_hi) & np.isfinite(s_lo) & np.isfinite(d_lo)
-    n = step.shape[0]
-    return (step, obs, s_lo - ms, s_hi + ms, d_lo - md, d_hi + md, s_lo - ms, np.broadcast_to(a_brake, (n,)),
-            np.zeros(n, dtype=bool), np.zeros(n, dtype=bool), np.full(n, np.inf), keep)
-
-
-def _capped_reach(v0, t, a_max, cap):
-    if not math.isfinite(cap):
-        return v0 * t + 0.5 * a_max * t * t
-    t1 = max(0.0, (cap - v0) / a_max)
-    ta = np.minimum(t, t1)
-    return v0 * ta + 0.5 * a_max * ta * ta + max(cap, v0) * np.maximum(t - t1, 0.0)
-
-
-def _assemble(parts, t0, dt, steps, ids) -> OccupancySet:
-    """The OccupancySet of the parts' rows, sorted by interval. A part is 11 columns (step, obstacle, s_lo,
-    s_hi, d_lo, d_hi, s_stop, a_brake, follow, cut_in, v_hi), optionally followed by a mask of the rows to
-    keep."""
-    if parts:
-        cols = [np.concatenate([p[j] for p in parts]) if len(parts) > 1 else parts[0][j] for j in range(11)]
-        masks = [p[11] if len(p) > 11 else None for p in parts]
-        if all(m is None for m in masks):
-            rows = None
-        else:
-            rows = np.flatnonzero(np.concatenate([np.ones(len(p[0]), dtype=bool) if m is None else m
-                                                  for p, m in zip(parts, masks)]))
-    else:
-        cols = ([np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)] + [np.zeros(0)] * 6
-                + [np.zeros(0, dtype=bool), np.zeros(0, dtype=bool), np.zeros(0)])
-        rows = None
-    # a stable sort by interval; on 16-bit keys numpy uses a radix sort (steps < 32768 always here)
-    step = cols[0] if rows is None else np.take(cols[0], rows)
-    key = step.astype(np.int16) if steps < 2 ** 15 else step
-    order = np.argsort(key, kind="stable")
-    if rows is not None:
-        order = np.take(rows, order)
-    cols = [np.take(c, order) for c in cols]
-    offsets = np.searchsorted(cols[0], np.arange(steps + 1), side="left")
-    return OccupancySet(t0, dt, steps, cols[0].astype(np.int64), cols[1].astype(np.int64), *cols[2:8],
-                        cols[8].astype(bool), cols[9].astype(bool), cols[10], offsets, ids)
+        return Rows(step=k[keep], obs=np.full(n, i), s_lo=s_lo[keep] - ms, s_hi=s_hi[keep] + ms, d_lo=d_lo[keep] - md,
+                    d_hi=d_hi[keep] + md, s_stop=s_lo[keep] - ms, a_brake=np.full(n, a_brake),
+                    follow=np.zeros(n, dtype=bool), cut_in=np.zeros(n, dtype=bool), v_hi=np.full(n, np.inf))

@@ -1,4 +1,5 @@
-"""Online verification (Sec. III): time-to-react search on the intended trajectory and the verdict.
+"""Online verification (Sec. III): the method's steps in order on one scene (inputs, the route, the
+prediction, the intended part's check, the time-to-react search of ``search.py``) and the verdict.
 
 A verified trajectory is intended[0..k] followed by a fail-safe trajectory from intended state k, where
 intended[0..k] is collision-free against the occupancies of all legal behaviours and the fail-safe part
@@ -8,11 +9,8 @@ ends in an invariably safe state. ``Verifier.verify`` never raises: bad input or
 
 from __future__ import annotations
 
-import functools
 import math
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -20,82 +18,16 @@ from .actuation import executed
 from .budget import COST_PREDICTION, COST_PREDICTION_BOX, QP_MIN_S, UNLIMITED, BudgetExhausted, ComputeBudget, charge
 from .consistency import check_trajectory
 from .errors import FrameError, InputError, SolverError, VerifierError
-from .failsafe import FailSafePlanner, FailSafeStart, LaneCorridor, PlanningContext, Prefix
-from .frame import CurvilinearFrame
-from .model import EgoState, FailSafeTrajectory, Failure, Scene, Trajectory, Verdict
+from .failsafe import FailSafePlanner, FailSafeStart, PlanningContext, Prefix
+from .model import EgoState, Failure, Scene, Trajectory, Verdict
 from .params import Params
 from .cut_in import CutInRule, CutIns
-from .prediction import EgoLanes, OccupancySet, Predictor
+from .prediction import EgoLanes, OccupancySet
 from .qp import CheckedQP
 from .road import RoadMap
+from .routes import ROUTE_LENGTH, OnRoute, Route, Routes
+from .search import Found, TimeToReactSearch
 from .unseen import Phantom, unseen_road_users
-
-REF_BAND = 25.0
-ROUTE_LENGTH = 600.0       # reference paths are lane chains of at least this length (or to the map's end)
-CORRIDOR_CELL = 5.0        # lane corridors are looked up per cell of this length along a route [m]
-CORRIDOR_CACHE = 4096      # cells kept (filled by prepare(); cleared when full)
-
-
-@dataclass(frozen=True, eq=False)
-class _Route:
-    """A reference path (a lane chain) with its frame and predictor, built once per chain."""
-
-    chain: tuple[str, ...]
-    frame: CurvilinearFrame
-    predictor: Predictor
-    lane_spans: tuple[tuple[str, float, float], ...]     # (lane, s_start, s_end) along the frame
-
-
-@dataclass(frozen=True, eq=False)
-class _OnRoute:
-    """The intended trajectory's prefix on its route's reference path (s, d, heading to the path)."""
-
-    route: _Route
-    intended: Trajectory
-    s: np.ndarray
-    d: np.ndarray
-    psi: np.ndarray
-
-    @property
-    def n(self) -> int:
-        return len(self.intended)
-
-    @functools.cached_property
-    def rates(self) -> tuple[np.ndarray, np.ndarray]:
-        """Jerk and curvature rate along the prefix (the fail-safe starts' initial rates)."""
-        dt = self.intended.dt
-        return _rate(self.intended.a, dt), _rate(self.intended.kappa, dt)
-
-
-@dataclass(frozen=True)
-class _Found:
-    """The time-to-react search's outcome: the fail-safe from intended state k_star, or None and why."""
-
-    best: FailSafeTrajectory | None
-    k_star: int
-    why: str
-    attempts: int
-    exhausted: bool        # the budget ran out: the latest start found so far
-
-
-@dataclass(eq=False)
-class _Attempts:
-    """Fail-safe plans per (start index, evasive only), each planned once and counted."""
-
-    planner: FailSafePlanner
-    ctx: PlanningContext
-    start: Callable[[int], FailSafeStart]
-    cache: dict[tuple[int, bool], tuple[FailSafeTrajectory | None, str]] = field(default_factory=dict)
-    count: int = 0
-
-    def __call__(self, k: int, evasive_only: bool = False) -> tuple[FailSafeTrajectory | None, str]:
-        key = (k, evasive_only)
-        if key not in self.cache:
-            if self.ctx.budget.remaining() <= 0:
-                raise BudgetExhausted("compute budget exhausted in the time-to-react search")
-            self.count += 1
-            self.cache[key] = self.planner.plan(self.ctx, self.start(k), evasive_only)
-        return self.cache[key]
 
 
 def _done(timings: dict[str, float], t_start: float, **verdict) -> Verdict:
@@ -112,36 +44,19 @@ class Verifier:
         self.road = road
         self.params = (params or Params()).validate()
         self.planner = FailSafePlanner(self.params, qp_class)
-        self._routes: dict[tuple[str, ...], _Route] = {}
+        self.routes = Routes(road, self.params.prediction)
+        self.ttr_search = TimeToReactSearch(self.planner, self.params.failsafe)
         self._bounds = road.bounds(50.0)
-        self._corridor_cache: dict = {}
-        self._shared: dict = {}                  # what every route's predictor shares (chain geometry, lane frames)
-        self._route_length = ROUTE_LENGTH
         self.last_occupancy: OccupancySet | None = None    # as used: boxes beyond the ego's reach left out
         self._last_predict: tuple | None = None
-        self.last_route: _Route | None = None
-        self._brake_hint: int | None = None      # last braking boundary (start index): the next search's guess
+        self.last_route: Route | None = None
         pp, vp = self.params.prediction, self.params.vehicle
         self.cut_in_rule = CutInRule(pp.cut_in_reaction_time, abs(vp.a_lon_min), pp.vehicle.a_max)
 
     def prepare(self, max_length: float = ROUTE_LENGTH) -> int:
         """Build every route of the map up front (frames, lane tables): a process calls this at start-up so
         that no cycle pays for it. Returns the number of routes."""
-        self._route_length = max_length
-        for lane in self.road.lanes.values():
-            lane.frame.warm()                    # projection hashes (obstacles onto lanes, locate)
-        for lid, lane in self.road.lanes.items():
-            if lane.kind != "driving":
-                continue
-            for chain in self.road.chains_from(lid, max_length):
-                self.route(chain).frame.warm()
-        # the lane corridors along every route (5 m cells), as far as the cache holds them
-        for r in self._routes.values():
-            for cell in range(int(r.lane_spans[-1][2] // CORRIDOR_CELL) + 1):
-                if len(self._corridor_cache) >= CORRIDOR_CACHE:
-                    break
-                self._corridors(r, cell * CORRIDOR_CELL)
-        return len(self._routes)
+        return self.routes.prepare(max_length)
 
     def full_occupancy(self) -> OccupancySet | None:
         """The last verification's occupancy with every box, also those beyond the ego's reach that it
@@ -149,96 +64,6 @@ class Verifier:
         if self._last_predict is None or self.last_route is None:
             return None
         return self.last_route.predictor.predict(**self._last_predict)
-
-    # ------------------------------------------------------------------ routes
-    def route(self, chain: tuple[str, ...]) -> _Route:
-        r = self._routes.get(chain)
-        if r is None:
-            pts = self.road.chain_centerline(chain)
-            frame = CurvilinearFrame(pts, band=REF_BAND)
-            spans = []
-            acc = 0.0
-            for lid in chain:
-                ln = self.road.lanes[lid].length
-                spans.append((lid, acc, acc + ln))
-                acc += ln
-            r = _Route(chain, frame, Predictor(self.road, frame, self.params.prediction, shared=self._shared),
-                       tuple(spans))
-            self._routes[chain] = r
-        return r
-
-    def _choose_route(self, intended: Trajectory) -> tuple[_Route, tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        """The route to verify on, with the intended trajectory's (s, d, valid) in its frame."""
-        last = self.last_route
-        if last is not None:
-            # online, consecutive cycles stay on one route: keep it while the whole intended trajectory lies
-            # on it and the start is on one of its lanes in its direction
-            proj = last.frame.to_curvilinear(intended.x, intended.y)
-            s, d, ok = proj
-            if np.all(ok):
-                lane_id = next((lid for lid, a, b in last.lane_spans if a <= s[0] <= b), None)
-                if lane_id is not None and abs(d[0]) <= 0.5 * self.road.lanes[lane_id].width and abs(
-                        math.remainder(float(intended.yaw[0] - last.frame.heading_at(s[0])), 2 * math.pi)) < 0.5:
-                    return last, proj
-        hits = self.road.locate(float(intended.x[0]), float(intended.y[0]), float(intended.yaw[0]))
-        hits = [h for h in hits if self.road.lanes[h[0]].kind == "driving"] or hits
-        if not hits:
-            raise InputError(f"ego at ({intended.x[0]:.1f}, {intended.y[0]:.1f}) is not on any lane of the "
-                             f"map in its driving direction (ego off the road)")
-        lane = hits[0][0]
-        # the route length of prepare(), not the trajectory's: the chains (and so the routes, their frames
-        # and lane tables) are then the prepared ones, and no cycle builds one (that took 25-300 ms)
-        need = max(self._route_length,
-                   float(np.sum(np.hypot(np.diff(intended.x), np.diff(intended.y)))) + 200.0)
-        best, best_score = None, -1
-        for chain in self.road.chains_from(lane, need):
-            r = self.route(chain)
-            proj = r.frame.to_curvilinear(intended.x, intended.y)
-            score = int(np.sum(proj[2]))
-            if score > best_score:
-                best, best_score = (r, proj), score
-        if best is None:
-            raise InputError(f"no lane chain starts at lane {lane}")
-        return best
-
-    def _corridors(self, r: _Route, s0: float) -> tuple[LaneCorridor, tuple[LaneCorridor, ...], float, float]:
-        """The ego lane and its same-direction neighbours as lateral bands at s0 (cached per 5 m cell)."""
-        key = (r.chain, int(s0 // CORRIDOR_CELL))
-        hit = self._corridor_cache.get(key)
-        if hit is None:
-            hit = self._corridors_at(r, CORRIDOR_CELL * (s0 // CORRIDOR_CELL) + 0.5 * CORRIDOR_CELL)
-            if len(self._corridor_cache) >= CORRIDOR_CACHE:
-                self._corridor_cache.clear()
-            self._corridor_cache[key] = hit
-        return hit
-
-    def _corridors_at(self, r: _Route, s0: float) -> tuple[LaneCorridor, tuple[LaneCorridor, ...], float, float]:
-        lane_id = next((lid for lid, a, b in r.lane_spans if a <= s0 <= b), r.chain[-1])
-
-        def band(lid: str) -> LaneCorridor | None:
-            lane = self.road.lanes[lid]
-            s_l, _, ok = lane.frame.to_curvilinear(*r.frame.to_cartesian(s0, 0.0))
-            if not ok[0]:
-                return None
-            x, y = lane.frame.to_cartesian(s_l[0], 0.0)
-            _, d, ok = r.frame.to_curvilinear(x, y)
-            if not ok[0]:
-                return None
-            return LaneCorridor(lid, float(d[0]) - 0.5 * lane.width, float(d[0]) + 0.5 * lane.width, lane.kind)
-
-        ego = band(lane_id)
-        if ego is None:
-            ego = LaneCorridor(lane_id, -0.5 * self.road.lanes[lane_id].width,
-                               0.5 * self.road.lanes[lane_id].width)
-        neigh = []
-        for nid in self.road.same_direction_neighbours(lane_id):
-            c = band(nid)
-            if c is not None:
-                neigh.append(c)
-        lo = min([ego.d_lo] + [c.d_lo for c in neigh])
-        hi = max([ego.d_hi] + [c.d_hi for c in neigh])
-        # lanes beyond the immediate neighbours widen the drivable band (transitively, same direction)
-        return ego, tuple(neigh), lo, hi
 
     # ------------------------------------------------------------------ main entry
     def verify(self, scene: Scene, budget: ComputeBudget = UNLIMITED) -> Verdict:
@@ -335,9 +160,9 @@ class Verifier:
         check_trajectory(intended, vp, fp)
         return executed(intended, scene.ego, vp)      # what the vehicle does of it: the actuators' lags
 
-    def _on_route(self, intended: Trajectory) -> _OnRoute:
+    def _on_route(self, intended: Trajectory) -> OnRoute:
         """The route the intended trajectory follows and the prefix of it that stays on its frame."""
-        route, (s, d, ok) = self._choose_route(intended)
+        route, (s, d, ok) = self.routes.choose(intended, self.last_route)
         if not ok[0]:
             raise FrameError("intended trajectory starts off the reference path")
         n = int(np.argmin(ok)) if not np.all(ok) else len(intended)   # verify the prefix on the frame
@@ -346,9 +171,9 @@ class Verifier:
         intended = intended.slice(0, n)
         s, d = s[:n], d[:n]
         psi = np.remainder(intended.yaw - route.frame.heading_at(s) + math.pi, 2 * math.pi) - math.pi
-        return _OnRoute(route=route, intended=intended, s=s, d=d, psi=psi)
+        return OnRoute(route=route, intended=intended, s=s, d=d, psi=psi)
 
-    def _predict(self, scene: Scene, fit: _OnRoute, k_min: int, budget: ComputeBudget) -> OccupancySet:
+    def _predict(self, scene: Scene, fit: OnRoute, k_min: int, budget: ComputeBudget) -> OccupancySet:
         """The occupancy of every legal behaviour over the intended part and a full fail-safe horizon."""
         fp, vp = self.params.failsafe, self.params.vehicle
         route, s = fit.route, fit.s
@@ -364,7 +189,7 @@ class Verifier:
         self.last_occupancy, self.last_route, self._last_predict = occ, route, args
         return occ
 
-    def _intended_check(self, occ: OccupancySet, fit: _OnRoute) -> tuple[CutIns, Prefix, int]:
+    def _intended_check(self, occ: OccupancySet, fit: OnRoute) -> tuple[CutIns, Prefix, int]:
         """The cut-in rule's view, the intended prefix's front and speeds, and its first unsafe interval."""
         fp, vp = self.params.failsafe, self.params.vehicle
         s, psi, intended = fit.s, fit.psi, fit.intended
@@ -374,26 +199,17 @@ class Verifier:
         active = cut_ins.active(prefix.front, prefix.v, fp.dt, prefix.a_up(fit.n - 1))
         return cut_ins, prefix, self._first_collision(occ, s, fit.d, psi, fit.n, active)
 
-    def _context(self, fit: _OnRoute, occ: OccupancySet, cut_ins: CutIns, prefix: Prefix,
+    def _context(self, fit: OnRoute, occ: OccupancySet, cut_ins: CutIns, prefix: Prefix,
                  budget: ComputeBudget) -> PlanningContext:
         fp = self.params.failsafe
-        ego_lane, neigh, road_lo, road_hi = self._corridors(fit.route, float(fit.s[0]))
+        ego_lane, neigh, road_lo, road_hi = self.routes.corridors(fit.route, float(fit.s[0]))
         return PlanningContext(fit.route.frame, occ, ego_lane, neigh, road_lo, road_hi, fit.route.lane_spans[-1][2],
                                fit.intended.t0, fp.dt, budget, cut_ins=cut_ins, prefix=prefix)
 
-    def _time_to_react(self, ctx: PlanningContext, fit: _OnRoute, k_min: int, k_max: int) -> _Found:
-        """The search (``_search``); anytime: when the budget runs out, the latest start with a fail-safe
-        trajectory found so far."""
-        attempt = _Attempts(planner=self.planner, ctx=ctx, start=lambda k: self._start(fit, k))
-        try:
-            best, k_star, why = self._search(ctx, attempt.start, attempt, attempt.cache, k_min, k_max)
-            return _Found(best=best, k_star=k_star, why=why, attempts=attempt.count, exhausted=False)
-        except BudgetExhausted as exc:
-            found = [(k, fs) for (k, _), (fs, _) in attempt.cache.items() if fs is not None]
-            k_star, best = max(found, key=lambda kf: kf[0]) if found else (-1, None)
-            return _Found(best=best, k_star=k_star, why=str(exc), attempts=attempt.count, exhausted=True)
+    def _time_to_react(self, ctx: PlanningContext, fit: OnRoute, k_min: int, k_max: int) -> Found:
+        return self.ttr_search.run(ctx, lambda k: self._start(fit, k), k_min, k_max)
 
-    def _start(self, fit: _OnRoute, k: int) -> FailSafeStart:
+    def _start(self, fit: OnRoute, k: int) -> FailSafeStart:
         """The fail-safe's initial state at intended state k, its rates clipped to the vehicle's limits."""
         vp = self.params.vehicle
         it = fit.intended
@@ -402,7 +218,7 @@ class Verifier:
                              float(it.a[k]), min(max(float(jerk), vp.jerk_min), vp.jerk_max), float(it.kappa[k]),
                              min(max(float(kdot), -vp.kappa_dot_max), vp.kappa_dot_max))
 
-    def _verdict(self, fit: _OnRoute, found: _Found, k_min: int, timings: dict[str, float],
+    def _verdict(self, fit: OnRoute, found: Found, k_min: int, timings: dict[str, float],
                  t_start: float) -> Verdict:
         dt = self.params.failsafe.dt
         if found.best is None:
@@ -419,69 +235,7 @@ class Verifier:
                      time_to_react=k_star * dt, failsafe=found.best, failsafe_attempts=found.attempts,
                      budget_exhausted=found.exhausted)
 
-    def _search(self, ctx: PlanningContext, start, attempt, cache, k_min: int, k_max: int):
-        """The time-to-react search (Sec. III, Fig. 7): (fail-safe, k*, reason) with the latest start index
-        k* in [k_min, k_max] from which a fail-safe trajectory was found, or (None, -1, reason).
-
-        Bisection, as feasibility is monotone in practice: the full plan at k_max;
-        else the latest braking start on the cheap closed-form test, a later evasive start above it, and
-        the full plan there, stepping back a bounded number of times.
-        """
-        best, why = attempt(k_max)
-        if best is not None:
-            return best, k_max, why
-        k_brake = self._latest_braking_start(ctx, start, k_min, k_max)
-        k_eva = self._latest_evasive_start(attempt, k_brake, k_min, k_max)
-        # 3. the full plan at the chosen start (comfort QPs); step back if it still fails
-        candidates = [k_eva] if k_eva > k_brake else []
-        # (the braking test is only sufficient: with no start passing it, the full plan at the earliest one)
-        candidates += list(range(max(k_brake, k_min), k_min - 1, -1))
-        for k in candidates[:self.params.failsafe.max_step_back + 1]:
-            fs, why_k = cache[(k, True)] if k == k_eva else attempt(k)
-            if fs is not None:
-                return fs, k, ""
-            why = why_k
-        return None, -1, why
-
-    def _latest_braking_start(self, ctx: PlanningContext, start, k_min: int, k_max: int) -> int:
-        """1. The latest braking start by bisection on the cheap closed-form test (no QP); k_min - 1 if none.
-        Online, the time-to-react changes little from cycle to cycle: a galloping search from last cycle's
-        boundary brackets it first (two tests when it has not moved), then the bisection narrows the bracket.
-        The same boundary as a plain bisection whenever feasibility is monotone in the start."""
-        budget = ctx.budget
-        feasible = lambda k: self.planner.brake_feasible(ctx, start(k))     # noqa: E731
-        g, self._brake_hint = self._brake_hint, None
-        # invariant: brake feasible at lo (or lo < k_min), not at hi
-        lo, hi = _gallop(feasible, g, k_min, k_max, budget) if g is not None and k_min <= g < k_max else \
-            (k_min - 1, k_max)
-        if lo >= k_min or (hi > k_min and feasible(k_min)):
-            lo = max(lo, k_min)
-            while hi - lo > 1:
-                _check_budget(budget)
-                mid = (lo + hi) // 2
-                if feasible(mid):
-                    lo = mid
-                else:
-                    hi = mid
-        if lo >= k_min:
-            self._brake_hint = lo
-        return lo
-
-    def _latest_evasive_start(self, attempt, k_brake: int, k_min: int, k_max: int) -> int:
-        """2. Evasion may start later than braking (Sec. VI-B): bisection above the braking start; -1 if no
-        later evasive start was found within the probes."""
-        e_lo, e_hi = max(k_brake, k_min - 1), k_max
-        k_eva, probes = -1, 0
-        while e_hi - e_lo > 1 and probes < self.params.failsafe.max_evasive_probes:
-            probes += 1
-            mid = (e_lo + e_hi) // 2
-            if attempt(mid, evasive_only=True)[0] is not None:
-                e_lo, k_eva = mid, mid
-            else:
-                e_hi = mid
-        return k_eva
-
-    def _unseen(self, scene: Scene, route: _Route) -> tuple[Phantom, ...]:
+    def _unseen(self, scene: Scene, route: Route) -> tuple[Phantom, ...]:
         """Road users that may be beyond the sensor range (verifier.unseen); traffic on the route's lanes
         and those reachable from them by lane changes is left to the follower and cut-in rules."""
         if not math.isfinite(scene.sensor_range):
@@ -548,50 +302,9 @@ class Verifier:
         return int(hit_q.min()) if hit_q.size else n
 
 
-def _rate(x: np.ndarray, dt: float) -> np.ndarray:
-    """d/dt of samples x: central differences inside, one-sided at the ends (as np.gradient); 0 for < 3."""
-    n = x.shape[0]
-    if n < 3:
-        return np.zeros(n)
-    out = np.empty(n)
-    out[1:-1] = (x[2:] - x[:-2]) * (0.5 / dt)
-    out[0] = (x[1] - x[0]) / dt
-    out[-1] = (x[-1] - x[-2]) / dt
-    return out
-
-
 def _corners(ego: EgoState, vp) -> tuple[np.ndarray, np.ndarray]:
     """The corners of the ego's footprint (x, y) at its measured pose (rear axle)."""
     c, s = math.cos(ego.yaw), math.sin(ego.yaw)
     u = np.array([-vp.rear_overhang, vp.length - vp.rear_overhang])[:, None].repeat(2, 1).ravel()
     w = np.array([-0.5 * vp.width, 0.5 * vp.width] * 2)
     return ego.x + c * u - s * w, ego.y + s * u + c * w
-
-
-def _check_budget(budget) -> None:
-    if budget.remaining() <= 0:
-        raise BudgetExhausted("compute budget exhausted in the braking search")
-
-
-def _gallop(feasible, g: int, k_min: int, k_max: int, budget) -> tuple[int, int]:
-    """A bracket (lo, hi) of the braking boundary found from the guess ``g`` in steps doubling away from it:
-    feasible at lo (or lo < k_min), not at hi."""
-    lo, hi, step = k_min - 1, k_max, 1
-    if feasible(g):
-        lo = g
-        while lo + step < hi:
-            _check_budget(budget)
-            if feasible(lo + step):
-                lo, step = lo + step, 2 * step
-            else:
-                hi = lo + step
-                break
-    else:
-        hi = g
-        while hi - step >= k_min:
-            _check_budget(budget)
-            if feasible(hi - step):
-                lo = hi - step
-                break
-            hi, step = hi - step, 2 * step
-    return lo, hi

@@ -30,7 +30,7 @@ def test_a_sharp_joint_between_lanes_is_rounded_and_reported():
     plan = lane_trajectory(m.lanes["a"], 60.0, 10.0, 0.0)
     verdict = v.verify(Scene(ego_from(plan), (), plan))
     assert verdict.verified, verdict.reason
-    frame = v.route(("a", "b")).frame
+    frame = v.routes.route(("a", "b")).frame
     assert np.abs(frame.kappa_vertex).max() < 0.1            # rounded to a drivable radius (~15 m)
 
 

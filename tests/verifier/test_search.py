@@ -1,4 +1,4 @@
-"""The time-to-react search's braking bisection with a hint from the previous cycle (verify._search)."""
+"""The time-to-react search's braking bisection with a hint from the previous cycle (verifier/search.py)."""
 
 from __future__ import annotations
 
@@ -44,10 +44,10 @@ def searcher(boundary: int):
 def test_hinted_search_finds_the_bisection_boundary(boundary, hint):
     k_min, k_max = 1, 50
     v, calls, cache, attempt = searcher(boundary)
-    v._brake_hint = hint
-    fs, k, _ = v._search(Ctx(), lambda k: k, attempt, cache, k_min, k_max)
+    v.ttr_search.brake_hint = hint
+    fs, k, _ = v.ttr_search.search(Ctx(), lambda k: k, attempt, cache, k_min, k_max)
     assert (fs, k) == (("fs", boundary), boundary)
-    assert v._brake_hint == boundary                   # the next cycle's guess
+    assert v.ttr_search.brake_hint == boundary                   # the next cycle's guess
     if hint == boundary:
         assert len(calls) == 2                         # unchanged boundary: two braking tests
     if hint is None:
@@ -56,7 +56,7 @@ def test_hinted_search_finds_the_bisection_boundary(boundary, hint):
 
 def test_no_braking_start_at_all():
     v, calls, cache, attempt = searcher(0)             # infeasible from k_min on
-    v._brake_hint = 12
-    fs, k, _ = v._search(Ctx(), lambda k: k, attempt, cache, 1, 50)
+    v.ttr_search.brake_hint = 12
+    fs, k, _ = v.ttr_search.search(Ctx(), lambda k: k, attempt, cache, 1, 50)
     assert fs is None and k == -1
-    assert v._brake_hint is None
+    assert v.ttr_search.brake_hint is None

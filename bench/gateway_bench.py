@@ -279,7 +279,7 @@ def report(args, cfg, gw, lat, arrivals, modes, cpu, how: str, age=(), stalls=No
            "modes": {"STANDSTILL": modes.count(0), "NOMINAL": modes.count(1), "FAILSAFE": modes.count(2)},
            # the discarded late verifications: wall time against the CPU time their thread got
            "late_verifications": [{"cycle": lv.cycle, "wall_ms": round(lv.wall_ms, 1),
-                                   "thread_cpu_ms": round(lv.thread_cpu_ms, 1)} for lv in gw.late]}
+                                   "thread_cpu_ms": round(lv.thread_cpu_ms, 1)} for lv in gw.worker.late]}
     if stalls is not None:       # the machine's own stalls meanwhile (bench/stall_probe.py), for the tail
         res["host_stalls"] = stall_counts(stalls)
     print(f"cycles {n} with {args.objects} objects (20 Hz, budget {cfg.budget_s * 1e3:.0f} ms), {how}")

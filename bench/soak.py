@@ -132,7 +132,7 @@ def soak(cycles: int, fam: str = "random-malicious", realtime: bool = False, pro
             # each discarded late verification: its wall time against the CPU time its thread got
             "late_verifications": [{"cycle": lv.cycle, "wall_ms": round(lv.wall_ms, 1),
                                     "thread_cpu_ms": round(lv.thread_cpu_ms, 1), "stages_ms": lv.stages_ms}
-                                   for lv in gw.late],
+                                   for lv in gw.worker.late],
             "scenario_runs": runs, "collisions": collisions, "realtime": realtime,
             "verified": int(gw.stats.verified), "verifications": int(gw.stats.verifications),
             "wall_s": round(time.perf_counter() - wall0, 1)}

@@ -118,42 +118,6 @@ class Gateway:
         if self.flushed:
             log.info("discarded %d frames queued during start-up", self.flushed)
 
-    # ------------------------------------------------------------------ the parts' state, by name
-    @property
-    def bus(self) -> can.BusABC:
-        return self.link.bus
-
-    @property
-    def rx(self) -> dict:
-        return self.inputs.rx
-
-    @property
-    def ego(self):
-        return self.inputs.ego
-
-    @property
-    def objects(self):
-        return self.inputs.objects
-
-    @property
-    def intended(self):
-        return self.inputs.intended
-
-    @property
-    def objects_asm(self):
-        return self.inputs.objects_asm
-
-    @property
-    def traj_asm(self):
-        return self.inputs.traj_asm
-
-    @property
-    def late(self):
-        return self.worker.late
-
-    def on_frame(self, msg: can.Message, now: float) -> None:
-        self.inputs.on_frame(msg, now)
-
     def raise_fault(self, f: Fault, now: float) -> None:
         self.fault_book.raise_fault(f, now)
 

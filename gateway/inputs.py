@@ -1,7 +1,8 @@
 """The gateway's CAN inputs: one table of the input messages (timeout and what an accepted frame does),
 consumed by one generic receive path (``Inputs.on_frame``: transport checks, decode with CRC/DLC/range/
-SecOC, counter, sender clock, then the message's own acceptance), and the latest valid inputs it keeps.
-A new input is one row of ``INPUTS`` and one acceptance method."""
+SecOC, counter, sender clock, then the message's own acceptance), the latest valid inputs it keeps, and
+their staleness (``Inputs.stale``, from the same table). A new input is one row of ``INPUTS`` and one
+acceptance method."""
 
 from __future__ import annotations
 
@@ -26,11 +27,15 @@ log = logging.getLogger("fsgw")
 
 @dataclass(frozen=True)
 class InputSpec:
-    """One input message: the config field of its timeout and its acceptance (False: rejected by it)."""
+    """One input message: the config field of its timeout, its acceptance (False: rejected by it), the
+    fault its stream raises when stale, and the arrival time of the stream's latest valid value (None:
+    none yet): the stream is stale when that is older than the timeout or the message's checks invalidated it."""
 
     message: str
     timeout: Callable[[Config], float]
     accept: Callable[["Inputs", Decoded, float], bool]
+    stale_fault: Fault
+    latest: Callable[["Inputs"], float | None]
 
 
 class Inputs:
@@ -45,7 +50,6 @@ class Inputs:
         self.fault_book = faults
         self.rejected = rejected
         self.on_object_list = on_object_list
-        self.specs = {s.message: s for s in INPUTS}
         self.rx = {s.message: RxState(s.message, s.timeout(config)) for s in INPUTS}
         self.objects_asm = Assembler("ListId", "NumObjects", "ObjIndex")
         self.traj_asm = Assembler("TrajId", "NumPoints", "PointIndex")
@@ -63,7 +67,7 @@ class Inputs:
         d = self._decoded(msg, now)
         if d is None or d.name == SYNC_MESSAGE:              # a sync is taken by the codec's SecOC
             return
-        spec, st = self.specs.get(d.name), self.rx.get(d.name)
+        spec, st = SPECS.get(d.name), self.rx.get(d.name)
         if spec is None:                                     # a valid message that is not an input of ours
             self._reject("not_an_input", now)
             return
@@ -163,14 +167,10 @@ class Inputs:
     def stale(self, now: float) -> Fault:
         """EGO_STALE, OBJECTS_STALE and TRAJ_STALE as they hold at ``now``."""
         out = Fault(0)
-        if self.rx["EgoState"].stale(now):
-            out |= Fault.EGO_STALE
-        if _too_old(self.objects, now, self.cfg.objects_timeout_s) or \
-                self.rx["ObjectListHeader"].invalid or self.rx["ObjectData"].invalid:
-            out |= Fault.OBJECTS_STALE
-        if _too_old(self.intended, now, self.cfg.traj_timeout_s) or \
-                self.rx["IntendedTrajHeader"].invalid or self.rx["IntendedTrajPoint"].invalid:
-            out |= Fault.TRAJ_STALE
+        for spec in INPUTS:
+            st, arrival = self.rx[spec.message], spec.latest(self)
+            if st.invalid or arrival is None or now - arrival > st.timeout:
+                out |= spec.stale_fault
         return out
 
     def ego_now(self, now: float) -> tuple[float, float, float, float] | None:
@@ -193,20 +193,34 @@ class Inputs:
                 "assembly_errors": {"objects": dict(self.objects_asm.errors), "trajectory": dict(self.traj_asm.errors)}}
 
 
+def _ego_arrival(i: Inputs) -> float | None:
+    return i.ego.arrival if i.ego is not None else None
+
+
+def _objects_arrival(i: Inputs) -> float | None:
+    return i.objects.header.arrival if i.objects is not None else None
+
+
+def _intended_arrival(i: Inputs) -> float | None:
+    return i.intended.header.arrival if i.intended is not None else None
+
+
 INPUTS: tuple[InputSpec, ...] = (
-    InputSpec(message="EgoState", timeout=lambda c: c.ego_timeout_s, accept=Inputs._accept_ego),
-    InputSpec(message="ObjectListHeader", timeout=lambda c: c.objects_timeout_s, accept=Inputs._accept_object_header),
-    InputSpec(message="ObjectData", timeout=lambda c: c.objects_timeout_s, accept=Inputs._accept_object),
-    InputSpec(message="IntendedTrajHeader", timeout=lambda c: c.traj_timeout_s, accept=Inputs._accept_traj_header),
-    InputSpec(message="IntendedTrajPoint", timeout=lambda c: c.traj_timeout_s, accept=Inputs._accept_traj_point),
+    InputSpec(message="EgoState", timeout=lambda c: c.ego_timeout_s, accept=Inputs._accept_ego,
+              stale_fault=Fault.EGO_STALE, latest=_ego_arrival),
+    InputSpec(message="ObjectListHeader", timeout=lambda c: c.objects_timeout_s, accept=Inputs._accept_object_header,
+              stale_fault=Fault.OBJECTS_STALE, latest=_objects_arrival),
+    InputSpec(message="ObjectData", timeout=lambda c: c.objects_timeout_s, accept=Inputs._accept_object,
+              stale_fault=Fault.OBJECTS_STALE, latest=_objects_arrival),
+    InputSpec(message="IntendedTrajHeader", timeout=lambda c: c.traj_timeout_s, accept=Inputs._accept_traj_header,
+              stale_fault=Fault.TRAJ_STALE, latest=_intended_arrival),
+    InputSpec(message="IntendedTrajPoint", timeout=lambda c: c.traj_timeout_s, accept=Inputs._accept_traj_point,
+              stale_fault=Fault.TRAJ_STALE, latest=_intended_arrival),
 )
+SPECS = {s.message: s for s in INPUTS}
 
 
 def _advances(prev: float, new: float) -> bool:
     """``new`` is after ``prev`` on the 32-bit millisecond clock (wrap-around included)."""
     diff = (int(new) - int(prev)) % 2 ** 32
     return 0 < diff < 2 ** 31
-
-
-def _too_old(asm: Assembled | None, now: float, timeout: float) -> bool:
-    return asm is None or now - asm.header.arrival > timeout

@@ -77,7 +77,7 @@ def run_service(cfg: Config, stop: threading.Event | None = None, bus: can.BusAB
         if diag is not None:
             diag.stop(0.5)
         try:
-            gw.bus.shutdown()
+            gw.link.bus.shutdown()
         except Exception:  # noqa: BLE001
             pass
         if recorder is not None:

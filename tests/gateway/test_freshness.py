@@ -87,12 +87,12 @@ def test_a_forged_future_timestamp_through_can_blocks_nothing():
         lp.send_ego = False
         lp.cycle(inject=[real, forged])
         lp.send_ego = True
-        assert lp.gw.stats.rejected["clock_jump"] == 1, (lp.gw.stats.rejected, lp.gw.rx["EgoState"].errors)
+        assert lp.gw.stats.rejected["clock_jump"] == 1, (lp.gw.stats.rejected, lp.gw.inputs.rx["EgoState"].errors)
         assert "CLOCK_JUMP" in lp.gw.last_record.faults
         cmds = lp.run(20)                                # 1 s
         assert "EGO_STALE" not in lp.gw.last_record.faults
         assert mode_names(cmds)[-1] == "NOMINAL"
-        assert lp.gw.rx["EgoState"].clock.jumps == 0
+        assert lp.gw.inputs.rx["EgoState"].clock.jumps == 0
         assert int(Fault.CLOCK_JUMP) == 1024
     finally:
         lp.close()

@@ -83,7 +83,7 @@ def test_wrong_crc_is_rejected(loop):
     loop.cycle(inject=[f])
     assert loop.gw.stats.rejected["crc"] == 1
     assert "E2E_ERROR" in loop.gw.last_record.faults
-    assert abs(loop.gw.ego.signals["PosX"] - loop.vehicle.x) < 5.0      # the corrupted one was not used
+    assert abs(loop.gw.inputs.ego.signals["PosX"] - loop.vehicle.x) < 5.0      # the corrupted one was not used
 
 
 def test_counter_jump_and_repeat_are_rejected(loop):
@@ -96,11 +96,11 @@ def test_counter_jump_and_repeat_are_rejected(loop):
     jump = _frame(loop, "EgoState", dict(_ego_signals(loop, dx=30.0), TimestampMs=loop.ms() + 2),
                   counter=(c + 6) % 16)
     loop.cycle(inject=[good, repeat, jump])                   # a repeat and a jump of 6
-    r = loop.gw.rx["EgoState"].errors
+    r = loop.gw.inputs.rx["EgoState"].errors
     assert r["counter_repeat"] == 1 and r["counter_jump"] == 1
     assert loop.gw.stats.rejected["counter"] == 2
     assert "E2E_ERROR" in loop.gw.last_record.faults
-    assert abs(loop.gw.ego.signals["PosX"] - loop.vehicle.x) < 5.0
+    assert abs(loop.gw.inputs.ego.signals["PosX"] - loop.vehicle.x) < 5.0
 
 
 def test_repeated_counter_errors_invalidate_until_recovery(loop):
@@ -109,13 +109,13 @@ def test_repeated_counter_errors_invalidate_until_recovery(loop):
     c = loop.sender.counters["EgoState"]
     cmds = [loop.cycle(inject=[_frame(loop, "EgoState", _ego_signals(loop), counter=c) for _ in range(4)])
             for _ in range(2)]                                 # counter repeats: the score saturates
-    assert loop.gw.rx["EgoState"].invalid
+    assert loop.gw.inputs.rx["EgoState"].invalid
     assert "EGO_STALE" in loop.gw.last_record.faults
     assert loop.gw.active is active or loop.gw.active.adopted_at <= active.adopted_at + 0.2
     loop.send_ego = True
     for _ in range(6):
         loop.cycle()
-    assert not loop.gw.rx["EgoState"].invalid and loop.gw.last_record.verdict == "VERIFIED"
+    assert not loop.gw.inputs.rx["EgoState"].invalid and loop.gw.last_record.verdict == "VERIFIED"
     del cmds
 
 
@@ -140,7 +140,7 @@ def test_out_of_range_value_is_rejected(loop):
     loop.cycle(inject=[f])
     assert loop.gw.stats.rejected["range"] == 1, loop.gw.stats.rejected
     assert "RANGE_ERROR" in loop.gw.last_record.faults
-    assert loop.gw.ego.signals["Speed"] < 100
+    assert loop.gw.inputs.ego.signals["Speed"] < 100
 
 
 def test_incomplete_object_list_and_mismatched_ids_are_rejected(loop):
@@ -150,21 +150,21 @@ def test_incomplete_object_list_and_mismatched_ids_are_rejected(loop):
     s.list_id += 1
     hdr = s.frame("ObjectListHeader", {"TimestampMs": loop.ms() + 3, "ListId": s.list_id, "NumObjects": 2})
     one = s.frame("ObjectData", dict(static(200.0, 0.0), ListId=s.list_id, ObjIndex=0))
-    before = loop.gw.objects
+    before = loop.gw.inputs.objects
     loop.cycle(inject=[hdr, one])
     loop.cycle()                                                        # expires after one period
-    assert loop.gw.objects_asm.errors["incomplete"] >= 1
-    assert loop.gw.objects is before                                    # never used
+    assert loop.gw.inputs.objects_asm.errors["incomplete"] >= 1
+    assert loop.gw.inputs.objects is before                                    # never used
     # a trajectory whose points carry another TrajId
     loop.send_traj = False
     s.traj_id += 1
     th = s.frame("IntendedTrajHeader", {"TimestampMs": loop.ms() + 4, "TrajId": s.traj_id, "NumPoints": 2,
                                         "DtMs": 100})
     pt = s.frame("IntendedTrajPoint", {"TrajId": s.traj_id + 1, "PointIndex": 0, "PosX": 1.0, "PosY": 0.0})
-    before_t = loop.gw.intended
+    before_t = loop.gw.inputs.intended
     loop.cycle(inject=[th, pt])
-    assert loop.gw.traj_asm.errors["id_mismatch"] == 1
-    assert loop.gw.intended is before_t
+    assert loop.gw.inputs.traj_asm.errors["id_mismatch"] == 1
+    assert loop.gw.inputs.intended is before_t
 
 
 @pytest.mark.parametrize("stream, flag", [("send_ego", "EGO_STALE"), ("send_traj", "TRAJ_STALE"),
@@ -217,7 +217,7 @@ def test_deadline_miss_still_sends_on_time():
 
         lp.gw.verifier.verify = slow
         durations, sent_before = [], len(lp.commands)
-        late_before = len(lp.gw.late)              # the warm-up's own first verification may have run late
+        late_before = len(lp.gw.worker.late)              # the warm-up's own first verification may have run late
         for _ in range(20):                        # paced in real time, as the service runs
             t = time.perf_counter()
             lp.cycle()
@@ -231,8 +231,8 @@ def test_deadline_miss_still_sends_on_time():
         assert len(lp.commands) == sent_before + 20         # and every cycle sent its command
         # each discarded late result is kept with its wall time and the CPU time its thread got: a
         # verifier that sleeps gets (almost) none
-        assert len(lp.gw.late) > late_before
-        for lv in list(lp.gw.late)[late_before:]:
+        assert len(lp.gw.worker.late) > late_before
+        for lv in list(lp.gw.worker.late)[late_before:]:
             assert lv.wall_ms >= 1e3 * hang and lv.thread_cpu_ms < lv.wall_ms - 50, lv
     finally:
         lp.close()
@@ -388,7 +388,8 @@ def test_receiver_thread_decodes_frames_as_they_arrive_in_order():
                 time.sleep(0.002)
             lp.t += 0.05
         with lp.gw.lock:
-            assert lp.gw.ego is not None and lp.gw.objects is not None and lp.gw.intended is not None
+            inputs = lp.gw.inputs
+            assert inputs.ego is not None and inputs.objects is not None and inputs.intended is not None
             frames = lp.gw.stats.frames
             assert frames >= 40 * 3
             assert not lp.gw.stats.rejected, dict(lp.gw.stats.rejected)
@@ -409,7 +410,7 @@ def test_receiver_thread_reopens_a_dead_interface():
             time.sleep(0.01)
         assert len(opened) == 1
         assert Fault.BUS_ERROR in gw.faults(time.monotonic())
-        assert gw.bus is opened[0] and gw.tx.bus is opened[0]
+        assert gw.link.bus is opened[0] and gw.tx.bus is opened[0]
     finally:
         gw.close()
         for b in opened:

@@ -34,12 +34,12 @@ def test_random_frames_on_every_id_never_change_the_command():
             frames.append(can.Message(arbitration_id=fid, data=data, is_fd=True, is_extended_id=False))
     rng.shuffle(frames)
     # 1) straight into the receive path: no accepted state changes
-    state = (gw.ego, gw.objects, gw.intended, {k: (s.last_counter, s.score, s.invalid, s.last)
-                                               for k, s in gw.rx.items()})
+    state = (gw.inputs.ego, gw.inputs.objects, gw.inputs.intended, {k: (s.last_counter, s.score, s.invalid, s.last)
+                                               for k, s in gw.inputs.rx.items()})
     for f in frames:
-        gw.on_frame(f, lp.t)
-    after = (gw.ego, gw.objects, gw.intended, {k: (s.last_counter, s.score, s.invalid, s.last)
-                                               for k, s in gw.rx.items()})
+        gw.inputs.on_frame(f, lp.t)
+    after = (gw.inputs.ego, gw.inputs.objects, gw.inputs.intended, {k: (s.last_counter, s.score, s.invalid, s.last)
+                                               for k, s in gw.inputs.rx.items()})
     assert after[0] is state[0] and after[1] is state[1] and after[2] is state[2]
     assert after[3] == state[3]
     rejected = sum(gw.stats.rejected.values())

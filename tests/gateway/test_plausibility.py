@@ -71,7 +71,7 @@ def test_a_spoofed_standstill_behind_the_vehicle_is_rejected_through_can():
         lp.send_ego = True
         assert lp.gw.stats.rejected["implausible"] == 1
         assert "EGO_IMPLAUSIBLE" in lp.gw.last_record.faults and int(Fault.EGO_IMPLAUSIBLE) == 2048
-        assert abs(lp.gw.ego.signals["PosX"] - lp.vehicle.x) < 2.0          # the real one is kept
+        assert abs(lp.gw.inputs.ego.signals["PosX"] - lp.vehicle.x) < 2.0          # the real one is kept
         cmds = lp.run(10)
         assert mode_names(cmds)[-1] == "NOMINAL" and lp.gw.stats.rejected["implausible"] == 1
     finally:

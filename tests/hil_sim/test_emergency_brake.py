@@ -21,11 +21,11 @@ def test_the_planners_emergency_brake_is_verified_within_one_cycle(where):
     seen = []
 
     def on_cycle(gw, t, cmd):
-        it = gw.intended
+        it = gw.inputs.intended
         if it is None:
             return
         seen.append((t, float(it.items[0].signals["LonAccel"]), int(it.header.signals["TrajId"]),
-                     gw.active.traj_id if gw.active else None, float(gw.ego.signals["LonAccel"])))
+                     gw.active.traj_id if gw.active else None, float(gw.inputs.ego.signals["LonAccel"])))
 
     r = run_scenario(where(load_scenario("overtaking-cut-in")), on_cycle=on_cycle)
     assert not r.collision, r.collided_with

@@ -17,12 +17,12 @@ import logging
 import math
 import threading
 import time
-from collections import deque
 from typing import Any
 
 import numpy as np
 
 from .config import ZenohConfig
+from .taps import DropOldest
 
 log = logging.getLogger("fsgw.diag")
 SCHEMA_VERSION = 1
@@ -109,20 +109,19 @@ class Diagnostics:
         self.vid = vehicle_id
         self.zc = zc
         self.map_doc = map_payload(road) if road is not None else None
-        self.queue: deque = deque(maxlen=zc.queue_size)
-        self.dropped = 0
+        self.queue = DropOldest(zc.queue_size)
         self.published = 0
         self.errors = 0
-        self._wake = threading.Event()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.ready = threading.Event()
 
+    @property
+    def dropped(self) -> int:
+        return self.queue.dropped
+
     def publish(self, kind: str, payload: Any) -> None:
-        if len(self.queue) == self.queue.maxlen:
-            self.dropped += 1
-        self.queue.append((kind, payload))
-        self._wake.set()
+        self.queue.put((kind, payload))
 
     def start(self) -> None:
         self._thread = threading.Thread(target=self._run, name="fsgw-diag", daemon=True)
@@ -130,7 +129,7 @@ class Diagnostics:
 
     def stop(self, timeout: float = 1.0) -> None:
         self._stop.set()
-        self._wake.set()
+        self.queue.wake()
         if self._thread is not None:
             self._thread.join(timeout)
 
@@ -153,8 +152,7 @@ class Diagnostics:
             self.ready.set()
             map_t = -math.inf
             while not self._stop.is_set():
-                self._wake.wait(0.2)
-                self._wake.clear()
+                self.queue.wait(0.2)
                 if self.map_doc is not None and time.monotonic() - map_t >= MAP_PERIOD_S:
                     map_t = time.monotonic()
                     try:
@@ -163,8 +161,7 @@ class Diagnostics:
                     except Exception as exc:  # noqa: BLE001
                         self.errors += 1
                         log.warning("diagnostics publish failed: %s", exc)
-                while self.queue:
-                    kind, payload = self.queue.popleft()
+                for kind, payload in self.queue.drain():
                     try:
                         body = self._encode(kind, payload)
                         pubs[kind].put(body)

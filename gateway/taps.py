@@ -6,10 +6,41 @@ from __future__ import annotations
 import logging
 import threading
 from collections import deque
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 log = logging.getLogger("fsgw.taps")
 Tap = Callable[[str, Any], None]
+
+
+class DropOldest:
+    """A bounded queue that never blocks its producer (the control loop): when full, the oldest item goes,
+    counted in ``dropped``; the consumer thread waits for items and drains them."""
+
+    def __init__(self, maxlen: int) -> None:
+        self.items: deque = deque(maxlen=maxlen)
+        self.dropped = 0
+        self._wake = threading.Event()
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def put(self, item: Any) -> None:
+        if len(self.items) == self.items.maxlen:
+            self.dropped += 1
+        self.items.append(item)
+        self._wake.set()
+
+    def wake(self) -> None:
+        self._wake.set()
+
+    def wait(self, timeout: float) -> None:
+        """Until an item is put (or ``wake``), at most ``timeout`` [s]."""
+        self._wake.wait(timeout)
+        self._wake.clear()
+
+    def drain(self) -> Iterator[Any]:
+        while self.items:
+            yield self.items.popleft()
 
 
 class QueuedTap:
@@ -17,25 +48,22 @@ class QueuedTap:
 
     def __init__(self, fn: Tap, maxlen: int = 256, name: str = "fsgw-tap") -> None:
         self.fn = fn
-        self.queue: deque = deque(maxlen=maxlen)
-        self.dropped = 0
-        self._wake = threading.Event()
+        self.queue = DropOldest(maxlen)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
+    @property
+    def dropped(self) -> int:
+        return self.queue.dropped
+
     def __call__(self, kind: str, payload: Any) -> None:
-        if len(self.queue) == self.queue.maxlen:
-            self.dropped += 1
-        self.queue.append((kind, payload))
-        self._wake.set()
+        self.queue.put((kind, payload))
 
     def _run(self) -> None:
         while not self._stop.is_set() or self.queue:
-            self._wake.wait(0.2)
-            self._wake.clear()
-            while self.queue:
-                kind, payload = self.queue.popleft()
+            self.queue.wait(0.2)
+            for kind, payload in self.queue.drain():
                 try:
                     self.fn(kind, payload)
                 except Exception:  # noqa: BLE001 - a viewer's tap must never take the gateway down
@@ -44,7 +72,7 @@ class QueuedTap:
     def close(self, timeout: float = 2.0) -> None:
         """Deliver what is queued, then stop."""
         self._stop.set()
-        self._wake.set()
+        self.queue.wake()
         self._thread.join(timeout)
 
 

@@ -48,7 +48,10 @@ def main() -> int:
         for p in spinners:
             p.kill()
     diff = differences(idle, loaded)
-    doc = {"family": a.family, "seeds": a.seeds, "busy_loops_beside_the_second": 2, "wall_s": [t_idle, t_loaded],
+    head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True)
+    commit = head.stdout.strip() or None
+    doc = {"commit": commit, "family": a.family, "seeds": a.seeds, "busy_loops_beside_the_second": 2,
+           "wall_s": [t_idle, t_loaded],
            "ignored_wall_clock_fields": sorted(WALL_CLOCK_FIELDS), "differences": diff,
            "identical": not diff, "interventions": idle["interventions"],
            "cycle_ms_median": [[r["cycle_ms_median"] for r in d["results"]] for d in (idle, loaded)]}

@@ -13,5 +13,5 @@ def unhurried(p: Params | None = None) -> Params:
     and the search then returns another safe fail-safe: 1-3 in 60 runs of the paper's cut-in experiment
     braked, with two CPU hogs beside). Timing is bench/verifier_bench.py's and the gateway tests' business."""
     p = p or Params()
-    return dataclasses.replace(p, failsafe=dataclasses.replace(
-        p.failsafe, osqp_time_limit=0.25, osqp_time_limit_brake=0.25))
+    return dataclasses.replace(p, solver=dataclasses.replace(
+        p.solver, osqp_time_limit=0.25, osqp_time_limit_brake=0.25))

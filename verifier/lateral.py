@@ -57,7 +57,7 @@ class LateralQP:
     """Set up once for N; each call updates the speed-dependent matrix values and the bounds."""
 
     def __init__(self, params: Params, qp_class: type[CheckedQP] = CheckedQP) -> None:
-        fp, vp = params.failsafe, params.vehicle
+        fp, vp, sv = params.failsafe, params.vehicle, params.solver
         self.params = params
         N = fp.steps
         self.N = N
@@ -77,8 +77,8 @@ class LateralQP:
         l[:4 * N] = u[:4 * N] = 0.0
         col = np.r_[np.tile([1.0, 0.1, 0.01, 0.01], N), np.full(N, 0.1)]
         self.qp = qp_class(sp.diags(self.pdiag, format="csc"), np.zeros(self.n), A, l, u, col_scale=col, rho=1.0,
-                            residual_tolerance=self._row_tolerances(), name='lateral QP', eps_abs=fp.osqp_eps_abs,
-                            eps_rel=fp.osqp_eps_rel, max_iter=fp.osqp_max_iter, time_limit=fp.osqp_time_limit,
+                            residual_tolerance=self._row_tolerances(), name='lateral QP', eps_abs=sv.osqp_eps_abs,
+                            eps_rel=sv.osqp_eps_rel, max_iter=sv.osqp_max_iter, time_limit=sv.osqp_time_limit,
                             adaptive_rho=True, adaptive_rho_interval=25,
                             # A changes on every call (v-dependent dynamics) and col_scale evens out the
                             # variables already: one equilibration pass per update is enough
@@ -86,7 +86,7 @@ class LateralQP:
                             # polish.py's certified polish runs anyway; OSQP's own fails on most of these QPs
                             check_termination=10, polishing=False,
                             polisher=ReducedPolisher(A, np.arange(4 * N), np.arange(4 * N)),
-                            polish_after=fp.polish_after)
+                            polish_after=sv.polish_after)
 
     def _constraints(self) -> sp.csc_matrix:
         """A at unit speed and zero reference curvature: dynamics rows (4 per step), circle rows (3 per step),
@@ -183,7 +183,7 @@ class LateralQP:
         [s] for OSQP (None: the configured one); ``start_from`` = (x, y, shift): the optimum of an earlier
         solve (LatSolution.optimum) whose start lies ``shift`` steps before this one, to start from;
         ``psi_max``: a tighter bound on |ψ| than PSI_MAX (the footprint's lateral reach depends on it)."""
-        fp, vp = self.params.failsafe, self.params.vehicle
+        fp, vp, sv = self.params.failsafe, self.params.vehicle, self.params.solver
         N = self.N
         x0, v, kref, d_min, d_max = self._checked(x0, v, kappa_ref, d_min, d_max, terminal)
         Ax, rhs = self._dynamics(x0, v, kref)
@@ -201,7 +201,7 @@ class LateralQP:
         q[self._ix_d] = -2 * fp.w_d * d_target
         q[self._ix_kappa] = -2 * fp.w_kappa * kref[1:]
         self.qp.update(q=q, l=l, u=u, Ax=Ax)
-        self.qp.set_limits(QPLimits(fp.osqp_time_limit if time_limit is None else time_limit, max_iter))
+        self.qp.set_limits(QPLimits(sv.osqp_time_limit if time_limit is None else time_limit, max_iter))
         if start_from is not None and start_from[0].shape == (self.n,) and start_from[1].shape == (self.m,):
             self.qp.guess(*self.shifted(*start_from))
         res = self.qp.solve()

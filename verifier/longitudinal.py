@@ -51,7 +51,7 @@ class LongitudinalQP:
     """Set up once for N = params.failsafe.steps; each call only updates vectors (and secant slopes)."""
 
     def __init__(self, params: Params, qp_class: type[CheckedQP] = CheckedQP) -> None:
-        fp, vp = params.failsafe, params.vehicle
+        fp, vp, sv = params.failsafe, params.vehicle, params.solver
         self.params = params
         N = fp.steps
         self.N = N
@@ -71,13 +71,13 @@ class LongitudinalQP:
         hinges = np.r_[np.c_[5 * N + ks, self.r_pos + ks, self.r_slack + ks],
                        np.c_[6 * N + ks, self.r_pos + N + ks, self.r_slack + N + ks]]
         self.qp = qp_class(sp.diags(self._cost_diagonal(), format="csc"), self.q0, A, l, u,
-                            residual_tolerance=fp.residual_tolerance, name='longitudinal QP', eps_abs=fp.osqp_eps_abs,
-                            eps_rel=fp.osqp_eps_rel, max_iter=fp.osqp_max_iter, time_limit=fp.osqp_time_limit,
+                            residual_tolerance=fp.residual_tolerance, name='longitudinal QP', eps_abs=sv.osqp_eps_abs,
+                            eps_rel=sv.osqp_eps_rel, max_iter=sv.osqp_max_iter, time_limit=sv.osqp_time_limit,
                             adaptive_rho=True, adaptive_rho_interval=25, scaling=10,
                             check_termination=10, polishing=True,
                             polisher=ReducedPolisher(A, np.arange(4 * N), np.arange(4 * N), hinges=hinges,
                                                      max_iter=POLISH_ITER),
-                            polish_after=fp.polish_after)
+                            polish_after=sv.polish_after)
         self._alpha = alpha
         self._teva = 1.0
 
@@ -240,7 +240,7 @@ class LongitudinalQP:
         l, u = self._bounds(rel, np.asarray(s_min, dtype=float) - s0, np.asarray(s_max, dtype=float) - s0,
                             a_min, s1_rhs - s0, eva_rhs - s0, alpha, t_eva)
         self.qp.update(l=l, u=u, Ax=Ax)
-        self.qp.set_limits(QPLimits(self.params.failsafe.osqp_time_limit if time_limit is None else time_limit,
+        self.qp.set_limits(QPLimits(self.params.solver.osqp_time_limit if time_limit is None else time_limit,
                                     max_iter))
         if Ax is not None:
             self._alpha, self._teva = alpha, t_eva

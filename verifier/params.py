@@ -169,30 +169,6 @@ class FailSafeParams:
     w_kappa: float = 40.0
     w_kappa_dot: float = 20.0
     w_kappa_ddot: float = 1.0
-    # QP solver bounds (OSQP's x is used only when solved with small residuals)
-    osqp_eps_abs: float = 1e-4
-    osqp_eps_rel: float = 1e-4
-    osqp_max_iter: int = 2000
-    polish_after: int = 100         # both QPs: ADMM iterations before the active-set polish (polish.py);
-                                    # without a certificate ADMM goes on (2x, 4x, ... as many, a polish
-                                    # after each) up to osqp_max_iter and the time limit
-    osqp_time_limit: float = 0.005  # seconds per solve: bounds the tail; a failed solve is "no trajectory"
-    osqp_time_limit_brake: float = 0.002  # braking has a closed-form fallback: spend less on its QP
-    evasive_qp_min_clearance: float = 6.0  # [m] the same for the evasive manoeuvres' longitudinal QP (their
-                                         # closed-form profiles are the fallback): of 234 recorded feasible
-                                         # bench problems, 43 of the 71 that ADMM did not solve in 5 ms lay below
-                                         # 6 m, none of the 163 it solved
-    osqp_time_limit_after_fail: float = 0.0    # an evasive manoeuvre whose longitudinal QP just failed gets
-    lon_fail_memory: int = 10            # this limit for its next lon_fail_memory solves (a problem that did not
-                                         # converge in 5 ms rarely does one step later; its closed-form profile
-                                         # stays the fallback), 2, 4, 8 times as many after further failures
-                                         # at the full limit; a success restores the full limit. 0: no QP in
-                                         # that stretch (bench: at 1 ms, 8 of 75 such solves converged; the
-                                         # same verdicts on 960 scenes without them)
-    brake_qp_min_clearance: float = 2.0   # [m] below this clearance of the full-braking profile (the width of
-                                    # the braking QP's feasible set), the comfort QP is skipped and the
-                                    # full-braking profile is the fail-safe: ADMM needed > 5000 iterations on
-                                    # 140 of the 147 bench problems below 2 m, a few hundred above
     # largest violation of a QP row accepted in a solution, in the row's own units: positions and speeds
     # (below prediction.frame_margin, so still sound), and in the lateral QP headings and curvatures
     # (1e-3 1/m is 0.4 m/s^2 of lateral acceleration at 20 m/s; its answers are active-set polished to
@@ -230,28 +206,61 @@ class FailSafeParams:
 
     def validate(self) -> None:
         _positive(self, "dt", "horizon", "max_intended_duration", "delta_brake", "delta_steer", "brake_heading_limit",
-                  "a_brake_obstacle", "a_lat_evasive", "osqp_time_limit", "residual_tolerance",
+                  "a_brake_obstacle", "a_lat_evasive", "residual_tolerance",
                   "residual_tolerance_heading", "residual_tolerance_curvature", "kinematic_tolerance_speed",
                   "kinematic_tolerance_accel", "kinematic_tolerance_heading")
-        if not (math.isfinite(self.osqp_time_limit_after_fail) and self.osqp_time_limit_after_fail >= 0):
-            raise ParameterError("failsafe.osqp_time_limit_after_fail must be >= 0 (0: no QP while backing off)")
-        if self.lon_fail_memory < 0:
-            raise ParameterError("failsafe.lon_fail_memory must be >= 0 (0: always the full time limit)")
         if self.min_time_to_react < 0:
             raise ParameterError("failsafe.min_time_to_react must be >= 0")
         if self.max_evasive_probes < 0 or self.max_step_back < 1:
             raise ParameterError("failsafe.max_evasive_probes must be >= 0 and failsafe.max_step_back >= 1")
         if self.secant_count < 1:
             raise ParameterError("failsafe.secant_count must be >= 1")
-        if self.brake_qp_min_clearance < 0 or self.evasive_qp_min_clearance < 0:
-            raise ParameterError("failsafe.brake_qp_min_clearance and evasive_qp_min_clearance must be >= 0")
-        if self.osqp_max_iter < 1 or self.polish_after < 0:
-            raise ParameterError("failsafe.osqp_max_iter must be >= 1 and failsafe.polish_after >= 0 "
-                                 "(0: no active-set polish)")
         if not (self.a_lim2 < self.a_lim1 < 0):
             raise ParameterError("failsafe: need a_lim2 < a_lim1 < 0 (eq. 11)")
         if abs(self.horizon / self.dt - self.steps) > 1e-6 or self.steps < 5:
             raise ParameterError("failsafe.horizon must be a multiple (>= 5) of failsafe.dt")
+
+
+@dataclass(frozen=True)
+class SolverParams:
+    """How the two QPs are solved (OSQP, the active-set polish, time limits and when a QP is skipped for its
+    closed-form profile): they change the cost and the time-to-react found, never what counts as safe."""
+
+    osqp_eps_abs: float = 1e-4
+    osqp_eps_rel: float = 1e-4
+    osqp_max_iter: int = 2000
+    polish_after: int = 100         # both QPs: ADMM iterations before the active-set polish (polish.py);
+                                    # without a certificate ADMM goes on (2x, 4x, ... as many, a polish
+                                    # after each) up to osqp_max_iter and the time limit
+    osqp_time_limit: float = 0.005  # seconds per solve: bounds the tail; a failed solve is "no trajectory"
+    osqp_time_limit_brake: float = 0.002  # braking has a closed-form fallback: spend less on its QP
+    evasive_qp_min_clearance: float = 6.0  # [m] the same for the evasive manoeuvres' longitudinal QP (their
+                                         # closed-form profiles are the fallback): of 234 recorded feasible
+                                         # bench problems, 43 of the 71 that ADMM did not solve in 5 ms lay below
+                                         # 6 m, none of the 163 it solved
+    osqp_time_limit_after_fail: float = 0.0    # an evasive manoeuvre whose longitudinal QP just failed gets
+    lon_fail_memory: int = 10            # this limit for its next lon_fail_memory solves (a problem that did not
+                                         # converge in 5 ms rarely does one step later; its closed-form profile
+                                         # stays the fallback), 2, 4, 8 times as many after further failures
+                                         # at the full limit; a success restores the full limit. 0: no QP in
+                                         # that stretch (bench: at 1 ms, 8 of 75 such solves converged; the
+                                         # same verdicts on 960 scenes without them)
+    brake_qp_min_clearance: float = 2.0   # [m] below this clearance of the full-braking profile (the width of
+                                    # the braking QP's feasible set), the comfort QP is skipped and the
+                                    # full-braking profile is the fail-safe: ADMM needed > 5000 iterations on
+                                    # 140 of the 147 bench problems below 2 m, a few hundred above
+
+    def validate(self) -> None:
+        _positive(self, "osqp_time_limit", "osqp_eps_abs", "osqp_eps_rel")
+        if not (math.isfinite(self.osqp_time_limit_after_fail) and self.osqp_time_limit_after_fail >= 0):
+            raise ParameterError("solver.osqp_time_limit_after_fail must be >= 0 (0: no QP while backing off)")
+        if self.lon_fail_memory < 0:
+            raise ParameterError("solver.lon_fail_memory must be >= 0 (0: always the full time limit)")
+        if self.brake_qp_min_clearance < 0 or self.evasive_qp_min_clearance < 0:
+            raise ParameterError("solver.brake_qp_min_clearance and evasive_qp_min_clearance must be >= 0")
+        if self.osqp_max_iter < 1 or self.polish_after < 0:
+            raise ParameterError("solver.osqp_max_iter must be >= 1 and solver.polish_after >= 0 "
+                                 "(0: no active-set polish)")
 
 
 @dataclass(frozen=True)
@@ -261,11 +270,13 @@ class Params:
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     prediction: PredictionParams = field(default_factory=PredictionParams)
     failsafe: FailSafeParams = field(default_factory=FailSafeParams)
+    solver: SolverParams = field(default_factory=SolverParams)
 
     def validate(self) -> "Params":
         self.vehicle.validate()
         self.prediction.validate()
         self.failsafe.validate()
+        self.solver.validate()
         if self.vehicle.a_lon_min < -self.failsafe.a_brake_obstacle - 1e-9:
             # eq. 2 would switch to case 1; we keep case 1 in safe_distance but the terminal constraint
             # uses case 2, which is only valid under |a_b| >= |a_ego| (Sec. IV).
@@ -279,7 +290,7 @@ class Params:
         """Overrides from a nested mapping, e.g. {"vehicle": {"length": 5.0}}; unknown keys are errors."""
         base = Params()
         out = {}
-        for group in ("vehicle", "prediction", "failsafe"):
+        for group in GROUPS:
             sub = data.get(group, {})
             if not isinstance(sub, Mapping):
                 raise ParameterError(f"{group}: expected a table")
@@ -311,9 +322,12 @@ class Params:
                 kw[key] = value
             out[group] = replace(current, **kw)
         for key in data:
-            if key not in ("vehicle", "prediction", "failsafe"):
+            if key not in GROUPS:
                 raise ParameterError(f"{key}: unknown parameter group")
         return Params(**out).validate()
+
+
+GROUPS = ("vehicle", "prediction", "failsafe", "solver")
 
 
 def _positive(obj: Any, *names: str) -> None:

@@ -1,4 +1,4 @@
-"""The longitudinal QP's failure memory (failsafe.osqp_time_limit_after_fail, lon_fail_memory): after an
+"""The longitudinal QP's failure memory (solver.osqp_time_limit_after_fail, lon_fail_memory): after an
 evasive manoeuvre's QP failed, its next solves get the short time limit, a success restores the full one,
 and the verdicts stay safe (the closed-form profile is the fallback either way)."""
 
@@ -51,9 +51,9 @@ def test_a_failed_evasive_qp_gets_the_short_limit_until_memory_runs_out_or_it_su
     evasive manoeuvre to the shoulder (the search may solve it at several starts in one verification)."""
     road, scene = cut_in_scene()
     base = Params()
-    v = Verifier(road, dataclasses.replace(base, failsafe=dataclasses.replace(base.failsafe,
-                                                                               osqp_time_limit_after_fail=short)))
-    fp = v.params.failsafe
+    v = Verifier(road, dataclasses.replace(base, solver=dataclasses.replace(base.solver,
+                                                                             osqp_time_limit_after_fail=short)))
+    fp = v.params.solver
     full = qp_limits(UNLIMITED, fp.osqp_time_limit).max_iter
     short = qp_limits(UNLIMITED, short).max_iter if short > 0 else 0
     m = fp.lon_fail_memory
@@ -91,7 +91,7 @@ def test_a_failed_evasive_qp_gets_the_short_limit_until_memory_runs_out_or_it_su
 
 
 def test_evasive_qp_skipped_on_a_sliver_and_the_closed_form_profile_used():
-    """Below failsafe.evasive_qp_min_clearance (the full-braking profile's room to its bounds) the evasive
+    """Below solver.evasive_qp_min_clearance (the full-braking profile's room to its bounds) the evasive
     longitudinal QP is not run; a closed-form profile is the fail-safe's, and it is still safe."""
     import dataclasses
 
@@ -100,7 +100,7 @@ def test_evasive_qp_skipped_on_a_sliver_and_the_closed_form_profile_used():
     road, scene = cut_in_scene()
     base = Params()
     for clearance, expect_qp in ((0.0, True), (1e9, False)):
-        p = dataclasses.replace(base, failsafe=dataclasses.replace(base.failsafe, evasive_qp_min_clearance=clearance))
+        p = dataclasses.replace(base, solver=dataclasses.replace(base.solver, evasive_qp_min_clearance=clearance))
         v = Verifier(road, p)
         limits, verdict = evasive_limits(v, fail=False)
         assert bool(limits) == expect_qp

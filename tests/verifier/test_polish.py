@@ -116,9 +116,9 @@ def lateral_problem(p: Params):
 
 def test_lateral_qp_polished_equals_a_tight_admm_solve():
     base = Params()
-    fast = dataclasses.replace(base, failsafe=dataclasses.replace(base.failsafe, polish_after=20))
-    tight = dataclasses.replace(base, failsafe=dataclasses.replace(
-        base.failsafe, polish_after=0, osqp_eps_abs=1e-8, osqp_eps_rel=1e-8, osqp_max_iter=200000))
+    fast = dataclasses.replace(base, solver=dataclasses.replace(base.solver, polish_after=20))
+    tight = dataclasses.replace(base, solver=dataclasses.replace(
+        base.solver, polish_after=0, osqp_eps_abs=1e-8, osqp_eps_rel=1e-8, osqp_max_iter=200000))
     args, kw = lateral_problem(base)
     qp = LateralQP(fast)
     sol = qp.solve(*args, **kw)
@@ -193,8 +193,8 @@ def test_longitudinal_polish_eliminates_the_comfort_slacks_exactly():
     a_lim1 (both hinge rows active: the case a plain switch between the two rows cycles on)."""
     base = Params()
     fp = base.failsafe
-    tight = dataclasses.replace(base, failsafe=dataclasses.replace(
-        fp, polish_after=0, osqp_eps_abs=1e-9, osqp_eps_rel=1e-9, osqp_max_iter=400000))
+    tight = dataclasses.replace(base, solver=dataclasses.replace(
+        base.solver, polish_after=0, osqp_eps_abs=1e-9, osqp_eps_rel=1e-9, osqp_max_iter=400000))
     certified = kinks = 0
     for args in braking_problems(base):
         qp = LongitudinalQP(base)

@@ -70,8 +70,8 @@ def platoon_scenes(seed: int, count: int):
 
 def slow_but_exact(params: Params) -> Params:
     """No OSQP time limits: the comparison must not depend on this machine's load."""
-    return dataclasses.replace(params, failsafe=dataclasses.replace(
-        params.failsafe, osqp_time_limit=10.0, osqp_time_limit_brake=10.0, osqp_time_limit_after_fail=10.0))
+    return dataclasses.replace(params, solver=dataclasses.replace(
+        params.solver, osqp_time_limit=10.0, osqp_time_limit_brake=10.0, osqp_time_limit_after_fail=10.0))
 
 
 def test_leaving_out_unreachable_boxes_changes_no_verdict():

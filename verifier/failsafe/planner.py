@@ -122,10 +122,10 @@ class FailSafePlanner(Constraints, Profiles, WarmStarts):
         ego = ctx.ego_lane
         clearance = self.brake_clearance(x0, a_min, s_max_b, rhs_b)
         try:
-            if clearance < self.p.failsafe.brake_qp_min_clearance:
+            if clearance < self.p.solver.brake_qp_min_clearance:
                 raise SolverError(f"clearance {clearance:.1f} m: comfort QP skipped")
             self._warm(Maneuver.BRAKE, ego, ctx, x0)
-            lim = qp_limits(ctx.budget, self.p.failsafe.osqp_time_limit_brake)
+            lim = qp_limits(ctx.budget, self.p.solver.osqp_time_limit_brake)
             lon = self._charged(ctx, self.lon.qp, self.lon.solve, np.array([x0.s, x0.v, x0.a, x0.j]),
                                 s_min_b, s_max_b, a_min, s1_rhs=rhs_b, time_limit=lim.time_limit,
                                 max_iter=lim.max_iter)
@@ -181,17 +181,16 @@ class FailSafePlanner(Constraints, Profiles, WarmStarts):
                     ) -> LonSolution:
         """The comfort QP of an evasive manoeuvre (paused by its back-off after failures), else a
         closed-form profile that meets every hard constraint; SolverError when neither exists."""
-        fp = self.p.failsafe
         s_min_t, s_max_t, rhs_t = bounds_t
         eva_rhs, t_eva = terminal
         # a sliver of a feasible set: ADMM crawls there, and the closed-form profile is the answer
         clearance = self.brake_clearance(x0, -a_brake, s_max_t, rhs_t)
-        skip = clearance < fp.evasive_qp_min_clearance
+        skip = clearance < self.p.solver.evasive_qp_min_clearance
         backoff = self._lon_backoff.get((man, lane.lane_id))
         if backoff is None:          # after a failure at the full limit: the short one (or no QP) for a while
-            backoff = self._lon_backoff[(man, lane.lane_id)] = Backoff(fp.lon_fail_memory, 3)
+            backoff = self._lon_backoff[(man, lane.lane_id)] = Backoff(self.p.solver.lon_fail_memory, 3)
         full = not skip and backoff.ready()
-        limit = fp.osqp_time_limit if full else fp.osqp_time_limit_after_fail
+        limit = self.p.solver.osqp_time_limit if full else self.p.solver.osqp_time_limit_after_fail
         try:
             if skip:
                 raise SolverError(f"clearance {clearance:.1f} m: comfort QP skipped")
@@ -237,7 +236,7 @@ class FailSafePlanner(Constraints, Profiles, WarmStarts):
         if terminal is not None and terminal[0] > terminal[1]:
             terminal = (lane.center, lane.center)
         t_start = ctx.t0 + x0.k0 * ctx.dt
-        lim = qp_limits(ctx.budget, self.p.failsafe.osqp_time_limit)
+        lim = qp_limits(ctx.budget, self.p.solver.osqp_time_limit)
         start = self._lat_start(man, lane, lon, t_start, ctx.dt)
         lat = self._charged(ctx, self.lat.qp, self.lat.solve, np.array([x0.d, x0.psi, x0.kappa, x0.kappa_dot]),
                             lon.v, lon.a, kref, lane.center, dmin, dmax, terminal, time_limit=lim.time_limit,

@@ -1,7 +1,7 @@
 """Exponential back-off of an expensive attempt that keeps failing (pure state, no clock: it counts calls).
 
 Used where a costly try usually pays but, once it has failed, tends to fail again for a while: the direct
-polish of a QP (qp.py) and the full time limit of an evasive manoeuvre's longitudinal QP (failsafe.py).
+polish of a QP (qp/checked.py) and the full time limit of an evasive manoeuvre's longitudinal QP (failsafe/planner.py).
 """
 
 from __future__ import annotations

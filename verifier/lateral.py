@@ -16,7 +16,7 @@ import scipy.sparse as sp
 from .errors import SolverError
 from .params import Params
 from .memory import shifted_steps
-from .polish import ReducedPolisher
+from .qp import ReducedPolisher
 from .budget import QPLimits
 from .qp import CheckedQP, csc_positions
 
@@ -83,7 +83,7 @@ class LateralQP:
                             # A changes on every call (v-dependent dynamics) and col_scale evens out the
                             # variables already: one equilibration pass per update is enough
                             scaling=1,
-                            # polish.py's certified polish runs anyway; OSQP's own fails on most of these QPs
+                            # qp/polish.py's certified polish runs anyway; OSQP's own fails on most of these QPs
                             check_termination=10, polishing=False,
                             polisher=ReducedPolisher(A, np.arange(4 * N), np.arange(4 * N)),
                             polish_after=sv.polish_after)

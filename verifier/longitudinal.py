@@ -4,7 +4,7 @@ Sparse formulation with the states as variables (better conditioned than a conde
 relative to s0. Constraints: exact discretisation of eq. 8, collision bounds s_min <= s <= s_max
 (eq. 9, 19, 20), box limits (eq. 10), comfort slacks (eq. 11), terminal invariably-safe-set constraints
 (secant safe distance eq. 25-26 and evasive distance eq. 24). Cost eq. 12. An answer is OSQP's or the
-active-set polish of polish.py (the comfort slacks eliminated as hinges), tried first from the same
+active-set polish of qp/polish.py (the comfort slacks eliminated as hinges), tried first from the same
 manoeuvre's optimum of the last start, shifted (warm_start).
 """
 
@@ -18,7 +18,7 @@ import scipy.sparse as sp
 from .errors import SolverError
 from .params import Params
 from .memory import shifted_steps
-from .polish import ReducedPolisher
+from .qp import ReducedPolisher
 from .budget import QPLimits
 from .qp import CheckedQP, csc_positions
 from .safe_distance import secants

@@ -229,7 +229,7 @@ class SolverParams:
     osqp_eps_abs: float = 1e-4
     osqp_eps_rel: float = 1e-4
     osqp_max_iter: int = 2000
-    polish_after: int = 100         # both QPs: ADMM iterations before the active-set polish (polish.py);
+    polish_after: int = 100         # both QPs: ADMM iterations before the active-set polish (qp/polish.py);
                                     # without a certificate ADMM goes on (2x, 4x, ... as many, a polish
                                     # after each) up to osqp_max_iter and the time limit
     osqp_time_limit: float = 0.005  # seconds per solve: bounds the tail; a failed solve is "no trajectory"

@@ -1,4 +1,4 @@
-"""The active-set polish (verifier/polish.py): certified answers only, equal to a high-accuracy solve."""
+"""The active-set polish (verifier/qp/polish.py): certified answers only, equal to a high-accuracy solve."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from verifier import Params
 from verifier.errors import SolverError
 from verifier.lateral import LateralQP
 from verifier.longitudinal import LongitudinalQP
-from verifier.polish import ReducedPolisher
+from verifier.qp import ReducedPolisher
 
 N = 12
 

@@ -1,4 +1,4 @@
-"""CheckedQP's direct polish (verifier/qp.py): a solve that starts from the last certified optimum and
+"""CheckedQP's direct polish (verifier/qp/checked.py): a solve that starts from the last certified optimum and
 skips OSQP must give the same optimum as a fresh solve, and the data it held back must reach OSQP when a
 later solve needs it."""
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from tests.verifier.test_polish import N, mpc
-from verifier.polish import ReducedPolisher
+from verifier.qp import ReducedPolisher
 from verifier.errors import SolverError
 from verifier.qp import CheckedQP
 

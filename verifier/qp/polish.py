@@ -18,7 +18,7 @@ construction): it is the QP's optimum up to rounding, whatever iterate it starte
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg as sla
@@ -35,6 +35,44 @@ class Polished:
     x: np.ndarray
     y: np.ndarray
     iterations: int
+
+
+@dataclass(eq=False)
+class _Reduced:
+    """The QP in the inputs w: x = M w + c (states eliminated, slacks at 0), cost 0.5 w'H0 w + g0'w, the
+    inequality rows G0 w within [lo, hi]; ``pd``: P's diagonal if P is diagonal; ``data``: A's entries."""
+
+    data: np.ndarray
+    k: int
+    M: np.ndarray
+    c: np.ndarray
+    pd: np.ndarray | None
+    H0: np.ndarray
+    g0: np.ndarray
+    AI: sp.csr_matrix
+    G0: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class _Hinges:
+    """The comfort slacks in the reduced QP: each slack's own and coupling rows (``rows``, (2, n) indices
+    among the inequality rows) coef s + Gh w >= lh, its costs p_s s^2 / 2 + q_s s."""
+
+    n: int
+    rows: np.ndarray = field(default_factory=lambda: np.zeros((2, 0), dtype=np.int64))
+    coef: np.ndarray = field(default_factory=lambda: np.zeros((2, 0)))
+    lh: np.ndarray = field(default_factory=lambda: np.zeros((2, 0)))
+    Gh: np.ndarray = field(default_factory=lambda: np.zeros((2, 0, 0)))
+    q_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    p_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    row_coef: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    quad: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    p_q: np.ndarray = field(default_factory=lambda: np.zeros((0, 1)))
+
+
+_NO_HINGES = _Hinges(n=0)
 
 
 class ReducedPolisher:
@@ -163,17 +201,27 @@ class ReducedPolisher:
         state, can miss the bounds by metres, while the multipliers' pattern still fits). ``deadline``
         (time.perf_counter() seconds): no working-set update starts after it (a real-time solve's budget).
         """
-        # long: the working-set iteration's steps (state elimination, hinge fixing, KKT solve,
-        # certificate, update) share about twenty arrays on the QP hot path; split, they would be passed
-        # around or read from attributes inside the inner loop
-        E, I, dep, ind = self.eq_rows, self.ineq, self.dep, self.ind
+        red = self._reduced(P, q, A, l, u)
+        if red is None:
+            return None
+        hinge = self._hinge_rows(red, q) if self.slack.size else _NO_HINGES
+        if hinge is None:
+            return None
+        lower, upper, on1 = self._first_working_set(red, hinge, x, y, duals_only)
+        return self._iterate(red, hinge, P, q, A, l, u, lower, upper, on1,
+                             self.max_iter if max_iter is None else max_iter, duals_only, deadline)
+
+    def _reduced(self, P: sp.spmatrix, q: np.ndarray, A: sp.spmatrix, l: np.ndarray,
+                 u: np.ndarray) -> _Reduced | None:
+        """The QP in the inputs w: the states eliminated through the dynamics (x[dep] = T w + t, one banded
+        solve of Ex [t T] = [l_E -Eu]), every slack at 0; None if A is not of the polisher's pattern."""
+        E, dep, ind = self.eq_rows, self.dep, self.ind
         lE = l[E]
         if A.shape != self.shape or A.nnz != self.nnz or not (lE == u[E]).all():
             return None
         data = A.data
         if not (data[self._diag] == 1.0).all():
             return None
-        # x[dep] = T w + t with w = x[ind]: one banded solve of Ex [t T] = [l_E -Eu]
         ab = self._ab
         ab[self._ab_at] = data[self._ex[0]]
         rhs = self._rhs
@@ -189,11 +237,9 @@ class ReducedPolisher:
         M[dep] = T
         c = self._c
         c[dep] = t
-        S = self.slack
-        nh = S.size
-        if nh:
-            M[S] = 0.0
-            c[S] = 0.0
+        if self.slack.size:
+            M[self.slack] = 0.0
+            c[self.slack] = 0.0
         diag = self._diagonal(P)
         if diag is not None:           # both fail-safe QPs: H = T' P_dd T + P_ii, g = T'(P_dd t + q_d) + q_i
             pd, pd_dep, pd_ind = diag
@@ -209,28 +255,43 @@ class ReducedPolisher:
         AI.data[:] = data[self._ai_pos]
         G0 = AI @ M                    # the rows' dependence on the inputs with every slack at 0
         h0 = AI @ c
-        yI = y[I]
-        lo0, hi0 = l[I] - h0, u[I] - h0          # row bounds less the rows' value at w = 0, slacks at 0
-        if nh:
-            hi_, hpos = self._h_i, self._h_pos
-            if pd is None or not (np.isinf(hi0[hi_]).all() and np.isfinite(lo0[hi_]).all()):
-                return None            # hinges need a diagonal P and lower-bound rows (s >= 0, a + s >= a_lim)
-            coef = data[hpos]          # (2, nh): the slack's coefficient in its own row and its coupling row
-            if not (coef != 0.0).all():
-                return None
-            lh = lo0[hi_]              # each hinge row: coef s + G0 w >= lh
-            Gh = G0[hi_]               # (2, nh, k)
-            q_s, p_s = q[S], pd[S]
+        I = self.ineq
+        return _Reduced(data=data, k=k, M=M, c=c, pd=pd, H0=H0, g0=g0, AI=AI, G0=G0, lo=l[I] - h0, hi=u[I] - h0)
+
+    def _hinge_rows(self, red: _Reduced, q: np.ndarray) -> _Hinges | None:
+        """The comfort slacks' two rows each, in the reduced QP: coef s + G0 w >= lh (None: the layout does
+        not allow the elimination: hinges need a diagonal P and lower-bound rows s >= 0, a + s >= a_lim)."""
+        hi_, S = self._h_i, self.slack
+        if red.pd is None or not (np.isinf(red.hi[hi_]).all() and np.isfinite(red.lo[hi_]).all()):
+            return None
+        coef = red.data[self._h_pos]   # (2, nh): the slack's coefficient in its own row and its coupling row
+        if not (coef != 0.0).all():
+            return None
+        row_coef = np.zeros(self.ineq.size)                  # each hinge row's slack coefficient
+        row_coef[hi_[0]] = coef[0]
+        row_coef[hi_[1]] = coef[1]
+        p_s = red.pd[S]
+        quad = p_s > 0.0                                     # slacks with a quadratic cost (eq. 12's w_slack2)
+        return _Hinges(n=S.size, rows=hi_, coef=coef, lh=red.lo[hi_], Gh=red.G0[hi_], q_s=q[S], p_s=p_s,
+                       row_coef=row_coef, quad=quad, p_q=p_s[quad][:, None])
+
+    def _first_working_set(self, red: _Reduced, hinge: _Hinges, x: np.ndarray, y: np.ndarray,
+                           duals_only: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(rows at their lower bound, rows at their upper bound, slacks fixed by their coupling row): from
+        the multipliers' signs alone (``duals_only``) or OSQP's guess from the iterate."""
+        yI = y[self.ineq]
+        nh, hi_ = hinge.n, hinge.rows
         if duals_only:
             tol = GUESS_TOL * max(float(np.abs(yI).max(initial=0.0)), 1e-12)
             lower = yI < -tol
             upper = yI > tol
         else:                          # OSQP's guess of the active set
-            zI = G0 @ x[ind]
+            zI = red.G0 @ x[self.ind]
             if nh:
-                zI[hi_] += coef * x[S]
-            lower = zI - lo0 < -yI
-            upper = ~lower & (hi0 - zI < yI)
+                zI[hi_] += hinge.coef * x[self.slack]
+            lower = zI - red.lo < -yI
+            upper = ~lower & (red.hi - zI < yI)
+        on1 = np.zeros(nh, dtype=bool)
         if nh:
             # which row fixes each slack: its coupling row where only that is active, else its own bound
             # (both active: the coupling row stays an ordinary working row)
@@ -238,20 +299,43 @@ class ReducedPolisher:
             on1 = act1 & ~act0
             if not duals_only:
                 # neither active in the guess: the row the iterate is nearer to
-                gap = zI[hi_] - lh
+                gap = zI[hi_] - hinge.lh
                 on1 |= ~act0 & ~act1 & (gap[1] < gap[0])
             lower[hi_[0]] = False
             lower[hi_[1]] &= ~on1
             upper[hi_] = False
-        if nh:
-            row_coef = np.zeros(I.size)                  # each hinge row's slack coefficient
-            row_coef[hi_[0]] = coef[0]
-            row_coef[hi_[1]] = coef[1]
-            row_slack = self._row_slack
-            quad = p_s > 0.0                             # slacks with a quadratic cost (eq. 12's w_slack2)
-            p_q = p_s[quad][:, None]
+        return lower, upper, on1
+
+    def _certificate(self, red: _Reduced, A: sp.spmatrix, P: sp.spmatrix, q: np.ndarray, l: np.ndarray,
+                     u: np.ndarray, w: np.ndarray, yI: np.ndarray, it: int) -> Polished | None:
+        """The full solution of an optimal working set: x from the inputs, primal feasibility checked on
+        every row, the dynamics' multipliers from stationarity on the states (Ex' yE = -(Px + q + AI'yI)[dep])."""
+        xs = red.M @ w + red.c
+        zf = A @ xs
+        if (zf < l - PRIMAL_TOL).any() or (zf > u + PRIMAL_TOL).any():
+            return None
+        Px = red.pd * xs if red.pd is not None else P @ xs
+        r = (Px + q + (self._AIT if self._AIT_shared else red.AI.T) @ yI)[self.dep]
+        yE, info = self._tbtrs(self._ab, -r, uplo="L", trans="T", diag="U")
+        if info != 0:
+            return None
+        ys = np.zeros(A.shape[0])
+        ys[self.ineq] = yI
+        ys[self.eq_rows] = yE
+        return Polished(xs, ys, it)
+
+    def _iterate(self, red: _Reduced, hinge: _Hinges, P, q, A, l, u, lower: np.ndarray, upper: np.ndarray,
+                 on1: np.ndarray, max_iter: int, duals_only: bool, deadline: float | None) -> Polished | None:
+        """The working-set iteration: solve the KKT system of the working set, certify, or add the violated
+        rows and drop the wrong-signed ones (and switch the slacks' fixing rows), up to ``max_iter`` times."""
+        # long: each step (slack fixing, KKT solve by its Schur complement with a reused factor, the
+        # violations and multipliers' signs, the update) shares about fifteen arrays on the QP hot path
+        I = self.ineq
+        k, G0, H0, g0, lo0, hi0 = red.k, red.G0, red.H0, red.g0, red.lo, red.hi
+        nh, hi_, coef, lh, Gh, q_s, p_s = hinge.n, hinge.rows, hinge.coef, hinge.lh, hinge.Gh, hinge.q_s, hinge.p_s
+        row_slack, row_coef, quad, p_q = self._row_slack, hinge.row_coef, hinge.quad, hinge.p_q
         L, fkey = None, None
-        for it in range(1, (self.max_iter if max_iter is None else max_iter) + 1):
+        for it in range(1, max_iter + 1):
             if deadline is not None and it > 1 and time.perf_counter() > deadline:
                 return None
             if nh:
@@ -336,22 +420,9 @@ class ReducedPolisher:
                 switch = y_fix > DUAL_TOL * scale
             if not (viol_lo | viol_hi | bad_lo | bad_hi).any() and (switch is None or not switch.any()):
                 if nh:
-                    M[S] = Ms
-                    c[S] = cs
-                xs = M @ w + c
-                zf = A @ xs
-                if (zf < l - PRIMAL_TOL).any() or (zf > u + PRIMAL_TOL).any():
-                    return None
-                # multipliers of the dynamics from stationarity on the states: Ex' yE = -(Px + q + AI'yI)[dep]
-                Px = pd * xs if pd is not None else P @ xs
-                r = (Px + q + (self._AIT if self._AIT_shared else AI.T) @ yI)[dep]
-                yE, info = self._tbtrs(ab, -r, uplo="L", trans="T", diag="U")
-                if info != 0:
-                    return None
-                ys = np.zeros(A.shape[0])
-                ys[I] = yI
-                ys[E] = yE
-                return Polished(xs, ys, it)
+                    red.M[self.slack] = Ms
+                    red.c[self.slack] = cs
+                return self._certificate(red, A, P, q, l, u, w, yI, it)
             if duals_only and not (viol_lo | viol_hi).any() and np.count_nonzero(bad_lo | bad_hi) > 1:
                 # from another problem's multipliers and primal feasible: drop only the most wrong-signed row
                 # (dropping them all at once sent a shifted optimum's working set off at its last steps;

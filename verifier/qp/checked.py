@@ -14,9 +14,9 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from .backoff import Backoff
-from .budget import POLISH_RESERVE_S, POLISH_SHARE, QPLimits
-from .errors import SolverError
+from ..backoff import Backoff
+from ..budget import POLISH_RESERVE_S, POLISH_SHARE, QPLimits
+from ..errors import SolverError
 from .polish import ReducedPolisher
 
 INF = 1e20

@@ -1,0 +1,10 @@
+"""The QPs' solving: ``checked.py`` (CheckedQP: OSQP set up once, checked data updates, the solve strategy
+of warm starts, the active-set polish and ADMM's continuation, every answer checked against the rows) and
+``polish.py`` (the active-set polish with a KKT certificate, in the inputs only)."""
+
+from __future__ import annotations
+
+from .checked import CheckedQP, QPResult, csc_positions
+from .polish import Polished, ReducedPolisher
+
+__all__ = ["CheckedQP", "Polished", "QPResult", "ReducedPolisher", "csc_positions"]

@@ -43,7 +43,8 @@ from bench.stall_probe import StallProbe, stall_counts  # noqa: E402
 
 import can  # noqa: E402
 
-from gateway.app import Gateway, realtime_tuning  # noqa: E402
+from gateway.app import Gateway  # noqa: E402
+from gateway.runtime import realtime_tuning  # noqa: E402
 from gateway.config import Config, ZenohConfig  # noqa: E402
 from hil_sim.frames import InputSender, signing_codecs  # noqa: E402
 from hil_sim.planners import NominalPlanner  # noqa: E402

@@ -36,7 +36,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench import write_json  # noqa: E402
 from bench.stall_probe import StallProbe, stall_counts  # noqa: E402
 
-from gateway.app import Gateway, realtime_tuning  # noqa: E402
+from gateway.app import Gateway  # noqa: E402
+from gateway.runtime import realtime_tuning  # noqa: E402
 from gateway.config import BudgetMode, Config, ZenohConfig  # noqa: E402
 from hil_sim.frames import signing_codecs  # noqa: E402
 from hil_sim.runner import run_scenario  # noqa: E402

@@ -13,10 +13,8 @@ budgeted verification), ``outputs`` (the frames sent), ``faults``, ``records``.
 
 from __future__ import annotations
 
-import gc
 import logging
 import math
-import sys
 import threading
 import time
 from dataclasses import dataclass, field, replace
@@ -36,6 +34,7 @@ from .inputs import Inputs
 from .link import BusLink
 from .outputs import gateway_state, send_command, send_status, send_verified
 from .records import CycleRecord, Stats
+from .runtime import collect_after_cycle, short_switch_interval
 from .schedule import CycleScheduler
 from .snapshot import SceneBuilder
 from .tx import Transmitter
@@ -47,18 +46,6 @@ PRE_COMMAND_FRAMES = 256  # lock-step: frames read before the command (a cycle's
                           # rest after it, so that a flood delays the verification, never the command
 MAX_DRAIN_FRAMES = 10000  # per cycle
 OBJECTS_PERIOD_S = 0.1  # the scene's objects to the diagnostics at most this often (10 Hz)
-GC_FULL_EVERY = 600       # cycles between the full collections a cycle runs after its work (30 s at 20 Hz)
-
-
-def realtime_tuning() -> None:
-    """What the service does once after start-up for a steadier cycle: collect, freeze every object alive
-    so far (the map, lane tables, QP set-ups) out of the cyclic GC, and turn the automatic collector off:
-    each cycle collects after its command and frames are out (``Gateway.collect_garbage``), since an
-    automatic full collection can land inside a verification and take tens of milliseconds (the short GIL
-    switch interval is set by Gateway itself)."""
-    gc.collect()
-    gc.freeze()
-    gc.disable()
 
 
 @dataclass
@@ -111,8 +98,7 @@ class Gateway:
         self._last_status = -math.inf
         self._last_diag_status = -math.inf
         self._last_diag_objects = -math.inf
-        if sys.getswitchinterval() > 0.001:
-            sys.setswitchinterval(0.001)          # the control loop must get the GIL back quickly
+        short_switch_interval()
         # frames queued while starting up (the map and lane tables take a while) are of unknown age
         self.flushed = self.link.flush()
         if self.flushed:
@@ -294,12 +280,7 @@ class Gateway:
                 **self.inputs.errors()}
 
     def collect_garbage(self) -> None:
-        """With the automatic collector off (realtime_tuning), collect after the cycle's work: the young
-        generation every cycle, the middle one every 10th, everything every GC_FULL_EVERY-th cycle."""
-        if gc.isenabled():
-            return
-        n = self.stats.cycles
-        gc.collect(2 if n % GC_FULL_EVERY == 0 else 1 if n % 10 == 0 else 0)
+        collect_after_cycle(self.stats.cycles)
 
     # ------------------------------------------------------------------ the loop
     def run(self, stop: threading.Event, max_cycles: int | None = None, keep_going: bool = False,

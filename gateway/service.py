@@ -12,7 +12,8 @@ import can
 
 from verifier import RoadMap, Verifier
 
-from .app import Gateway, realtime_tuning
+from .app import Gateway
+from .runtime import realtime_tuning
 from .codec import Codec, receive_filters
 from .config import Config, ConfigError
 from .diagnostics import Diagnostics

@@ -422,13 +422,13 @@ def test_cycles_collect_garbage_after_their_work_when_the_automatic_gc_is_off(mo
     frames: young generation every cycle, middle every 10th, full every GC_FULL_EVERY-th."""
     import gc
 
-    import gateway.app as app
+    import gateway.runtime as runtime
 
     calls = []
     was_on = gc.isenabled()
     gc.enable()                                             # a known state, whatever ran before
-    monkeypatch.setattr(app, "GC_FULL_EVERY", 20)
-    monkeypatch.setattr(app.gc, "collect", lambda generation=2: calls.append(generation) or 0)
+    monkeypatch.setattr(runtime, "GC_FULL_EVERY", 20)
+    monkeypatch.setattr(runtime.gc, "collect", lambda generation=2: calls.append(generation) or 0)
     lp = Loop()
     try:
         lp.run(3)

@@ -1,0 +1,34 @@
+"""The interpreter's run-time settings a real-time cycle needs: a short GIL switch interval, the cyclic
+garbage collector frozen and off after start-up, and the collections each cycle runs after its work. (One
+BLAS thread is set by the package itself, before numpy loads.)"""
+
+from __future__ import annotations
+
+import gc
+import sys
+
+GC_FULL_EVERY = 600       # cycles between the full collections a cycle runs after its work (30 s at 20 Hz)
+SWITCH_INTERVAL_S = 0.001  # the control loop must get the GIL back quickly from the worker threads
+
+
+def short_switch_interval() -> None:
+    if sys.getswitchinterval() > SWITCH_INTERVAL_S:
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
+
+
+def realtime_tuning() -> None:
+    """What the service does once after start-up for a steadier cycle: collect, freeze every object alive
+    so far (the map, lane tables, QP set-ups) out of the cyclic GC, and turn the automatic collector off:
+    each cycle collects after its command and frames are out (``collect_after_cycle``), since an automatic
+    full collection can land inside a verification and take tens of milliseconds."""
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+
+
+def collect_after_cycle(cycle: int) -> None:
+    """With the automatic collector off (``realtime_tuning``), the collection after cycle number ``cycle``:
+    the young generation every cycle, the middle one every 10th, everything every GC_FULL_EVERY-th."""
+    if gc.isenabled():
+        return
+    gc.collect(2 if cycle % GC_FULL_EVERY == 0 else 1 if cycle % 10 == 0 else 0)

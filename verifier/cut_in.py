@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .safe_distance import ego_braking_distance
+
 SUBSTEPS = 2        # grid points per time step of the trajectory
 MARGIN = 0.05       # [m] the grid's rounding (see ``violations``)
 
@@ -34,8 +36,7 @@ class CutInRule:
 
     def stopping(self, v: np.ndarray) -> np.ndarray:
         """B(v): the ego's distance to standstill reacting after delta, braking at a_ego."""
-        v = np.maximum(v, 0.0)
-        return v * v / (2 * self.a_ego) + v * self.reaction
+        return ego_braking_distance(np.maximum(v, 0.0), self.a_ego, self.reaction)
 
     def worst_speed(self, v: np.ndarray, cap: np.ndarray | float = np.inf) -> np.ndarray:
         """The changer's speed that lets it be closest: min(its top speed, v*)."""

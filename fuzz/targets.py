@@ -99,7 +99,7 @@ def check_frame(data: bytes) -> bool:
             assert s.minimum is None or v >= s.minimum - 1e-9, (s.name, v)
             assert s.maximum is None or v <= s.maximum + 1e-9, (s.name, v)
     gw = gateway()
-    gw.on_frame(msg, _t[0])
+    gw.inputs.on_frame(msg, _t[0])
     _t[0] += 0.001
     if int(_t[0] * 1000) % 50 == 0:
         gw.snapshot(_t[0])                               # assembled data -> a verifier Scene, or a reason

@@ -95,21 +95,15 @@ class InputStreamTests:
         setattr(lp, self.SENDING, True)
         assert self._recovers(lp)
 
-    def test_a_bad_crc_is_rejected_and_flagged(self, lp):
+    @pytest.mark.parametrize("change, counted, flag", [(_bad_crc, "crc", "E2E_ERROR"), (_short, "dlc", None)],
+                             ids=["bad CRC", "wrong length"])
+    def test_a_broken_frame_is_rejected_counted_and_flagged(self, lp, change, counted, flag):
         lp.warm()
-        before = lp.gw.stats.rejected["crc"]
-        with tampered(lp, self.MESSAGE, _bad_crc) as done:
+        before = lp.gw.stats.rejected[counted]
+        with tampered(lp, self.MESSAGE, change) as done:
             self._cycles_until_tampered(lp, done)
-        assert lp.gw.stats.rejected["crc"] == before + 1
-        assert "E2E_ERROR" in lp.gw.last_record.faults
-        assert self._recovers(lp)
-
-    def test_a_frame_of_the_wrong_length_is_rejected(self, lp):
-        lp.warm()
-        before = lp.gw.stats.rejected["dlc"]
-        with tampered(lp, self.MESSAGE, _short) as done:
-            self._cycles_until_tampered(lp, done)
-        assert lp.gw.stats.rejected["dlc"] == before + 1
+        assert lp.gw.stats.rejected[counted] == before + 1
+        assert flag is None or flag in lp.gw.last_record.faults
         assert self._recovers(lp)
 
 

@@ -3,13 +3,30 @@ interval, with named columns (``OccupancySet``), and the parts it is assembled f
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
 
 @dataclass(frozen=True, eq=False)
-class OccupancySet:
+class Columns:
+    """The per-box columns of the occupancy (their meaning: ``OccupancySet``)."""
+
+    step: np.ndarray
+    obs: np.ndarray
+    s_lo: np.ndarray
+    s_hi: np.ndarray
+    d_lo: np.ndarray
+    d_hi: np.ndarray
+    s_stop: np.ndarray
+    a_brake: np.ndarray
+    follow: np.ndarray
+    cut_in: np.ndarray
+    v_hi: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class OccupancySet(Columns):
     """Boxes [s_lo, s_hi] x [d_lo, d_hi] per time interval k, sorted by k (``offsets`` is CSR).
 
     ``s_stop``: a lower bound on s_b + v_b^2 / (2 |a_b|) of the obstacle (its earliest possible stop),
@@ -26,17 +43,6 @@ class OccupancySet:
     t0: float
     dt: float
     steps: int
-    step: np.ndarray
-    obs: np.ndarray
-    s_lo: np.ndarray
-    s_hi: np.ndarray
-    d_lo: np.ndarray
-    d_hi: np.ndarray
-    s_stop: np.ndarray
-    a_brake: np.ndarray
-    follow: np.ndarray
-    cut_in: np.ndarray
-    v_hi: np.ndarray
     offsets: np.ndarray
     obstacle_ids: tuple[int, ...]
 
@@ -59,22 +65,11 @@ class OccupancySet:
         return np.stack([self.s_lo - radius, self.s_hi + radius, self.d_lo - radius, self.d_hi + radius], axis=1)
 
 
-@dataclass(frozen=True)
-class Rows:
+@dataclass(frozen=True, eq=False)
+class Rows(Columns):
     """A part of an OccupancySet before it is assembled: one entry per box, the OccupancySet's columns by
     name (see there); ``keep``: the entries to keep (None: every one)."""
 
-    step: np.ndarray
-    obs: np.ndarray
-    s_lo: np.ndarray
-    s_hi: np.ndarray
-    d_lo: np.ndarray
-    d_hi: np.ndarray
-    s_stop: np.ndarray
-    a_brake: np.ndarray
-    follow: np.ndarray
-    cut_in: np.ndarray
-    v_hi: np.ndarray
     keep: np.ndarray | None = None
 
     def masked(self, mask: np.ndarray) -> Rows:
@@ -93,7 +88,7 @@ def boxes(step: np.ndarray, obs: np.ndarray, s_lo: np.ndarray, s_hi: np.ndarray,
                 v_hi=np.full(n, np.inf), keep=keep)
 
 
-COLUMNS = ("step", "obs", "s_lo", "s_hi", "d_lo", "d_hi", "s_stop", "a_brake", "follow", "cut_in", "v_hi")
+COLUMNS = tuple(f.name for f in fields(Columns))
 _EMPTY = {"step": np.int64, "obs": np.int64, "follow": bool, "cut_in": bool}
 
 

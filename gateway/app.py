@@ -28,6 +28,7 @@ from . import scenes
 from .codec import Codec
 from .command import ActiveTrajectory, Command, Mode, sample_command
 from .config import Config
+from .resources import road_map, secoc_of
 from .faults import Fault, FaultBook, names
 from .independent import IndependentCheck
 from .inputs import Inputs
@@ -69,8 +70,8 @@ class Gateway:
                  watchdog: Callable[[], None] | None = None,
                  bus_factory: Callable[[], can.BusABC] | None = None) -> None:
         self.cfg = config
-        self.codec = codec or Codec(secoc=config.secoc.gateway())
-        self.verifier = verifier or Verifier(config.road_map(), config.params)
+        self.codec = codec or Codec(secoc=secoc_of(config.secoc))
+        self.verifier = verifier or Verifier(road_map(config), config.params)
         self.verifier.prepare()                       # routes and lane tables before the first cycle
         self.clock = clock
         self.diag = diagnostics

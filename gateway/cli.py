@@ -19,11 +19,12 @@ PLUGIN_GROUP = "fsgw.commands"     # entry points: a function that adds one subc
 
 def cmd_check_config(args: argparse.Namespace) -> int:
     """Validate a configuration file (and the map it names); print a summary or the error."""
-    from .config import ConfigError, load_config
+    from .config import ConfigError
+    from .resources import load_config, road_map
 
     try:
         cfg = load_config(args.file)
-        road = cfg.road_map()
+        road = road_map(cfg)
     except (ConfigError, ValueError) as exc:
         print(f"fsgw: invalid configuration: {exc}", file=sys.stderr)
         return 2
@@ -59,7 +60,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     """Run the gateway service until SIGTERM/SIGINT."""
     import logging
 
-    from .config import ConfigError, load_config
+    from .config import ConfigError
+    from .resources import load_config, road_map
     from .record import RecordError
     from .service import run_service
 
@@ -67,7 +69,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:
         cfg = load_config(args.config)
-        road = cfg.road_map()
+        road = road_map(cfg)
     except (ConfigError, ValueError) as exc:
         print(f"fsgw: invalid configuration: {exc}", file=sys.stderr)
         return 2
@@ -86,8 +88,9 @@ def cmd_record(args: argparse.Namespace) -> int:
 
     import can
 
-    from .config import ConfigError, load_config
+    from .config import ConfigError
     from .record import RecordError, RotatingRecorder, record
+    from .resources import load_config
 
     try:
         cfg = load_config(args.config) if args.config else None
@@ -189,6 +192,7 @@ def _replay_one(log: str, cfg, mcap: str | None, logs: int):
 
     from .config import ConfigError
     from .replay import replay
+    from .resources import road_map
 
     if not mcap:
         return replay(log, cfg)
@@ -197,7 +201,7 @@ def _replay_one(log: str, cfg, mcap: str | None, logs: int):
     except ImportError as exc:
         raise ConfigError("--mcap needs foxglove-sdk: pip install 'fsgw[foxglove]'") from exc
     out = Path(mcap) if logs == 1 else Path(mcap).with_name(f"{Path(mcap).stem}-{Path(log).stem}.mcap")
-    view = FoxgloveView(cfg.road_map(), cfg.params.vehicle, mcap_path=str(out))
+    view = FoxgloveView(road_map(cfg), cfg.params.vehicle, mcap_path=str(out))
     try:
         return replay(log, cfg, tap=view)
     finally:

@@ -1,4 +1,5 @@
-"""Gateway configuration: one TOML file -> typed, validated ``Config``; errors name the key.
+"""Gateway configuration: a decoded TOML document -> typed, validated ``Config`` (no I/O: the files it names
+are read by ``gateway.resources``); errors name the key.
 
 See ``systemd/fsgw.toml`` for a commented example with every key.
 """
@@ -7,26 +8,17 @@ from __future__ import annotations
 
 import enum
 import os
-import stat
-import sys
 import tempfile
-import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Mapping
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
-
-from verifier import MapRef, Params, RoadMap
+from verifier import MapRef, Params
 from verifier.errors import ParameterError
 
 from .command import CommandLaw
 from .plausibility import EgoPlausibility
 from .record import FORMATS
-from .secoc import KeyFileError, SecOC, gateway_view, load_keys
 
 
 class ConfigError(ValueError):
@@ -95,27 +87,11 @@ class ZenohConfig:
 
 @dataclass(frozen=True)
 class SecOCConfig:
-    """[secoc]: authenticate every frame (gateway/secoc.py) with the keys of ``key_file``."""
+    """[secoc]: authenticate every frame (gateway/secoc.py) with the keys of ``key_file`` (read by
+    ``gateway.resources.secoc_of``)."""
 
     enabled: bool = False
     key_file: str = ""
-
-    def check(self) -> None:
-        """The key file exists, is readable by this user only and holds every node's key (ConfigError)."""
-        if not self.enabled:
-            return
-        if not self.key_file:
-            raise ConfigError("secoc.key_file: required when secoc.enabled = true")
-        try:
-            load_keys(self.key_file)
-        except KeyFileError as exc:
-            raise ConfigError(f"secoc.key_file: {exc}") from exc
-
-    def gateway(self) -> SecOC | None:
-        """The gateway's SecOC (keys read now; freshness values from the wall clock), None when disabled."""
-        if not self.enabled:
-            return None
-        return gateway_view(load_keys(self.key_file), time.time_ns() // 1000)
 
 
 @dataclass(frozen=True)
@@ -152,52 +128,12 @@ class Config:
     def map_ref(self) -> MapRef:
         return MapRef.parse(self.map_path)
 
-    def road_map(self, trusted_only: bool = True) -> RoadMap:
-        """The map ``map.path`` names (a map file only if no one but its owner could have written it)."""
-        ref = self.map_ref
-        if ref.path is not None and trusted_only:
-            check_trusted(ref.path, "road map")
-        return ref.load()
-
-
-def check_trusted(path: str | os.PathLike, what: str) -> None:
-    """Refuse files that someone other than their owner could have written: a world-writable file, or a
-    world-writable directory on the way to it without the sticky bit (anyone could swap the file)."""
-    p = Path(path)
-    try:
-        st = p.stat()
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read {what} ({exc.strerror})") from exc
-    if not stat.S_ISREG(st.st_mode):
-        raise ConfigError(f"{p}: {what} is not a regular file")
-    if st.st_mode & stat.S_IWOTH:
-        raise ConfigError(f"{p}: refusing a world-writable {what} file")
-    for d in p.resolve().parents:
-        try:
-            ds = d.stat()
-        except OSError:
-            continue
-        if ds.st_mode & stat.S_IWOTH and not ds.st_mode & stat.S_ISVTX:
-            raise ConfigError(f"{p}: refusing a {what} in the world-writable directory {d} (no sticky bit)")
-
 
 _TOP = {"vehicle_id", "can", "map", "cycle", "timeouts", "zenoh", "verifier", "command", "adoption",
         "plausibility", "secoc", "record", "metrics", "foxglove"}
 _PLAUSIBILITY = {"a_bound": (0.1, 100.0), "yaw_rate_bound": (0.01, 10.0), "kappa_max": (0.001, 2.0),
                  "position_noise": (0.0, 100.0), "speed_noise": (0.0, 50.0), "heading_noise": (0.0, 3.2),
                  "reanchor_after": (0.1, 3600.0)}
-
-
-def load_config(path: str | os.PathLike, trusted_only: bool = True) -> Config:
-    """Read and validate a TOML file. With ``trusted_only``, refuse world-writable files."""
-    p = Path(path)
-    if trusted_only:
-        check_trusted(p, "configuration")
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{p}: {exc}") from exc
-    return parse_config(data, base=p.parent)
 
 
 def parse_config(data: Mapping[str, Any], base: Path | None = None) -> Config:
@@ -324,7 +260,8 @@ def _secoc(data: Mapping, base: Path | None) -> SecOCConfig:
     sec_t = _table(data, "secoc", {"enabled", "key_file"})
     secoc = SecOCConfig(enabled=_get(sec_t, "secoc.enabled", bool, False, key="enabled"),
                         key_file=_under(base, _get(sec_t, "secoc.key_file", str, "", key="key_file")))
-    secoc.check()
+    if secoc.enabled and not secoc.key_file:
+        raise ConfigError("secoc.key_file: required when secoc.enabled = true")
     return secoc
 
 

@@ -36,7 +36,8 @@ def expand_logs(paths: list[str]) -> list[str]:
 def config_for(log: str, config: str | None):
     """The configuration a log replays with: ``config`` if given, else LOG.toml beside the log if there is one
     (``hil-sim run --record`` writes it), else the defaults."""
-    from .config import Config, ZenohConfig, load_config
+    from .config import Config, ZenohConfig
+    from .resources import load_config
 
     beside = Path(log).with_suffix(".toml")
     path = config or (str(beside) if beside.is_file() else None)

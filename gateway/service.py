@@ -16,6 +16,7 @@ from .app import Gateway
 from .runtime import realtime_tuning
 from .codec import Codec, receive_filters
 from .config import Config, ConfigError
+from .resources import road_map
 from .diagnostics import Diagnostics
 from .metrics import GatewayMetrics
 from .notify import Notifier
@@ -43,7 +44,7 @@ def run_service(cfg: Config, stop: threading.Event | None = None, bus: can.BusAB
     """The gateway as a service until ``stop`` (or SIGTERM/SIGINT): ``road`` is the configured map if the
     caller has loaded it already."""
     stop = stop or threading.Event()
-    road = road or cfg.road_map()
+    road = road or road_map(cfg)
     notifier = Notifier()
     view = _foxglove(cfg, road)
     diag = Diagnostics(cfg.vehicle_id, cfg.zenoh, road=road) if cfg.zenoh.enabled else None

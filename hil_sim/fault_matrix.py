@@ -17,6 +17,7 @@ from typing import Callable
 
 from gateway.app import Gateway
 from gateway.config import BudgetMode, Config
+from gateway.resources import road_map
 from verifier import SolverError, Verifier
 from verifier.qp import CheckedQP
 
@@ -103,7 +104,7 @@ def _raising_verifier(cfg: Config, clock: Callable[[], float]) -> Verifier:
                 raise RuntimeError("injected verifier exception")
             return super().verify(*a, **k)
 
-    return Raising(cfg.road_map(), cfg.params)
+    return Raising(road_map(cfg), cfg.params)
 
 
 def _faulty_qp_verifier(mode: str) -> Callable[[Config, Callable[[], float]], Verifier]:
@@ -119,7 +120,7 @@ def _faulty_qp_verifier(mode: str) -> Callable[[Config, Callable[[], float]], Ve
                     time.sleep(0.04)                  # past the budget
                 return super().solve()
 
-        return Verifier(cfg.road_map(), cfg.params, qp_class=FaultyQP)
+        return Verifier(road_map(cfg), cfg.params, qp_class=FaultyQP)
 
     return make
 

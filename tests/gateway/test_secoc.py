@@ -12,6 +12,7 @@ import pytest
 
 from gateway.codec import Codec
 from gateway.config import ConfigError, parse_config
+from gateway.resources import check_key_file, load_config, secoc_of
 from gateway.secoc import (INPUT_NODES, SYNC_PERIOD_S, AuthFailure, KeyFileError, Keys, Node, SecOC, inputs_view,
                            load_keys, write_keys)
 
@@ -204,12 +205,16 @@ def test_key_files_readable_by_others_or_malformed_are_refused(tmp_path):
     assert (os.stat(path).st_mode & 0o777) == 0o600
     assert set(load_keys(path).by_node) == set(Node)
     cfg = parse_config({"secoc": {"enabled": True, "key_file": str(path)}})
-    assert cfg.secoc.gateway() is not None
+    assert secoc_of(cfg.secoc) is not None
     os.chmod(path, 0o640)
     with pytest.raises(KeyFileError, match="group or others"):
         load_keys(path)
     with pytest.raises(ConfigError, match="secoc.key_file"):
-        parse_config({"secoc": {"enabled": True, "key_file": str(path)}})
+        check_key_file(cfg.secoc)
+    toml = tmp_path / "fsgw.toml"
+    toml.write_text(f'[secoc]\nenabled = true\nkey_file = "{path}"\n')
+    with pytest.raises(ConfigError, match="secoc.key_file"):
+        load_config(toml)
     os.chmod(path, 0o600)
     if os.geteuid() == 0:                            # only root can give the file to another user (CI is root)
         os.chown(path, 12345, -1)

@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from gateway.app import Gateway
-from gateway.config import CanConfig, Config, ConfigError, ZenohConfig, load_config, parse_config
+from gateway.config import CanConfig, Config, ConfigError, ZenohConfig, parse_config
+from gateway.resources import load_config, road_map, secoc_of
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -91,7 +92,7 @@ def test_example_config_is_valid_with_its_map(tmp_path):
     cfg = tmp_path / "fsgw.toml"
     cfg.write_text(text.replace('key_file = "/etc/fsgw/secoc.keys"', f'key_file = "{tmp_path / "secoc.keys"}"'))
     loaded = load_config(cfg)
-    assert loaded.road_map().lanes and loaded.secoc.enabled and loaded.secoc.gateway() is not None
+    assert road_map(loaded).lanes and loaded.secoc.enabled and secoc_of(loaded.secoc) is not None
 
 
 # ------------------------------------------------------------------ sd_notify

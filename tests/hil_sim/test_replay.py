@@ -16,7 +16,8 @@ import can
 import pytest
 
 from gateway.cli import main
-from gateway.config import load_config, parse_config
+from gateway.config import parse_config
+from gateway.resources import load_config, road_map
 from gateway.record import RotatingRecorder, record
 from gateway.replay import ReplayReport, Series, replay
 from gateway.report_page import render
@@ -249,7 +250,7 @@ def test_fsgw_replay_writes_the_scene_as_mcap(cut_in_log, tmp_path):
     assert set(entities) == {"lanes", "ego", "objects", "trajectory"}
     assert len(entities["ego"]) == rep["cycles"] and len(entities["trajectory"]) == rep["verified"]
     lanes = entities["lanes"][0][1]
-    assert len(lanes.lines) == 2 * len(load_config(cfg).road_map().lanes)       # two boundaries per lane
+    assert len(lanes.lines) == 2 * len(road_map(load_config(cfg)).lanes)       # two boundaries per lane
     traj = entities["trajectory"][-1][1]
     assert len(traj.lines) == 2 and all(len(ln.points) >= 2 for ln in traj.lines)   # intended, fail-safe
     # the cut-in car is in the scene: a box of a car's size ahead of the ego at some point

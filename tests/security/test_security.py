@@ -21,7 +21,8 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from gateway.config import ConfigError, ZenohConfig, load_config, parse_config
+from gateway.config import ConfigError, ZenohConfig, parse_config
+from gateway.resources import load_config, road_map
 from gateway.dash.source import viewer_config
 from gateway.diagnostics import Diagnostics
 
@@ -243,14 +244,14 @@ def test_config_and_map_files_from_untrusted_places_are_refused(tmp_path):
     cfg = good / "fsgw.toml"
     cfg.write_text(f'[map]\npath = "{mp}"\n')
     cfg.chmod(0o644)
-    load_config(cfg).road_map()                                  # trusted: fine
+    road_map(load_config(cfg))                                   # trusted: fine
     cfg.chmod(0o666)
     with pytest.raises(ConfigError, match="world-writable configuration"):
         load_config(cfg)
     cfg.chmod(0o644)
     mp.chmod(0o666)
     with pytest.raises(ConfigError, match="world-writable road map"):
-        load_config(cfg).road_map()
+        road_map(load_config(cfg))
     mp.chmod(0o644)
     bad_dir = tmp_path / "open"
     bad_dir.mkdir()

@@ -19,6 +19,7 @@ from .memory import shifted_steps
 from .qp import ReducedPolisher
 from .budget import QPLimits
 from .qp import CheckedQP, csc_positions
+from .qp.builder import RowBuilder
 
 PSI_MAX = 0.35   # keeps the small-angle model of eq. 14 valid
 
@@ -94,49 +95,23 @@ class LateralQP:
         where each speed-dependent dynamics entry sits in A.data (``_dyn_*``)."""
         N, ix = self.N, self.ix
         iu = lambda k: 4 * N + k               # noqa: E731
-        rows, cols, vals = [], [], []
-        dyn_entries = []                        # (row, col, kind, k)
-
-        def add(r, c, v, kind=None, k=None):
-            rows.append(r)
-            cols.append(c)
-            vals.append(v)
-            if kind is not None:
-                dyn_entries.append((r, c, kind, k))
-
+        b = RowBuilder(self.n)
         A1, B1, _ = discretisation(self.dt, 1.0, 0.0)
-        r = 0
-        for k in range(N):
-            for i in range(4):
-                add(r + i, ix(k + 1, i), 1.0)
-                if k > 0:
-                    for c in range(4):
-                        if A1[i, c] != 0 and not (i == c):
-                            add(r + i, ix(k, c), -A1[i, c], ("A", i, c), k)
-                        elif i == c:
-                            add(r + i, ix(k, c), -1.0)
-                add(r + i, iu(k), -B1[i], ("B", i, 0), k)
-            r += 4
-        self.r_circ = r
+        b.dynamics(N, A1, B1, ix, iu, tag=True)
+        self.r_circ = b.m
         for k in range(1, N + 1):
             for i in range(3):
-                add(r, ix(k, 0), 1.0)
-                if self.offsets[i] != 0:
-                    add(r, ix(k, 1), self.offsets[i])
-                r += 1
-        self.r_state = r                        # psi, kappa, kappa_dot rows
+                b.row([(ix(k, 0), 1.0)] + ([(ix(k, 1), self.offsets[i])] if self.offsets[i] != 0 else []))
+        self.r_state = b.m                      # psi, kappa, kappa_dot rows
         for k in range(1, N + 1):
             for c in (1, 2, 3):
-                add(r, ix(k, c), 1.0)
-                r += 1
-        self.r_u = r
+                b.row([(ix(k, c), 1.0)])
+        self.r_u = b.m
         for k in range(N):
-            add(r, iu(k), 1.0)
-            r += 1
-        self.m = r
-        A = sp.csc_matrix((vals, (rows, cols)), shape=(self.m, self.n))
-        A.sort_indices()
-        self._speed_entries(A, dyn_entries)
+            b.row([(iu(k), 1.0)])
+        self.m = b.m
+        A = b.matrix()
+        self._speed_entries(A, b.tagged)
         return A
 
     def _speed_entries(self, A: sp.csc_matrix, dyn_entries: list) -> None:

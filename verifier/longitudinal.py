@@ -21,6 +21,7 @@ from .memory import shifted_steps
 from .qp import ReducedPolisher
 from .budget import QPLimits
 from .qp import CheckedQP, csc_positions
+from .qp.builder import RowBuilder
 from .safe_distance import secants
 
 POLISH_ITER = 16    # working-set updates per active-set polish (PDAS on the hinge slacks needs more than lateral)
@@ -88,58 +89,33 @@ class LongitudinalQP:
         N, ix, iu = self.N, self.ix, self.iu
         is1 = lambda k: 5 * N + k - 1               # noqa: E731
         is2 = lambda k: 6 * N + k - 1               # noqa: E731
-        rows, cols, vals = [], [], []
-
-        def add(r, c, v):
-            rows.append(r)
-            cols.append(c)
-            vals.append(v)
-
-        r = 0
-        for k in range(N):                          # x_{k+1} - A x_k - B u_k = (A x0 if k == 0)
-            for i in range(4):
-                add(r + i, ix(k + 1, i), 1.0)
-                if k > 0:
-                    for c in range(4):
-                        if self.Ad[i, c] != 0:
-                            add(r + i, ix(k, c), -self.Ad[i, c])
-                add(r + i, iu(k), -self.Bd[i])
-            r += 4
-        self.r_box = r
+        b = RowBuilder(self.n)
+        b.dynamics(N, self.Ad, self.Bd, ix, iu)     # x_{k+1} - A x_k - B u_k = (A x0 if k == 0)
+        self.r_box = b.m
         for k in range(1, N + 1):
             for c in range(4):
-                add(r, ix(k, c), 1.0)
-                r += 1
-        self.r_slack = r
+                b.row([(ix(k, c), 1.0)])
+        self.r_slack = b.m
         for slack in (is1, is2):
             for k in range(1, N + 1):
-                add(r, ix(k, 2), 1.0)
-                add(r, slack(k), 1.0)
-                r += 1
-        self.r_pos = r
+                b.row([(ix(k, 2), 1.0), (slack(k), 1.0)])
+        self.r_pos = b.m
         for slack in (is1, is2):
             for k in range(1, N + 1):
-                add(r, slack(k), 1.0)
-                r += 1
-        self.r_u = r
+                b.row([(slack(k), 1.0)])
+        self.r_u = b.m
         for k in range(N):
-            add(r, iu(k), 1.0)
-            r += 1
-        self.r_term = r
+            b.row([(iu(k), 1.0)])
+        self.r_term = b.m
         for i in range(self.h):
-            add(r, ix(N, 0), 1.0)
-            add(r, ix(N, 1), float(alpha[i]))
-            r += 1
-        self.r_eva = r
-        add(r, ix(N, 0), 1.0)
-        add(r, ix(N, 1), 1.0)
-        self.m = r + 1
-        A = sp.csc_matrix((vals, (rows, cols)), shape=(self.m, self.n))
+            b.row([(ix(N, 0), 1.0), (ix(N, 1), float(alpha[i]))])
+        self.r_eva = b.row([(ix(N, 0), 1.0), (ix(N, 1), 1.0)])
+        self.m = b.m
+        A = b.matrix()
         self._pos_alpha = csc_positions(A, np.arange(self.r_term, self.r_term + self.h),
                                         np.full(self.h, ix(N, 1)))
         self._pos_teva = csc_positions(A, np.array([self.r_eva]), np.array([ix(N, 1)]))
         self.Ax0 = A.copy()
-        self.Ax0.sort_indices()
         return A
 
     def _cost_diagonal(self) -> np.ndarray:

@@ -1,4 +1,5 @@
-"""The QPs' solving: ``checked.py`` (CheckedQP: OSQP set up once, checked data updates, the solve strategy
+"""The QPs' construction and solving: ``builder.py`` (RowBuilder: the constraint rows, with the dynamics chain
+both QPs share), ``checked.py`` (CheckedQP: OSQP set up once, checked data updates, the solve strategy
 of warm starts, the active-set polish and ADMM's continuation, every answer checked against the rows) and
 ``polish.py`` (the active-set polish with a KKT certificate, in the inputs only)."""
 

@@ -75,6 +75,67 @@ class _Hinges:
 _NO_HINGES = _Hinges(n=0)
 
 
+@dataclass(eq=False)
+class _SlackFix:
+    """The slacks as affine functions of the inputs under the current fixing rows (s = Ms w + cs; ``cf``
+    their coefficients, ``fixing`` the mask of those rows) and the reduced gradient ``g`` with them."""
+
+    g: np.ndarray
+    Ms: np.ndarray | None = None
+    cs: np.ndarray | None = None
+    cf: np.ndarray | None = None
+    fixing: np.ndarray | None = None
+
+
+@dataclass(eq=False)
+class _Factor:
+    """H's Cholesky factor and the quadratic slacks' fixing rows it was made for."""
+
+    L: np.ndarray | None = None
+    key: bytes | None = None
+
+
+@dataclass(eq=False)
+class _Step:
+    """A working set's solution judged: the inequality multipliers, the rows to add (violated) and to drop
+    (wrong-signed multipliers), and the slacks whose fixing row switches (None: no slacks)."""
+
+    yI: np.ndarray
+    viol_lo: np.ndarray
+    viol_hi: np.ndarray
+    bad_lo: np.ndarray
+    bad_hi: np.ndarray
+    switch: np.ndarray | None = None
+
+    @property
+    def optimal(self) -> bool:
+        return (not (self.viol_lo | self.viol_hi | self.bad_lo | self.bad_hi).any()
+                and (self.switch is None or not self.switch.any()))
+
+
+def _next_working_set(step: _Step, lower: np.ndarray, upper: np.ndarray, on1: np.ndarray, hinge: _Hinges,
+                      duals_only: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Add the violated rows, drop the wrong-signed ones, switch the slacks' fixing rows."""
+    bad_lo, bad_hi, switch = step.bad_lo, step.bad_hi, step.switch
+    if duals_only and not (step.viol_lo | step.viol_hi).any() and np.count_nonzero(bad_lo | bad_hi) > 1:
+        # from another problem's multipliers and primal feasible: drop only the most wrong-signed row
+        # (dropping them all at once sent a shifted optimum's working set off at its last steps;
+        # from an ADMM iterate of this problem, dropping all at once certifies more)
+        worst = np.argmax(np.where(bad_lo, step.yI, 0.0) - np.where(bad_hi, step.yI, 0.0))
+        only = np.arange(bad_lo.size) == worst
+        bad_lo, bad_hi = bad_lo & only, bad_hi & only
+        if switch is not None:
+            switch = np.zeros_like(switch)
+    lower = (lower & ~bad_lo) | step.viol_lo
+    upper = (upper & ~bad_hi) | step.viol_hi
+    if switch is not None and switch.any():
+        new_fix = np.where(on1, hinge.rows[0], hinge.rows[1])[switch]
+        lower[new_fix] = False          # the row that now fixes the slack leaves the working set
+        upper[new_fix] = False
+        on1 = on1 ^ switch
+    return lower, upper, on1
+
+
 class ReducedPolisher:
     """Polishing for a QP whose equality rows ``eq_rows`` determine the variables ``dep_cols`` (states).
 
@@ -328,115 +389,115 @@ class ReducedPolisher:
                  on1: np.ndarray, max_iter: int, duals_only: bool, deadline: float | None) -> Polished | None:
         """The working-set iteration: solve the KKT system of the working set, certify, or add the violated
         rows and drop the wrong-signed ones (and switch the slacks' fixing rows), up to ``max_iter`` times."""
-        # long: each step (slack fixing, KKT solve by its Schur complement with a reused factor, the
-        # violations and multipliers' signs, the update) shares about fifteen arrays on the QP hot path
-        I = self.ineq
-        k, G0, H0, g0, lo0, hi0 = red.k, red.G0, red.H0, red.g0, red.lo, red.hi
-        nh, hi_, coef, lh, Gh, q_s, p_s = hinge.n, hinge.rows, hinge.coef, hinge.lh, hinge.Gh, hinge.q_s, hinge.p_s
-        row_slack, row_coef, quad, p_q = self._row_slack, hinge.row_coef, hinge.quad, hinge.p_q
-        L, fkey = None, None
+        factor = _Factor()
         for it in range(1, max_iter + 1):
             if deadline is not None and it > 1 and time.perf_counter() > deadline:
                 return None
-            if nh:
-                # s = (lh - Gh w) / coef of the fixing row, i.e. s = Ms w + cs; the rows then see coef * s
-                cf = np.where(on1, coef[1], coef[0])
-                Ms = -np.where(on1[:, None], Gh[1], Gh[0]) / cf[:, None]
-                cs = np.where(on1, lh[1], lh[0]) / cf
-                g = g0 + Ms.T @ (p_s * cs + q_s)
-                fixing = np.zeros(I.size, dtype=bool)
-                fixing[np.where(on1, hi_[1], hi_[0])] = True
-            else:
-                g = g0
-            H = H0
-            act = lower | upper
-            W = np.flatnonzero(act)
-            nw = W.size
-            if nw > k:
+            fix = self._fix_slacks(red, hinge, on1)
+            W = np.flatnonzero(lower | upper)
+            if W.size > red.k:
                 # more active rows than inputs: a degenerate vertex or a guess from a poor iterate; no
                 # certificate is tried (it also bounds each KKT solve to a 2k x 2k system)
                 return None
-            GW = G0[W]
-            bW = np.where(lower[W], lo0[W], hi0[W])
-            if nh:
-                js = row_slack[W]
-                on = js >= 0
-                if on.any():
-                    cw = row_coef[W[on]]
-                    GW[on] += cw[:, None] * Ms[js[on]]
-                    bW[on] -= cw * cs[js[on]]
-            # the KKT system [H GW'; GW -REG] [w; yW] = [-g; bW] by its Schur complement: H is positive
-            # definite and changes only with the quadratic slacks' fixing rows, so its factor is reused
-            key = None if not nh else on1[quad].tobytes()
-            if key != fkey or L is None:
-                if nh and (on1 & quad).any():
-                    Mq = Ms[quad]
-                    H = H0 + Mq.T @ (Mq * p_q)
-                L, info = self._potrf(H, lower=1, clean=0)
-                fkey = key
-                if info != 0:
-                    return None
-            Hg, _ = self._potrs(L, g, lower=1)
-            if nw:
-                HG, _ = self._potrs(L, GW.T, lower=1)
-                S_ = GW @ HG
-                S_.ravel()[::nw + 1] += REG
-                try:
-                    yW = -np.linalg.solve(S_, bW + GW @ Hg)
-                except np.linalg.LinAlgError:
-                    return None
-                w = -Hg - HG @ yW
-            else:
-                yW = np.zeros(0)
-                w = -Hg
-            if not (np.isfinite(w).all() and np.isfinite(yW).all()):
+            sol = self._solve_kkt(red, hinge, fix, factor, W, lower, on1)
+            if sol is None:
                 return None
-            z = G0 @ w
-            if nh:
-                s_val = Ms @ w + cs
-                z[hi_[0]] += coef[0] * s_val
-                z[hi_[1]] += coef[1] * s_val
-            yI = np.zeros(I.size)
-            yI[W] = yW
-            free = ~act
-            if nh:
-                free &= ~fixing
-            viol_lo = free & (z < lo0 - PRIMAL_TOL)
-            viol_hi = free & (z > hi0 + PRIMAL_TOL)
-            scale = max(1.0, float(np.abs(yW).max())) if nw else 1.0
-            bad_lo = lower & (yI > DUAL_TOL * scale)
-            bad_hi = upper & (yI < -DUAL_TOL * scale)
-            switch = None
-            if nh:
-                # the fixing row's multiplier from the slack's stationarity: p s + q + c0 y0 + c1 y1 = 0
-                other = np.where(on1, hi_[0], hi_[1])
-                c_other = np.where(on1, coef[0], coef[1])
-                y_fix = -(p_s * s_val + q_s + c_other * yI[other]) / cf
-                yI[np.where(on1, hi_[1], hi_[0])] = y_fix
-                scale = max(scale, float(np.abs(y_fix).max()))
-                # a violated other row joins the working set like any row (both rows active: the slack at 0
-                # at a_k = a_lim, the kink of eq. 11's penalty); a fixing row whose multiplier has the wrong
-                # sign (lower bounds) leaves, and the other row fixes the slack instead
-                switch = y_fix > DUAL_TOL * scale
-            if not (viol_lo | viol_hi | bad_lo | bad_hi).any() and (switch is None or not switch.any()):
-                if nh:
-                    red.M[self.slack] = Ms
-                    red.c[self.slack] = cs
-                return self._certificate(red, A, P, q, l, u, w, yI, it)
-            if duals_only and not (viol_lo | viol_hi).any() and np.count_nonzero(bad_lo | bad_hi) > 1:
-                # from another problem's multipliers and primal feasible: drop only the most wrong-signed row
-                # (dropping them all at once sent a shifted optimum's working set off at its last steps;
-                # from an ADMM iterate of this problem, dropping all at once certifies more)
-                worst = np.argmax(np.where(bad_lo, yI, 0.0) - np.where(bad_hi, yI, 0.0))
-                bad_lo = bad_lo & (np.arange(I.size) == worst)
-                bad_hi = bad_hi & (np.arange(I.size) == worst)
-                if nh:
-                    switch[:] = False
-            lower = (lower & ~bad_lo) | viol_lo
-            upper = (upper & ~bad_hi) | viol_hi
-            if nh and switch.any():
-                new_fix = np.where(on1, hi_[0], hi_[1])[switch]
-                lower[new_fix] = False          # the row that now fixes the slack leaves the working set
-                upper[new_fix] = False
-                on1 = on1 ^ switch
+            step = self._judge(red, hinge, fix, sol, W, lower, upper, on1)
+            if step.optimal:
+                if hinge.n:
+                    red.M[self.slack] = fix.Ms
+                    red.c[self.slack] = fix.cs
+                return self._certificate(red, A, P, q, l, u, sol[0], step.yI, it)
+            lower, upper, on1 = _next_working_set(step, lower, upper, on1, hinge, duals_only)
         return None
+
+    def _fix_slacks(self, red: _Reduced, hinge: _Hinges, on1: np.ndarray) -> _SlackFix:
+        """Each slack from its fixing row (the coupling row where ``on1``, else its own): s = (lh - Gh w) /
+        coef, i.e. s = Ms w + cs; the reduced gradient with them."""
+        if not hinge.n:
+            return _SlackFix(g=red.g0)
+        cf = np.where(on1, hinge.coef[1], hinge.coef[0])
+        Ms = -np.where(on1[:, None], hinge.Gh[1], hinge.Gh[0]) / cf[:, None]
+        cs = np.where(on1, hinge.lh[1], hinge.lh[0]) / cf
+        fixing = np.zeros(self.ineq.size, dtype=bool)
+        fixing[np.where(on1, hinge.rows[1], hinge.rows[0])] = True
+        return _SlackFix(g=red.g0 + Ms.T @ (hinge.p_s * cs + hinge.q_s), Ms=Ms, cs=cs, cf=cf, fixing=fixing)
+
+    def _solve_kkt(self, red: _Reduced, hinge: _Hinges, fix: _SlackFix, factor: _Factor, W: np.ndarray,
+                   lower: np.ndarray, on1: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """(w, yW) of the KKT system [H GW'; GW -REG] [w; yW] = [-g; bW], by its Schur complement: H is
+        positive definite and changes only with the quadratic slacks' fixing rows, so its factor is reused."""
+        GW = red.G0[W]
+        bW = np.where(lower[W], red.lo[W], red.hi[W])
+        if hinge.n:
+            js = self._row_slack[W]
+            on = js >= 0
+            if on.any():
+                cw = hinge.row_coef[W[on]]
+                GW[on] += cw[:, None] * fix.Ms[js[on]]
+                bW[on] -= cw * fix.cs[js[on]]
+        L = self._factor(red, hinge, fix, factor, on1)
+        if L is None:
+            return None
+        Hg, _ = self._potrs(L, fix.g, lower=1)
+        if W.size:
+            HG, _ = self._potrs(L, GW.T, lower=1)
+            S_ = GW @ HG
+            S_.ravel()[::W.size + 1] += REG
+            try:
+                yW = -np.linalg.solve(S_, bW + GW @ Hg)
+            except np.linalg.LinAlgError:
+                return None
+            w = -Hg - HG @ yW
+        else:
+            yW = np.zeros(0)
+            w = -Hg
+        if not (np.isfinite(w).all() and np.isfinite(yW).all()):
+            return None
+        return w, yW
+
+    def _factor(self, red: _Reduced, hinge: _Hinges, fix: _SlackFix, factor: _Factor,
+                on1: np.ndarray) -> np.ndarray | None:
+        """The Cholesky factor of H (H0, plus the quadratic slacks' terms), kept while their fixing rows
+        stay; None if H is not positive definite."""
+        key = None if not hinge.n else on1[hinge.quad].tobytes()
+        if key != factor.key or factor.L is None:
+            H = red.H0
+            if hinge.n and (on1 & hinge.quad).any():
+                Mq = fix.Ms[hinge.quad]
+                H = red.H0 + Mq.T @ (Mq * hinge.p_q)
+            L, info = self._potrf(H, lower=1, clean=0)
+            factor.L, factor.key = (L, key) if info == 0 else (None, None)
+        return factor.L
+
+    def _judge(self, red: _Reduced, hinge: _Hinges, fix: _SlackFix, sol: tuple[np.ndarray, np.ndarray],
+               W: np.ndarray, lower: np.ndarray, upper: np.ndarray, on1: np.ndarray) -> _Step:
+        """The working set's solution judged: rows it violates, multipliers of the wrong sign, and the
+        slacks whose fixing row should switch."""
+        w, yW = sol
+        z = red.G0 @ w
+        s_val = None
+        if hinge.n:
+            s_val = fix.Ms @ w + fix.cs
+            z[hinge.rows[0]] += hinge.coef[0] * s_val
+            z[hinge.rows[1]] += hinge.coef[1] * s_val
+        yI = np.zeros(self.ineq.size)
+        yI[W] = yW
+        free = ~(lower | upper)
+        if hinge.n:
+            free &= ~fix.fixing
+        scale = max(1.0, float(np.abs(yW).max())) if W.size else 1.0
+        step = _Step(yI=yI, viol_lo=free & (z < red.lo - PRIMAL_TOL), viol_hi=free & (z > red.hi + PRIMAL_TOL),
+                     bad_lo=lower & (yI > DUAL_TOL * scale), bad_hi=upper & (yI < -DUAL_TOL * scale))
+        if hinge.n:
+            # the fixing row's multiplier from the slack's stationarity: p s + q + c0 y0 + c1 y1 = 0
+            other = np.where(on1, hinge.rows[0], hinge.rows[1])
+            c_other = np.where(on1, hinge.coef[0], hinge.coef[1])
+            y_fix = -(hinge.p_s * s_val + hinge.q_s + c_other * yI[other]) / fix.cf
+            yI[np.where(on1, hinge.rows[1], hinge.rows[0])] = y_fix
+            scale = max(scale, float(np.abs(y_fix).max()))
+            # a violated other row joins the working set like any row (both rows active: the slack at 0
+            # at a_k = a_lim, the kink of eq. 11's penalty); a fixing row whose multiplier has the wrong
+            # sign (lower bounds) leaves, and the other row fixes the slack instead
+            step.switch = y_fix > DUAL_TOL * scale
+        return step

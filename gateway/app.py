@@ -8,7 +8,8 @@ One cycle: read the bus -> GatewayCommand sampled from the trajectory in executi
 inputs as a Scene, verified within the budget -> adopt it (after the independent check) -> the adopted
 trajectory, GatewayStatus and the diagnostics record out. The parts: ``inputs`` (receive checks and the
 latest inputs), ``link`` (the bus, the receiver thread), ``snapshot`` (the Scene), ``worker`` (the
-budgeted verification), ``outputs`` (the frames sent), ``faults``, ``records``.
+budgeted verification), ``adoption`` (the independent check), ``outputs`` (the frames sent), ``faults``,
+``records``.
 """
 
 from __future__ import annotations
@@ -24,13 +25,12 @@ import can
 
 from verifier import Failure, Scene, Verdict, Verifier
 
-from . import scenes
+from .adoption import AdoptionCheck
 from .codec import Codec
 from .command import ActiveTrajectory, Command, Mode, sample_command
 from .config import Config
 from .resources import road_map, secoc_of
 from .faults import Fault, FaultBook, names
-from .independent import IndependentCheck
 from .inputs import Inputs
 from .link import BusLink
 from .outputs import gateway_state, send_command, send_status, send_verified
@@ -90,7 +90,7 @@ class Gateway:
                             bus_factory)
         self.scenes = SceneBuilder(config)
         self.worker = VerifyWorker(self.verifier, config, self.fault_book, self.stats, self.lock)
-        self.independent = IndependentCheck(self.verifier.road, config.params) if config.adoption.check else None
+        self.adoption = AdoptionCheck(self.verifier, config)
         self.law = config.command_law()
         self.active: ActiveTrajectory | None = None
         self.last_mode = Mode.STANDSTILL
@@ -202,46 +202,15 @@ class Gateway:
             if verdict.failure in (Failure.SOLVER, Failure.INTERNAL):
                 self.raise_fault(Fault.SOLVER_FAILURE, now)
             return Outcome(verdict=verdict, reason=verdict.reason, stages=stages)
-        refused = self._refused(scene, verdict, now, stages)
+        refused = self.adoption.refusal(scene, verdict, stages)
         if refused is not None:
-            return Outcome(verdict=verdict, reason=refused, stages=stages)
+            self.stats.inconsistent += 1
+            self.raise_fault(Fault.VERIFIER_INCONSISTENT, now)
+            return Outcome(verdict=verdict, reason=f"not adopted: independent check: {refused}", stages=stages)
         self.stats.verified += 1
         self.active = ActiveTrajectory(traj=verdict.trajectory, failsafe_start=verdict.failsafe_start_index,
                                        traj_id=intended_id, adopted_at=now)
         return Outcome(verdict=verdict, reason=verdict.reason, adopted=True, stages=stages)
-
-    def _refused(self, scene: Scene, verdict: Verdict, now: float, stages: dict) -> str | None:
-        """The independent check of a verified trajectory before adoption (gateway/independent.py): None
-        if it holds, else why it is not adopted (VERIFIER_INCONSISTENT, an error in the log, the scene
-        written for ``fsgw replay-scene``)."""
-        if self.independent is None:
-            return None
-        t, c = time.perf_counter(), time.thread_time()
-        occ, route = self.verifier.full_occupancy(), self.verifier.last_route
-        try:
-            found = (self.independent.check(verdict.trajectory, occ, route.frame, scene)
-                     if occ is not None and route is not None else "the verifier left no occupancy to check against")
-        except Exception as exc:  # noqa: BLE001 - a check that cannot run refuses
-            found = f"the independent check failed: {exc!r}"
-        stages["independent_check"] = (time.perf_counter() - t) * 1e3
-        stages["independent_check_cpu"] = (time.thread_time() - c) * 1e3
-        if found is None:
-            return None
-        why = found if isinstance(found, str) else found.describe()
-        self.stats.inconsistent += 1
-        self.raise_fault(Fault.VERIFIER_INCONSISTENT, now)
-        path = self._store_scene(scene, verdict, why)
-        log.error("verified trajectory not adopted: %s (scene: %s)", why, path or "not written")
-        return f"not adopted: independent check: {why}"
-
-    def _store_scene(self, scene: Scene, verdict: Verdict, why: str) -> str | None:
-        try:
-            record = scenes.scene_record(scene, self.verifier.road, self.cfg.params, verdict.trajectory, why)
-            path = scenes.write_scene(self.cfg.adoption.scene_dir, record, self.cfg.adoption.max_scene_files)
-        except (OSError, ValueError, TypeError) as exc:
-            log.error("cannot write the refused scene to %s: %s", self.cfg.adoption.scene_dir, exc)
-            return None
-        return None if path is None else str(path)
 
     # ------------------------------------------------------------------ what a cycle reports
     def _record(self, now: float, cmd: Command, out: Outcome, f: Fault, ego_now: tuple | None,

@@ -40,6 +40,7 @@ class ContractMonitor:
     breaches: list[Breach] = field(default_factory=list)
     _in_ego_lane: dict = field(default_factory=dict)
     _followers: set = field(default_factory=set)
+    _beside: dict = field(default_factory=dict)          # rule BESIDE: the least depth while held
     _start: dict = field(default_factory=dict)
     _ego_lane: str | None = None
     _frames: FrameSet | None = None
@@ -61,6 +62,7 @@ class ContractMonitor:
             self._ego_lane = lane_id
             self._in_ego_lane.clear()
             self._followers.clear()
+            self._beside.clear()
         for a, lane in zip(agents, lanes[1:]):
             if a.cls in VEHICLES:
                 self._vehicle(t, a, lane, ego, ego_lane)
@@ -85,6 +87,25 @@ class ContractMonitor:
         if lane is not None and lane.kind == "shoulder" and not self.params.prediction.others_use_shoulder:
             self._note(t, a, Rule.NO_SHOULDER, f"on {lane.id}")
         self._cut_in(t, a, ego, ego_lane)
+        self._held_beside(t, a, ego, ego_lane, lane)
+
+    def _held_beside(self, t: float, a, ego, lane, own) -> None:
+        """Rule BESIDE: a vehicle whose centre is outside the ego's lane, partly in it, not wholly behind the
+        ego and less than rule 2's gap ahead of its front, goes no deeper into it than the least it reached
+        while so."""
+        place = None
+        if lane is not None and (own is None or own.id != lane.id) and self._touches(lane, a):
+            place = self._along(lane, a, ego)
+        held = place is not None and not place[1] and place[0] < safe_cut_in_gap(ego.v, a.v, self.params)
+        if not held or any(b.rule == Rule.CUT_IN for b in self.broken(a.obj_id)):   # one illegal cut-in, one breach
+            self._beside.pop(a.obj_id, None)
+            return
+        depth = self._depth(lane, a)
+        least = self._beside.setdefault(a.obj_id, depth)
+        if depth > least + self.params.prediction.beside_tolerance:
+            self._note(t, a, Rule.BESIDE, f"{depth - least:.2f} m deeper into the ego's lane "
+                                          f"{place[0]:.2f} m ahead of its front")
+        self._beside[a.obj_id] = min(least, depth)
 
     def _cut_in(self, t: float, a, ego, lane) -> None:
         """Rule CUT_IN at the moment the vehicle's footprint first reaches the ego's lane; rule FOLLOWER
@@ -160,6 +181,16 @@ class ContractMonitor:
                   & (np.cos(yaw - heading) >= 0.0) & (np.abs(d[j]) < best))
             for i in np.flatnonzero(ok).tolist():
                 best[i], out[i] = abs(d[j][i]), lane
+        return out
+
+    @staticmethod
+    def _depth(lane, a) -> float:
+        """How far its footprint's corners reach into the lane past its edge [m]."""
+        out = 0.0
+        for x, y in _corners(a):
+            s, d, ok = lane.frame.to_curvilinear(x, y)
+            if ok[0] and 0.0 <= s[0] <= lane.length:
+                out = max(out, 0.5 * lane.width - abs(float(d[0])))
         return out
 
     @staticmethod

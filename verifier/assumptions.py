@@ -25,6 +25,7 @@ class Rule(enum.Enum):
     LANES = "lane changes into adjacent lanes of the same direction only"
     NO_SHOULDER = "other traffic stays off the shoulder"
     CUT_IN = "a lane change into the ego's lane leaves the ego its safe distance"
+    BESIDE = "a vehicle partly in the ego's lane beside it goes no deeper into it"
     FOLLOWER = "a vehicle behind the ego in its lane stays behind it"
     PEDESTRIAN_SPEED = "pedestrians at most their top speed"
     PEDESTRIAN_ACCELERATION = "pedestrians' acceleration within its limit"
@@ -68,6 +69,13 @@ CONTRACT: tuple[Assumption, ...] = (
                "prediction.cut_in_reaction_time t_r; |vehicle.a_lon_min| = a_ego; prediction.vehicle.a_max = a_c",
                "entering closer or beside the ego: an illegal cut-in; the verifier then still returns the "
                "braking reaction (best effort, not a guarantee)"),
+    Assumption(Rule.BESIDE, "vehicles with their centre outside the ego's lane and part of their footprint in it, "
+               "not wholly behind the ego and less than rule CUT_IN's gap ahead of its front",
+               "its footprint reaches no deeper into the ego's lane than the least it reached while so, plus "
+               "beside_tolerance (deeper it changes lanes, by rule CUT_IN)",
+               "prediction.beside_tolerance, .beside_lateral_speed",
+               "going deeper: an illegal cut-in (the collision is its own); seen moving into the lane faster than "
+               "beside_lateral_speed, the rule is dropped for it: it is in the ego's lane, free to move in it"),
     Assumption(Rule.FOLLOWER, "vehicles behind the ego in the ego's lane",
                "its front stays behind the ego's rear while any part of it is in the ego's lane (it overtakes by "
                "leaving the lane, and returns by rule CUT_IN); the verifier ignores its occupancy",

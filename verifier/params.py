@@ -125,6 +125,10 @@ class PredictionParams:
     # eq. 4 with this reaction time (the gateway's: perception latency 50 ms, a cycle 50 ms, the hand-over
     # 100 ms and the braking ramp at the jerk limit, ~0.27 s) and the ego's hardest braking
     cut_in_reaction_time: float = 0.5
+    # rule BESIDE: a vehicle partly in the ego's lane beside it goes no deeper than this past where it is
+    # (the measurement noise of its footprint's edge)
+    beside_tolerance: float = 0.05
+    beside_lateral_speed: float = 0.3   # [m/s] towards the ego's lane faster than lane keeping: changing now
 
     def validate(self) -> None:
         for name in ("vehicle", "bicycle", "unknown"):
@@ -133,7 +137,8 @@ class PredictionParams:
                 raise ParameterError(f"prediction.{name}: limits must be positive")
         _positive(self, "pedestrian_a_max", "pedestrian_v_max", "pedestrian_radius")
         _positive(self, "cut_in_reaction_time")
-        for name in ("frame_margin", "tracking_margin_lon", "tracking_margin_lat"):
+        for name in ("frame_margin", "tracking_margin_lon", "tracking_margin_lat", "beside_tolerance",
+                     "beside_lateral_speed"):
             val = getattr(self, name)
             if not (math.isfinite(val) and val >= 0):
                 raise ParameterError(f"prediction.{name} must be a finite number >= 0")

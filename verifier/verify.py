@@ -180,7 +180,8 @@ class Verifier:
         steps = fit.n - 1 + fp.steps
         ego_lanes = EgoLanes(lanes=frozenset(lid for lid, a, b in route.lane_spans),
                              rear=float(s[0]) - vp.rear_overhang, front=float(s[0]) + vp.center_offset + vp.front_reach,
-                             occupied=route.predictor.lanes_touched(*_corners(scene.ego, vp), scene.ego.yaw))
+                             occupied=route.predictor.lanes_touched(*_corners(scene.ego, vp), scene.ego.yaw),
+                             stopping=float(self.cut_in_rule.stopping(np.array(max(scene.ego.v, 0.0)))))
         relevant = self._reach_bound(s, fit.intended.v, fit.n, steps, k_min)
         args = dict(obstacles=tuple(scene.obstacles), t0=fit.intended.t0, dt=fp.dt, steps=steps, ego=ego_lanes,
                     phantoms=self._unseen(scene, route))

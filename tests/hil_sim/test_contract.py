@@ -82,3 +82,14 @@ def test_every_rule_is_in_the_written_contract():
     assert all(r.value in table for r in Rule)
     doc = Path(__file__).resolve().parents[2] / "docs" / "ASSUMPTIONS.md"
     assert table in doc.read_text(), "docs/ASSUMPTIONS.md is not the contract: regenerate its table"
+
+
+@pytest.mark.parametrize("deeper, broken", [(0.03, set()), (0.2, {Rule.BESIDE})])
+def test_a_car_partly_in_the_ego_lane_beside_it_goes_no_deeper(deeper, broken):
+    """Beside the ego, its right side 0.2 m over the lane line (y = 1.75), it drifts ``deeper`` and back:
+    within the rule's tolerance it keeps rule BESIDE; further it breaks it."""
+    assert (deeper <= Params().prediction.beside_tolerance) == (not broken)
+    centre = 1.75 - 0.2 + 0.9
+    mon = run(lambda t: (50.0 + EGO_V * t, change(t, 1.0, centre, centre - deeper, 1.0) if t < 3.0
+                         else change(t, 3.0, centre - deeper, centre, 1.0), EGO_V))
+    assert rules(mon) == broken

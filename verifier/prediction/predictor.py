@@ -23,12 +23,13 @@ from .reach import capped_reach, closest_distance, furthest_distance, pedestrian
 @dataclass(frozen=True)
 class EgoLanes:
     """The ego's lanes (its route's), the lanes its footprint is in at the prediction's start, and its
-    extent along the reference path then."""
+    extent along the reference path then, and its stopping distance for rule 2's gap (eq. 4's ego terms)."""
 
     lanes: frozenset[str]
     rear: float
     front: float
     occupied: frozenset[str] = frozenset()
+    stopping: float = 0.0
 
 
 class Predictor:
@@ -98,15 +99,16 @@ class Predictor:
         h = lane.frame.heading_at(np.where(inside, s, 0.0))
         return inside & (np.abs(np.remainder(yaw - h + math.pi, 2 * math.pi) - math.pi) <= self.p.heading_tolerance)
 
-    def _touched(self, attrs: np.ndarray, centred: np.ndarray) -> np.ndarray:
+    def _touched(self, attrs: np.ndarray, centred: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(lanes, obstacles): the lanes (heading along the obstacle's) its footprint's corners are in, for the
         obstacles marked ``centred`` (lane-following ones whose centre is on a lane). A vehicle over a lane
         line is in both lanes: a lane box covers only its lane's band, and its entry into the other lane has
-        happened (rule 2 is not for it)."""
+        happened (rule 2 is not for it). With how deep its footprint reaches into each lane [m]."""
         x, y, yaw, _, length, width = attrs
         out = np.zeros((len(self.lane_ids), x.size), dtype=bool)
+        depth = np.zeros((len(self.lane_ids), x.size))
         if not centred.any():
-            return out
+            return out, depth
         c, s = np.cos(yaw), np.sin(yaw)
         u = np.array([-0.5, 0.5, 0.5, -0.5])[:, None] * length
         w = np.array([-0.5, -0.5, 0.5, 0.5])[:, None] * width
@@ -116,6 +118,40 @@ class Predictor:
         for j in active.tolist():
             hit = self._in_lane(j, s_all[j], d_all[j], np.tile(yaw, 4)) & centred[owner]
             out[j, owner[hit]] = True
+            np.maximum.at(depth[j], owner[hit], 0.5 * self.road.lanes[self.lane_ids[j]].width - np.abs(d_all[j][hit]))
+        return out, depth
+
+    def _ego_mask(self, ego: EgoLanes) -> np.ndarray:
+        return np.array([lid in ego.occupied for lid in self.lane_ids], dtype=bool)
+
+    def _ego_rows(self, ego: EgoLanes) -> np.ndarray:
+        return np.flatnonzero(self._ego_mask(ego))
+
+    def _beside(self, ego: EgoLanes | None, attrs: np.ndarray, centre: np.ndarray, touched: np.ndarray,
+                depth: np.ndarray) -> np.ndarray:
+        """Per obstacle, how far to widen its lane boxes (0: not at all): rule BESIDE holds a vehicle whose
+        centre is outside the lanes the ego is in, whose footprint reaches into one of them, beside the ego
+        (its front ahead of the ego's rear, its rear less than rule 2's gap ahead of the ego's front): it goes
+        no deeper while it is that close, so its own lanes' boxes reach that far (plus the rule's tolerance)
+        into the ego's, and any deeper position is a cut-in (rule 2). One seen moving into the ego's lane
+        faster than ``beside_lateral_speed`` breaks the rule: it is in the ego's lane, free to move in it."""
+        out = np.zeros(attrs.shape[1])
+        if ego is None or not ego.occupied:
+            return out
+        rows = self._ego_rows(ego)
+        cand = touched[rows].any(axis=0) & ~centre[rows].any(axis=0)
+        if not cand.any():
+            return out
+        x, y, yaw, v, length, width = attrs
+        s, d, ok = self.ref.to_curvilinear(x, y)
+        gap = np.maximum(ego.stopping - np.maximum(v, 0.0) ** 2 / (2 * self.p.vehicle.a_max), 0.0)
+        rel = yaw - self.ref.heading_at(np.nan_to_num(s))
+        es = np.abs(0.5 * length * np.cos(rel)) + np.abs(0.5 * width * np.sin(rel))
+        with np.errstate(invalid="ignore"):
+            # moving into the ego's lane faster than lane keeping does: a lane change seen, no rule to hold it
+            inward = -np.sign(d) * v * np.sin(rel) > self.p.beside_lateral_speed
+            beside = cand & ok & ~inward & (s - es < ego.front + gap) & (s + es > ego.rear)
+        out[beside] = depth[np.ix_(rows, np.flatnonzero(beside))].max(axis=0) + self.p.beside_tolerance
         return out
 
     def reachable_lanes(self, start: list[str]) -> list[str]:
@@ -153,6 +189,7 @@ class Predictor:
         on_lane = np.zeros((len(self.lane_ids), n), dtype=bool)    # obstacle i located on lane j
         s_proj = np.full((len(self.lane_ids), n), np.nan)             # its arc length on lane j
         ok_proj = np.zeros((len(self.lane_ids), n), dtype=bool)
+        sliver = np.zeros(n)                                          # _beside
         if n:
             # per-obstacle attributes once: (x, y, yaw, v, length, width) columns
             attrs = np.array([(o.x, o.y, o.yaw, o.v, o.length, o.width) for o in obstacles], dtype=float).T
@@ -166,7 +203,11 @@ class Predictor:
                 ok_proj[j] = np.isfinite(s_all[j])
             following = np.array([getattr(self.limits(o.obj_class), "lane_following", False) for o in obstacles],
                                  dtype=bool)
-            on_lane |= self._touched(attrs, on_lane.any(axis=0) & following)
+            touched, depth = self._touched(attrs, on_lane.any(axis=0) & following)
+            sliver = self._beside(ego, attrs, on_lane, touched, depth)
+            on_lane |= touched
+        if sliver.any():                     # rule BESIDE: not in the ego's lane, held at its depth (_beside)
+            on_lane[np.ix_(self._ego_rows(ego), np.flatnonzero(sliver))] = False
         located_on: list[list[str]] = [[] for _ in range(n)]
         for j, i in zip(*(q.tolist() for q in np.nonzero(on_lane))):
             located_on[i].append(self.lane_ids[j])
@@ -209,7 +250,7 @@ class Predictor:
                 tau_of = [taus[t] for t in lf_t]
                 lf_obs = (np.array(lf_i), np.array(lf_a), np.array(lf_vm), np.array(lf_vs), tau_of)
                 parts.append(self._lane_following(pairs, obstacles, lf_obs, k, margin, relevant,
-                                                  np.take(attrs, lf_obs[0], axis=1)))
+                                                  np.take(attrs, lf_obs[0], axis=1), sliver[lf_obs[0]]))
         if phantoms:
             parts.append(self._phantom_rows(n, phantoms, t0, dt, k, margin))
         if relevant is not None:
@@ -281,13 +322,15 @@ class Predictor:
         half = 0.5 * np.hypot([o.length for o in obs], [o.width for o in obs])
         return ok & (s + half < ego.rear)
 
-    def _lane_following(self, pairs, obstacles, lf_obs, k, margin, relevant=None, attrs=None) -> Rows:
+    def _lane_following(self, pairs, obstacles, lf_obs, k, margin, relevant=None, attrs=None,
+                        sliver: np.ndarray | None = None) -> Rows:
         """M2 along every (obstacle, reachable lane chain) pair, clipped by the obstacle's M1 box.
 
         The reach along the lane (closest / furthest distance) depends only on the
         obstacle, so it is computed once per obstacle and gathered for its pairs. ``relevant``: boxes
         whose least s exceeds relevant[k] are dropped before the M1 clipping (see ``predict``). ``attrs``:
         the (x, y, yaw, v, length, width) rows of the lane-following obstacles (None: from the obstacles).
+        ``sliver``: per lane-following obstacle, how far its boxes reach past its lanes (``_beside``).
         """
         # long: every step is a whole-array operation over all (pair, interval) boxes at once; the shared
         # (P, K) arrays would otherwise be passed between helpers on the prediction's hot path
@@ -321,6 +364,9 @@ class Predictor:
         O = np.repeat(off, K)
         C = np.repeat(cnt, K)
         s_lo, s_hi, d_lo, d_hi = self.tables.query(O, C, np.repeat(first, K), lo.ravel(), hi.ravel())
+        if sliver is not None and sliver.any():
+            w = np.repeat(sliver[row], K)
+            d_lo, d_hi = d_lo - w, d_hi + w
         pair = np.repeat(np.arange(P), K)              # pair and interval of each flat entry
         step = np.tile(k, P)
         if relevant is not None:

@@ -185,21 +185,17 @@ class ContractMonitor:
 
     @staticmethod
     def _depth(lane, a) -> float:
-        """How far its footprint's corners reach into the lane past its edge [m]."""
-        out = 0.0
+        """How far its footprint's corners reach into the lane past its edge [m] (-inf: no corner beside it)."""
+        out = -math.inf
         for x, y in _corners(a):
             s, d, ok = lane.frame.to_curvilinear(x, y)
             if ok[0] and 0.0 <= s[0] <= lane.length:
                 out = max(out, 0.5 * lane.width - abs(float(d[0])))
         return out
 
-    @staticmethod
-    def _touches(lane, a) -> bool:
-        for x, y in _corners(a):
-            s, d, ok = lane.frame.to_curvilinear(x, y)
-            if ok[0] and abs(d[0]) <= 0.5 * lane.width and 0.0 <= s[0] <= lane.length:
-                return True
-        return False
+    @classmethod
+    def _touches(cls, lane, a) -> bool:
+        return cls._depth(lane, a) >= 0.0
 
 
 def _corners(a) -> list[tuple[float, float]]:

@@ -6,13 +6,17 @@ Scenes: the curved 3-lane sample map, platoons of cars on all three lanes (rando
 ego in the middle lane behind one of them with a car-following (IDM) planner; horizon 5 s, dt 0.1 s
 (prediction over the 5 s intended trajectory plus a 5 s fail-safe). Two families (see ``episode``):
 "mixed" (traffic beside and behind the ego: mostly not verifiable, as such traffic may legally overtake and
-cut in) and "behind" (the ego at the tail of the traffic: verifiable, the whole search with both QPs runs).
+cut in) and "behind" (the ego at the tail of the traffic: verifiable). Each row reports how many
+longitudinal and lateral QPs a verification solved and whose answer each was (OSQP, our active-set polish,
+ADMM, failed): most searches end in closed-form profiles and polishes from the last cycle's optimum, so
+these rows say little about the QPs themselves.
 Each episode is run online-style: the scene advances 0.1 s per cycle (every actor at constant speed) and
 is verified again, as the gateway does, so warm starts carry from cycle to cycle. The eight rows (family x
 obstacle count) take turns, one 20-cycle episode each, so a slow phase of the machine falls on all rows.
 QP references (on the QP problems recorded during the same run): (i) CVXPY + ECOS rebuilt per call (the
 paper's tool chain), (ii) CVXPY with parameters (DPP), built once, solved with Clarabel.
-Times are medians / p99 / max of one run on this machine (noisy: compare ratios within a run). A stall
+Times are medians / p99 / max of one run on this machine (noisy: compare ratios within a run), wall time
+and the verifying thread's CPU time beside it. A stall
 probe (``bench/stall_probe.py``) runs beside the scenes: the table also counts the verifications that
 overlapped a stall of the machine and gives the p99 of the others, to tell the host's stalls from our tail
 (the p99 column, the one the targets are about, counts every verification).
@@ -28,6 +32,7 @@ import argparse
 import json
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -140,6 +145,28 @@ def episode(road, n_obs, rng, cycles, family="mixed"):
     return out
 
 
+class QPTally:
+    """Every solve of one CheckedQP, by whose answer it was ("osqp", "active-set", "admm") or "failed"."""
+
+    def __init__(self, qp) -> None:
+        self.counts: Counter = Counter()
+        real = qp.solve
+
+        def counted():
+            try:
+                res = real()
+            except SolverError:
+                self.counts["failed"] += 1
+                raise
+            self.counts[res.polished] += 1
+            return res
+
+        qp.solve = counted
+
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+
 def stats(ms):
     a = np.asarray(ms, dtype=float)
     if a.size == 0:
@@ -206,15 +233,22 @@ def main(argv=None) -> int:
     rows = [(family, n_obs) for family in ("mixed", "behind") for n_obs in (1, 8, 32, 64)]
     per_episode = 20
     # per row: stage times (with "total"), each verification's (start, end) [monotonic s], verdict counts
-    acc = {row: {"stages": {}, "wins": [], "verified": 0, "full": 0, "fallback": 0} for row in rows}
+    acc = {row: {"stages": {}, "wins": [], "verified": 0, "full": 0, "fallback": 0, "cpu": [], "lon": [],
+                 "lat": [], "answered": Counter()} for row in rows}
+    tallies = {"lon": QPTally(verifier.planner.lon.qp), "lat": QPTally(verifier.planner.lat.qp)}
     # the rows take turns, an episode each, so that a slow phase of this machine hits them all alike
     for _ in range(max(1, args.cycles // per_episode)):
         for family, n_obs in rows:
             r = acc[(family, n_obs)]
             for sc in episode(road, n_obs, rng, per_episode, family):
-                w0 = time.monotonic()
+                before = {k: Counter(t.counts) for k, t in tallies.items()}
+                w0, c0 = time.monotonic(), time.thread_time()
                 v = verifier.verify(sc)
+                r["cpu"].append((time.thread_time() - c0) * 1e3)
                 r["wins"].append((w0, time.monotonic()))
+                for k, t in tallies.items():
+                    r[k].append(t.total() - sum(before[k].values()))
+                    r["answered"].update(t.counts - before[k])
                 for key, val in v.timings_ms.items():
                     r["stages"].setdefault(key, []).append(val)
                 r["verified"] += v.verified
@@ -224,15 +258,20 @@ def main(argv=None) -> int:
         r = acc[(family, n_obs)]
         if n_obs == rows[0][1]:
             print(f"\nscene family {family!r}")
-            print(f"{'obstacles':>9} {'median ms':>10} {'p99 ms':>8} {'max ms':>8} {'verified':>9} {'full':>6} "
-                  f"{'fallback':>9}  stage medians (ms)")
+            print(f"{'obstacles':>9} {'median ms':>10} {'p99 ms':>8} {'max ms':>8} {'cpu med':>8} {'cpu p99':>8} "
+                  f"{'verified':>9} {'full':>6} {'fallback':>9} {'lon QPs':>8} {'lat QPs':>8}  stage medians (ms)")
         s = stats(r["stages"]["total"])
+        c = stats(r["cpu"])
+        lon_q, lat_q = float(np.mean(r["lon"])), float(np.mean(r["lat"]))
         stage_txt = " ".join(f"{k}={np.median(x):.2f}" for k, x in r["stages"].items() if k != "total")
-        print(f"{n_obs:>9} {s['median']:>10.2f} {s['p99']:>8.2f} {s['max']:>8.2f} {r['verified']:>9} {r['full']:>6} "
-              f"{r['fallback']:>9}  {stage_txt}")
+        print(f"{n_obs:>9} {s['median']:>10.2f} {s['p99']:>8.2f} {s['max']:>8.2f} {c['median']:>8.2f} {c['p99']:>8.2f} "
+              f"{r['verified']:>9} {r['full']:>6} {r['fallback']:>9} {lon_q:>8.2f} {lat_q:>8.2f}  {stage_txt}")
         scenes_out.append({"family": family, "obstacles": n_obs, "median_ms": s["median"], "p99_ms": s["p99"],
-                           "max_ms": s["max"], "runs": len(r["wins"]), "verified": r["verified"],
+                           "max_ms": s["max"], "cpu_median_ms": c["median"], "cpu_p99_ms": c["p99"],
+                           "runs": len(r["wins"]), "verified": r["verified"],
                            "verified_in_full": r["full"], "fallback_profiles": r["fallback"],
+                           "lon_qps_per_verification": lon_q, "lat_qps_per_verification": lat_q,
+                           "qps_answered_by": dict(r["answered"]),
                            "stage_median_ms": {k: float(np.median(x)) for k, x in r["stages"].items()}})
         if n_obs == rows[-1][1]:
             fam = [x for x in scenes_out if x["family"] == family]

@@ -53,32 +53,46 @@ class Cycle:
 def intended_from_track(track: Track, t: float, params: Params) -> Trajectory | None:
     """The track's future from t (up to HORIZON, at least MIN_FUTURE) as a planner would send it: the
     recorded path smoothed (Savitzky-Golay), its speed and heading taken from it, and the rear axle's
-    positions integrated from them, so that every field describes one motion."""
+    positions integrated from them, so that every field describes one motion. The filter also sees the
+    recorded positions up to half its window before t and after the end, where there are any: a fit at the
+    edge of its data extrapolates the noise (accelerations of 4-7 m/s^2 at t that the recording's
+    positions do not have)."""
     end = min(t + HORIZON, track.t_end)
     if end - t < MIN_FUTURE - 1e-9:
         return None
     n = int(round((end - t) / DT)) + 1
-    centre = np.array([track.state(t + DT * i)[:2] for i in range(n)])
+    half = int(round(0.5 * SMOOTH_WINDOW / DT))
+    before = min(half, int(math.floor((t - track.t0) / DT + 1e-9)))
+    after = min(half, int(math.floor((track.t_end - end) / DT + 1e-9)))
+    v, yaw = _smoothed_motion(track, t - DT * before, before + n + after)
+    v, yaw = v[before:before + n], yaw[before:before + n]
+    x0, y0 = track.state(t)[:2]
+    ds = 0.5 * (v[1:] + v[:-1]) * DT
+    mid = 0.5 * (yaw[1:] + yaw[:-1])
+    c = params.vehicle.center_offset
+    x = x0 - c * math.cos(yaw[0]) + np.r_[0.0, np.cumsum(ds * np.cos(mid))]
+    y = y0 - c * math.sin(yaw[0]) + np.r_[0.0, np.cumsum(ds * np.sin(mid))]
+    a = np.r_[np.diff(v) / DT, 0.0]
+    a[-1] = a[-2] if n > 1 else 0.0
+    kappa = np.r_[np.diff(yaw) / np.maximum(ds, 1e-3), 0.0]
+    kappa[-1] = kappa[-2] if n > 1 else 0.0
+    return Trajectory(t0=float(t), dt=DT, x=x, y=y, yaw=yaw, v=v, a=a, kappa=kappa)
+
+
+def _smoothed_motion(track: Track, start: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Speed and heading of the track's n positions DT apart from ``start``, smoothed (Savitzky-Golay)."""
+    centre = np.array([track.state(start + DT * i)[:2] for i in range(n)])
     win = min(int(round(SMOOTH_WINDOW / DT)) | 1, n if n % 2 else n - 1)
     vel = (savgol_filter(centre, win, 3, deriv=1, delta=DT, axis=0, mode="interp") if win >= 5
            else np.gradient(centre, DT, axis=0))
     v = np.hypot(vel[:, 0], vel[:, 1])
     moving = v > SLOW           # slower, the recorded positions' noise is all their direction says
     last = np.maximum.accumulate(np.where(moving, np.arange(n), -1))     # slow: the last heading it had
-    yaw = np.unwrap(np.where(last < 0, track.state(t)[2], np.arctan2(vel[:, 1], vel[:, 0])[np.maximum(last, 0)]))
+    yaw = np.unwrap(np.where(last < 0, track.state(start)[2], np.arctan2(vel[:, 1], vel[:, 0])[np.maximum(last, 0)]))
     if win >= 5:                      # speed and heading smoothed once more: their rates are the fields
         v = np.maximum(savgol_filter(v, win, 2, mode="interp"), 0.0)
         yaw = savgol_filter(yaw, win, 2, mode="interp")
-    ds = 0.5 * (v[1:] + v[:-1]) * DT
-    mid = 0.5 * (yaw[1:] + yaw[:-1])
-    c = params.vehicle.center_offset
-    x = centre[0, 0] - c * math.cos(yaw[0]) + np.r_[0.0, np.cumsum(ds * np.cos(mid))]
-    y = centre[0, 1] - c * math.sin(yaw[0]) + np.r_[0.0, np.cumsum(ds * np.sin(mid))]
-    a = np.r_[np.diff(v) / DT, 0.0]
-    a[-1] = a[-2] if n > 1 else 0.0
-    kappa = np.r_[np.diff(yaw) / np.maximum(ds, 1e-3), 0.0]
-    kappa[-1] = kappa[-2] if n > 1 else 0.0
-    return Trajectory(t0=float(t), dt=DT, x=x, y=y, yaw=yaw, v=v, a=a, kappa=kappa)
+    return v, yaw
 
 
 def study_recording(rec: Recording, params: Params | None = None, period: float = 0.5,

@@ -6,12 +6,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from hil_sim.commonroad import CommonRoadError, load_commonroad
-from hil_sim.recording import VEHICLE_CLASSES
+from hil_sim.recording import VEHICLE_CLASSES, Track
 from hil_sim.study import intended_from_track, recorded_overlaps, study_recording, summary
-from verifier import Params
+from verifier import ObjClass, Params
 from verifier.consistency import first_inconsistency
 
 CLIP = Path(__file__).parents[1] / "data" / "commonroad" / "USA_US101-8_1_T-1.xml"
@@ -51,6 +52,24 @@ def test_a_recorded_future_is_one_consistent_motion(rec):
             continue
         bad = first_inconsistency(traj, params.vehicle, params.failsafe)
         assert bad is None or bad.quantity.startswith("acceleration"), bad   # recorded humans may exceed a_max
+
+
+def noisy_track(seed: int) -> Track:
+    """12 s at a constant 15 m/s, its recorded positions with 8 cm of noise."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(120) * 0.1
+    return Track(obj_id=1, obj_class=ObjClass.CAR, length=4.5, width=1.8, t0=0.0, dt=0.1,
+                 x=15.0 * t + rng.normal(0.0, 0.08, t.size), y=rng.normal(0.0, 0.03, t.size),
+                 yaw=np.zeros(t.size), v=np.full(t.size, 15.0), a=np.zeros(t.size))
+
+
+def test_a_future_cut_from_the_middle_of_a_track_has_no_edge_noise():
+    # at t = 3 s the filter sees the recorded past; at the track's first sample it extrapolates the noise
+    params = Params()
+    mid = [abs(intended_from_track(noisy_track(s), 3.0, params).a[0]) for s in range(20)]
+    start = [abs(intended_from_track(noisy_track(s), 0.0, params).a[0]) for s in range(20)]
+    assert np.median(mid) < 0.15
+    assert np.median(mid) < 0.4 * np.median(start)
 
 
 def test_the_overlap_check_reports_the_ego_driving_through_a_recorded_car(rec):

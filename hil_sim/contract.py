@@ -72,20 +72,26 @@ class ContractMonitor:
                 self._static(t, a)
 
     # ------------------------------------------------------------------ per class
-    def _note(self, t: float, a, rule: Rule, detail: str) -> None:
-        if not any(b.obj_id == a.obj_id and b.rule == rule for b in self.breaches):   # the first of each
-            self.breaches.append(Breach(t, a.obj_id, rule, detail))
+    def collided(self, t: float, obj_id: int) -> None:
+        """A collision of the ego with ``obj_id`` at t. A follower that touches the ego has reached it (rule
+        FOLLOWER): the footprints may meet a step before their extents along the lane overlap."""
+        if obj_id in self._followers:
+            self._note(t, obj_id, Rule.FOLLOWER, "ran into the ego from behind in its lane")
+
+    def _note(self, t: float, obj_id: int, rule: Rule, detail: str) -> None:
+        if not any(b.obj_id == obj_id and b.rule == rule for b in self.breaches):   # the first of each
+            self.breaches.append(Breach(t, obj_id, rule, detail))
 
     def _vehicle(self, t: float, a, lane, ego, ego_lane) -> None:
         lim = limits_for(self.params.prediction, a.cls == BICYCLE)
         if not acceleration_ok(a.a, a.v, lim, 1e-3):
-            self._note(t, a, Rule.ACCELERATION, f"|a| = {abs(a.a):.2f} m/s^2")
+            self._note(t, a.obj_id, Rule.ACCELERATION, f"|a| = {abs(a.a):.2f} m/s^2")
         if a.v < -0.1:
-            self._note(t, a, Rule.NO_REVERSING, f"{a.v:.2f} m/s")
+            self._note(t, a.obj_id, Rule.NO_REVERSING, f"{a.v:.2f} m/s")
         elif lane is not None and not speed_ok(a.v, lane.speed_limit, lim, 1e-3):
-            self._note(t, a, Rule.SPEED, f"{a.v:.2f} m/s on a {lane.speed_limit:.1f} m/s lane")
+            self._note(t, a.obj_id, Rule.SPEED, f"{a.v:.2f} m/s on a {lane.speed_limit:.1f} m/s lane")
         if lane is not None and lane.kind == "shoulder" and not self.params.prediction.others_use_shoulder:
-            self._note(t, a, Rule.NO_SHOULDER, f"on {lane.id}")
+            self._note(t, a.obj_id, Rule.NO_SHOULDER, f"on {lane.id}")
         self._cut_in(t, a, ego, ego_lane)
         self._held_beside(t, a, ego, ego_lane, lane)
 
@@ -103,7 +109,7 @@ class ContractMonitor:
         depth = self._depth(lane, a)
         least = self._beside.setdefault(a.obj_id, depth)
         if depth > least + self.params.prediction.beside_tolerance:
-            self._note(t, a, Rule.BESIDE, f"{depth - least:.2f} m deeper into the ego's lane "
+            self._note(t, a.obj_id, Rule.BESIDE, f"{depth - least:.2f} m deeper into the ego's lane "
                                           f"{place[0]:.2f} m ahead of its front")
         self._beside[a.obj_id] = min(least, depth)
 
@@ -123,14 +129,14 @@ class ContractMonitor:
         if behind and not was:              # first seen there or entered, wholly behind: a follower
             self._followers.add(a.obj_id)
         elif a.obj_id in self._followers and overlap > 0.0:
-            self._note(t, a, Rule.FOLLOWER, f"reached {overlap:.2f} m past the ego's rear in its lane")
+            self._note(t, a.obj_id, Rule.FOLLOWER, f"reached {overlap:.2f} m past the ego's rear in its lane")
         if was is None or was:              # first seen there (a leader or follower), or stayed
             return
         if not behind:
             self.entries.append((t, a.obj_id, gap))
         if not cut_in_legal(gap, behind, ego.v, a.v, self.params):
             need = safe_cut_in_gap(ego.v, a.v, self.params)
-            self._note(t, a, Rule.CUT_IN, f"entered the ego's lane {gap:.2f} m ahead of its front "
+            self._note(t, a.obj_id, Rule.CUT_IN, f"entered the ego's lane {gap:.2f} m ahead of its front "
                                           f"(needed {need:.2f} m at {ego.v:.1f} / {a.v:.1f} m/s)")
 
     def _along(self, lane, a, ego) -> tuple[float, bool, float] | None:
@@ -152,14 +158,14 @@ class ContractMonitor:
     def _pedestrian(self, t: float, a) -> None:
         pp = self.params.prediction
         if abs(a.v) > pp.pedestrian_v_max + 1e-3:
-            self._note(t, a, Rule.PEDESTRIAN_SPEED, f"{abs(a.v):.2f} m/s")
+            self._note(t, a.obj_id, Rule.PEDESTRIAN_SPEED, f"{abs(a.v):.2f} m/s")
         if abs(a.a) > pp.pedestrian_a_max + 1e-3:
-            self._note(t, a, Rule.PEDESTRIAN_ACCELERATION, f"|a| = {abs(a.a):.2f} m/s^2")
+            self._note(t, a.obj_id, Rule.PEDESTRIAN_ACCELERATION, f"|a| = {abs(a.a):.2f} m/s^2")
 
     def _static(self, t: float, a) -> None:
         start = self._start.setdefault(a.obj_id, (a.x, a.y))
         if math.hypot(a.x - start[0], a.y - start[1]) > 1e-6:
-            self._note(t, a, Rule.STATIC, "moved")
+            self._note(t, a.obj_id, Rule.STATIC, "moved")
 
     # ------------------------------------------------------------------ geometry
     def _lanes_of(self, users) -> list:

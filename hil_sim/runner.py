@@ -332,7 +332,10 @@ class ClosedLoop:
         world.step(SIM_DT)
         t_next = (k + 1) * SIM_DT                             # the time of the states just stepped to
         self.monitor.observe(t_next, veh, world.present())
+        hits = len(self.judge.collided_with)
         self.judge.check(t_next, veh, world.present())
+        for c in self.judge.collided_with[hits:]:
+            self.monitor.collided(t_next, c["obj_id"])
         if self.opts.record and k % 5 == 0:
             tr = self.trace
             tr["t"].append(t_next)

@@ -192,6 +192,7 @@ def recorded_overlaps(rec: Recording, ego_id: int, traj: Trajectory, params: Par
             st = states[j]
             if st.obj_id in hits:
                 continue
+            monitor.collided(float(t), st.obj_id)
             broke = monitor.broken(st.obj_id, until=float(t))
             kind = broke[0].rule.name.lower() if broke else "ego"
             hits[st.obj_id] = {"obj_id": st.obj_id, "t": round(float(t - times[0]), 2), "kind": kind}

@@ -44,6 +44,20 @@ def test_a_follower_that_drives_into_the_ego_breaks_the_follower_rule():
     assert rules(mon) == {Rule.FOLLOWER}
 
 
+def test_a_follower_whose_footprint_touches_the_ego_breaks_the_follower_rule_at_that_moment():
+    # 20 m behind, 6 m/s faster: at t = 2.4 its front is still short of the ego's rear along the lane
+    mon = run(lambda t: (30.0 + 18.0 * t, 0.0, 18.0), seconds=2.4)
+    assert rules(mon) == set()
+    mon.collided(2.4, 7)                 # the footprints met (the judge's polygons) before the extents did
+    assert rules(mon) == {Rule.FOLLOWER}
+
+
+def test_a_collision_with_a_car_that_is_no_follower_is_not_blamed_on_it():
+    mon = run(lambda t: (50.0 + EGO_V * t, 3.5, EGO_V), seconds=1.0)      # beside the ego, other lane
+    mon.collided(1.0, 7)
+    assert rules(mon) == set()
+
+
 def test_a_follower_that_overtakes_by_the_other_lane_and_returns_far_ahead_keeps_the_contract():
     def path(t):               # changes left at once, passes, returns 3 s later well ahead (> safe gap)
         y = change(t, 0.0, 0.0, 3.5, 1.0) if t < 8.0 else change(t, 8.0, 3.5, 0.0, 1.0)

@@ -2,6 +2,8 @@
 
     python bench/verifier_bench.py [--json PATH] [--cycles N] [--ref-calls N]
 
+    python bench/verifier_bench.py --recordings CLIPS.xml... [--recorded-cycles N]
+
 Scenes: the curved 3-lane sample map, platoons of cars on all three lanes (random speeds and offsets), the
 ego in the middle lane behind one of them with a car-following (IDM) planner; horizon 5 s, dt 0.1 s
 (prediction over the 5 s intended trajectory plus a 5 s fail-safe). Two families (see ``episode``):
@@ -13,6 +15,9 @@ these rows say little about the QPs themselves.
 Each episode is run online-style: the scene advances 0.1 s per cycle (every actor at constant speed) and
 is verified again, as the gateway does, so warm starts carry from cycle to cycle. The eight rows (family x
 obstacle count) take turns, one 20-cycle episode each, so a slow phase of the machine falls on all rows.
+A third family, "recorded-us101" (``bench/recorded_family.py``): the replay study's cycles on recorded
+traffic (``--recordings``; by default the repository's US-101 clip), real obstacle counts, the JSON's
+"families" list.
 QP references (on the QP problems recorded during the same run): (i) CVXPY + ECOS rebuilt per call (the
 paper's tool chain), (ii) CVXPY with parameters (DPP), built once, solved with Clarabel.
 Times are medians / p99 / max of one run on this machine (noisy: compare ratios within a run), wall time
@@ -41,8 +46,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from verifier import (EgoState, ObjClass, Obstacle, Scene, Trajectory, Verifier, load_road_map,  # noqa: E402
                       sample_map_path)
+from bench.qp_tally import QPTally  # noqa: E402
+from bench.recorded_family import recorded_family  # noqa: E402
 from bench.stall_probe import StallProbe, overlaps  # noqa: E402
 from verifier.errors import SolverError  # noqa: E402
+
+
+RECORDING = Path(__file__).resolve().parents[1] / "tests" / "data" / "commonroad" / "USA_US101-8_1_T-1.xml"
 
 
 def lane_traj(lane, s0, v0, accel, duration=5.0, dt=0.1, t0=0.0):
@@ -145,26 +155,13 @@ def episode(road, n_obs, rng, cycles, family="mixed"):
     return out
 
 
-class QPTally:
-    """Every solve of one CheckedQP, by whose answer it was ("osqp", "active-set", "admm") or "failed"."""
-
-    def __init__(self, qp) -> None:
-        self.counts: Counter = Counter()
-        real = qp.solve
-
-        def counted():
-            try:
-                res = real()
-            except SolverError:
-                self.counts["failed"] += 1
-                raise
-            self.counts[res.polished] += 1
-            return res
-
-        qp.solve = counted
-
-    def total(self) -> int:
-        return sum(self.counts.values())
+def _print_families(families: list[dict]) -> None:
+    print(f"\n{'family':<16} {'runs':>5} {'obstacles':>9} {'cpu med':>8} {'cpu p99':>8} {'wall med':>9} "
+          f"{'wall p99':>9} {'verified':>9} {'lon QPs':>8} {'lat QPs':>8}")
+    for f in families:
+        print(f"{f['name']:<16} {f['runs']:>5} {f['obstacles']:>9.0f} {f['cpu_median_ms']:>8.2f} "
+              f"{f['cpu_p99_ms']:>8.2f} {f['wall_median_ms']:>9.2f} {f['wall_p99_ms']:>9.2f} {f['verified']:>9} "
+              f"{f['lon_qps_per_verification']:>8.2f} {f['lat_qps_per_verification']:>8.2f}  {f['qps_answered_by']}")
 
 
 def stats(ms):
@@ -203,6 +200,9 @@ def main(argv=None) -> int:
                     help="QP problems re-solved with each reference (p99 of 60 would be nearly their max)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--no-probe", action="store_true", help="do not run the stall probe beside the scenes")
+    ap.add_argument("--recordings", type=Path, nargs="+", default=[RECORDING],
+                    help="CommonRoad files of the recorded-us101 family (e.g. the NGSIM US-101 clips)")
+    ap.add_argument("--recorded-cycles", type=int, default=200, help="verifications of the recorded-us101 family")
     args = ap.parse_args(argv)
     road = load_road_map(sample_map_path("curved_3lane"))
     verifier = Verifier(road)
@@ -278,6 +278,8 @@ def main(argv=None) -> int:
             print(f"median time 64 vs 1 obstacle: x{fam[-1]['median_ms'] / fam[0]['median_ms']:.2f}")
     if probe is not None:
         _stall_report(probe.stop(), scenes_out, [acc[row] for row in rows])
+    families = [recorded_family(args.recordings, args.recorded_cycles)]
+    _print_families(families)
 
     # ------------------------------------------------------------------ QP references
     from bench.reference_qps import LatDPP, LonDPP, lat_rebuilt, lon_rebuilt
@@ -366,6 +368,7 @@ def main(argv=None) -> int:
           f"{fail_lon} lon and {fail_lat} lat problems that Clarabel solved")
     result = {
         "scenes": scenes_out,
+        "families": families,
         "setup_ms": setup_ms,
         "qp_reference": {
             "lon_speedup": lon_speed, "lat_speedup": lat_speed, "max_rel_objective_diff": max_rel,

@@ -103,30 +103,45 @@ def study_recording(rec: Recording, params: Params | None = None, period: float 
     verifier.prepare()
     empty = Verifier(rec.road, params)
     out = []
-    for track in [tr for tr in rec.tracks if tr.obj_class in VEHICLE_CLASSES][:egos]:
-        t = math.ceil(track.t0 / period - 1e-9) * period
-        while t <= track.t_end - MIN_FUTURE + 1e-9:
-            cycle = _cycle(rec, track, t, params, verifier, empty)
-            if cycle is not None:
-                out.append(cycle)
-            if progress is not None:
-                progress()
-            t += period
+    for track, t in study_times(rec, period, egos):
+        cycle = _cycle(rec, track, t, params, verifier, empty)
+        if cycle is not None:
+            out.append(cycle)
+        if progress is not None:
+            progress()
     return out
 
 
-def _cycle(rec, track, t, params, verifier, empty) -> Cycle | None:
+def study_times(rec: Recording, period: float, egos: int | None = None):
+    """The study's (vehicle, time) pairs: every ``period`` seconds of each recorded vehicle's track (of the
+    first ``egos`` vehicles if given) up to MIN_FUTURE before its end."""
+    for track in [tr for tr in rec.tracks if tr.obj_class in VEHICLE_CLASSES][:egos]:
+        t = math.ceil(track.t0 / period - 1e-9) * period
+        while t <= track.t_end - MIN_FUTURE + 1e-9:
+            yield track, t
+            t += period
+
+
+def recorded_scene(rec: Recording, track: Track, t: float, params: Params) -> Scene | None:
+    """The scene of one study cycle: the track's recorded future as the intended trajectory, the ego state
+    its start, every other recorded road user an obstacle; None when too little future is recorded."""
     intended = intended_from_track(track, t, params)
     if intended is None:
         return None
     ego = EgoState(t=t, x=float(intended.x[0]), y=float(intended.y[0]), yaw=float(intended.yaw[0]),
                    v=float(intended.v[0]), a=float(intended.a[0]), kappa=float(intended.kappa[0]))
-    others = rec.obstacles_at(t, without=track.obj_id)
+    return Scene(ego, rec.obstacles_at(t, without=track.obj_id), intended)
+
+
+def _cycle(rec, track, t, params, verifier, empty) -> Cycle | None:
+    scene = recorded_scene(rec, track, t, params)
+    if scene is None:
+        return None
     w0, c0 = time.perf_counter(), time.process_time()
-    verdict = verifier.verify(Scene(ego, others, intended), budget=ModelledBudget(math.inf))
+    verdict = verifier.verify(scene, budget=ModelledBudget(math.inf))
     wall, cpu = (time.perf_counter() - w0) * 1e3, (time.process_time() - c0) * 1e3
-    ceiling = empty.verify(Scene(ego, (), intended), budget=ModelledBudget(math.inf)).verified
-    cycle = Cycle(file=rec.name, ego_id=track.obj_id, t=round(t, 3), obstacles=len(others),
+    ceiling = empty.verify(Scene(scene.ego, (), scene.intended), budget=ModelledBudget(math.inf)).verified
+    cycle = Cycle(file=rec.name, ego_id=track.obj_id, t=round(t, 3), obstacles=len(scene.obstacles),
                   verified=verdict.verified, in_full=verdict.verified and verdict.reason == "verified",
                   time_to_react=verdict.time_to_react if verdict.verified else None,
                   reason=reason_key(verdict.reason), ceiling=ceiling, wall_ms=round(wall, 3), cpu_ms=round(cpu, 3))

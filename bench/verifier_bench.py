@@ -18,6 +18,8 @@ obstacle count) take turns, one 20-cycle episode each, so a slow phase of the ma
 A third family, "recorded-us101" (``bench/recorded_family.py``): the replay study's cycles on recorded
 traffic (``--recordings``; by default the repository's US-101 clip), real obstacle counts, the JSON's
 "families" list.
+The scenes' QPs as solved (their P, q, A, l, u, ``bench/direct_solvers.py``): ours as run, warm-started,
+against Clarabel and PIQP called directly, cold, on a sample (the JSON's "qp").
 QP references (on the QP problems recorded during the same run): (i) CVXPY + ECOS rebuilt per call (the
 paper's tool chain), (ii) CVXPY with parameters (DPP), built once, solved with Clarabel.
 Times are medians / p99 / max of one run on this machine (noisy: compare ratios within a run), wall time
@@ -47,7 +49,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from verifier import (EgoState, ObjClass, Obstacle, Scene, Trajectory, Verifier, load_road_map,  # noqa: E402
                       sample_map_path)
 from bench.qp_tally import QPTally  # noqa: E402
-from bench.recorded_family import recorded_family  # noqa: E402
 from bench.stall_probe import StallProbe, overlaps  # noqa: E402
 from verifier.errors import SolverError  # noqa: E402
 
@@ -164,6 +165,18 @@ def _print_families(families: list[dict]) -> None:
               f"{f['lon_qps_per_verification']:>8.2f} {f['lat_qps_per_verification']:>8.2f}  {f['qps_answered_by']}")
 
 
+def _print_direct(direct: dict) -> None:
+    print("\nthe scenes' QPs (data as solved, ours warm as run; the libraries cold, called directly)")
+    print(f"{'QP':<4} {'solver':<9} {'problems':>8} {'median ms':>10} {'p99 ms':>8} {'solved':>7} {'unsolved*':>9} "
+          f"{'max rel obj diff*':>17}   (*: against Clarabel)")
+    for qp, rows in direct.items():
+        for name in ("ours", "clarabel", "piqp"):
+            r = rows[name]
+            print(f"{qp:<4} {name:<9} {rows['problems']:>8} {r['median_ms'] or 0:>10.3f} {r['p99_ms'] or 0:>8.3f} "
+                  f"{r['solved']:>7} {r.get('unsolved_where_clarabel_solved', ''):>9} "
+                  f"{r.get('max_rel_objective_diff_vs_clarabel', float('nan')):>17.2e}")
+
+
 def stats(ms):
     a = np.asarray(ms, dtype=float)
     if a.size == 0:
@@ -204,6 +217,9 @@ def main(argv=None) -> int:
                     help="CommonRoad files of the recorded-us101 family (e.g. the NGSIM US-101 clips)")
     ap.add_argument("--recorded-cycles", type=int, default=200, help="verifications of the recorded-us101 family")
     args = ap.parse_args(argv)
+    # the bench extra's solvers and the commonroad extra's reader: only the benchmark run needs them
+    from bench.direct_solvers import ProblemRecorder, compare
+    from bench.recorded_family import recorded_family
     road = load_road_map(sample_map_path("curved_3lane"))
     verifier = Verifier(road)
     rng = np.random.default_rng(args.seed)
@@ -236,6 +252,7 @@ def main(argv=None) -> int:
     acc = {row: {"stages": {}, "wins": [], "verified": 0, "full": 0, "fallback": 0, "cpu": [], "lon": [],
                  "lat": [], "answered": Counter()} for row in rows}
     tallies = {"lon": QPTally(verifier.planner.lon.qp), "lat": QPTally(verifier.planner.lat.qp)}
+    recorders = {"lon": ProblemRecorder(verifier.planner.lon.qp), "lat": ProblemRecorder(verifier.planner.lat.qp)}
     # the rows take turns, an episode each, so that a slow phase of this machine hits them all alike
     for _ in range(max(1, args.cycles // per_episode)):
         for family, n_obs in rows:
@@ -280,6 +297,8 @@ def main(argv=None) -> int:
         _stall_report(probe.stop(), scenes_out, [acc[row] for row in rows])
     families = [recorded_family(args.recordings, args.recorded_cycles)]
     _print_families(families)
+    direct = {k: compare(r.problems, args.ref_calls, np.random.default_rng(11)) for k, r in recorders.items()}
+    _print_direct(direct)
 
     # ------------------------------------------------------------------ QP references
     from bench.reference_qps import LatDPP, LonDPP, lat_rebuilt, lon_rebuilt
@@ -369,6 +388,7 @@ def main(argv=None) -> int:
     result = {
         "scenes": scenes_out,
         "families": families,
+        "qp": direct,
         "setup_ms": setup_ms,
         "qp_reference": {
             "lon_speedup": lon_speed, "lat_speedup": lat_speed, "max_rel_objective_diff": max_rel,

@@ -7,8 +7,8 @@
 Scenes: the curved 3-lane sample map, platoons of cars on all three lanes (random speeds and offsets), the
 ego in the middle lane behind one of them with a car-following (IDM) planner; horizon 5 s, dt 0.1 s
 (prediction over the 5 s intended trajectory plus a 5 s fail-safe). Two families (see ``episode``):
-"mixed" (traffic beside and behind the ego: mostly not verifiable, as such traffic may legally overtake and
-cut in) and "behind" (the ego at the tail of the traffic: verifiable). Each row reports how many
+"mixed" (traffic beside and behind the ego, which may legally overtake it and cut in where rule 2 allows)
+and "behind" (the ego at the tail of the traffic). Each row reports how many
 longitudinal and lateral QPs a verification solved and whose answer each was (OSQP, our active-set polish,
 ADMM, failed): most searches end in closed-form profiles and polishes from the last cycle's optimum, so
 these rows say little about the QPs themselves.
@@ -101,8 +101,8 @@ def episode(road, n_obs, rng, cycles, family="mixed"):
 
     ``family`` "mixed": the ego somewhere in the first third of its lane's platoon, with traffic beside and
     behind it on the other lanes. "behind": the ego at the tail of all traffic, no faster than the other
-    lanes, so that no car may legally overtake it and cut in (such a cut-in makes most "mixed" scenes
-    unverifiable: see README, "Limits"); these scenes exercise the whole search with both QPs.
+    lanes, so that no car may legally overtake it and cut in. How many QPs each verification solves is in
+    the rows (most searches end in closed-form profiles and polishes).
     """
     lanes = [road.lanes[k] for k in ("lane0", "lane1", "lane2")]
     ego_lane = lanes[1]

@@ -8,13 +8,12 @@ the verdicts are the study's on any load; the times are this machine's.
 from __future__ import annotations
 
 import math
-import time
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
 
-from bench.qp_tally import QPTally
+from bench.qp_tally import VerificationMeter
 from hil_sim.commonroad import load_commonroad
 from hil_sim.study import recorded_scene, study_times
 from verifier import Params, Verifier
@@ -43,22 +42,20 @@ def _measure_file(path: Path, limit: int, acc: dict) -> None:
     params = Params()
     verifier = Verifier(rec.road, params)
     verifier.prepare()
-    tallies = {"lon": QPTally(verifier.planner.lon.qp), "lat": QPTally(verifier.planner.lat.qp)}
+    meter = VerificationMeter(verifier)
     done = 0
     for track, t in study_times(rec, PERIOD):
         scene = recorded_scene(rec, track, t, params)
         if scene is None:
             continue
-        before = {k: Counter(q.counts) for k, q in tallies.items()}
-        w0, c0 = time.perf_counter(), time.thread_time()
-        verdict = verifier.verify(scene, budget=ModelledBudget(math.inf))
-        acc["cpu"].append((time.thread_time() - c0) * 1e3)
-        acc["wall"].append((time.perf_counter() - w0) * 1e3)
+        m = meter.verify(scene, budget=ModelledBudget(math.inf))
+        acc["cpu"].append(m.cpu_ms)
+        acc["wall"].append(m.wall_ms)
         acc["obstacles"].append(len(scene.obstacles))
-        acc["verified"] += verdict.verified
-        for k, q in tallies.items():
-            acc[k].append(q.total() - sum(before[k].values()))
-            acc["answered"].update(q.counts - before[k])
+        acc["verified"] += m.verdict.verified
+        for k, n in m.qps.items():
+            acc[k].append(n)
+        acc["answered"].update(m.answered)
         done += 1
         if done >= limit:
             return

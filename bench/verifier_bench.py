@@ -48,7 +48,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from verifier import (EgoState, ObjClass, Obstacle, Scene, Trajectory, Verifier, load_road_map,  # noqa: E402
                       sample_map_path)
-from bench.qp_tally import QPTally  # noqa: E402
+from bench.qp_tally import VerificationMeter  # noqa: E402
 from bench.stall_probe import StallProbe, overlaps  # noqa: E402
 from verifier.errors import SolverError  # noqa: E402
 
@@ -251,21 +251,20 @@ def main(argv=None) -> int:
     # per row: stage times (with "total"), each verification's (start, end) [monotonic s], verdict counts
     acc = {row: {"stages": {}, "wins": [], "verified": 0, "full": 0, "fallback": 0, "cpu": [], "lon": [],
                  "lat": [], "answered": Counter()} for row in rows}
-    tallies = {"lon": QPTally(verifier.planner.lon.qp), "lat": QPTally(verifier.planner.lat.qp)}
+    meter = VerificationMeter(verifier)
     recorders = {"lon": ProblemRecorder(verifier.planner.lon.qp), "lat": ProblemRecorder(verifier.planner.lat.qp)}
     # the rows take turns, an episode each, so that a slow phase of this machine hits them all alike
     for _ in range(max(1, args.cycles // per_episode)):
         for family, n_obs in rows:
             r = acc[(family, n_obs)]
             for sc in episode(road, n_obs, rng, per_episode, family):
-                before = {k: Counter(t.counts) for k, t in tallies.items()}
-                w0, c0 = time.monotonic(), time.thread_time()
-                v = verifier.verify(sc)
-                r["cpu"].append((time.thread_time() - c0) * 1e3)
-                r["wins"].append((w0, time.monotonic()))
-                for k, t in tallies.items():
-                    r[k].append(t.total() - sum(before[k].values()))
-                    r["answered"].update(t.counts - before[k])
+                m = meter.verify(sc)
+                v = m.verdict
+                r["cpu"].append(m.cpu_ms)
+                r["wins"].append(m.wall)
+                for k, n in m.qps.items():
+                    r[k].append(n)
+                r["answered"].update(m.answered)
                 for key, val in v.timings_ms.items():
                     r["stages"].setdefault(key, []).append(val)
                 r["verified"] += v.verified

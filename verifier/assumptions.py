@@ -57,7 +57,9 @@ CONTRACT: tuple[Assumption, ...] = (
                "an observed speed below -0.1 m/s: it may move in any direction (M1 only)"),
     Assumption(Rule.LANES, "lane-following vehicles, bicycles",
                "positions only in its lanes and the lanes reachable from them by changes into adjacent lanes "
-               "of the same direction (and their successors)", "map left/right/successors",
+               "of the same direction (and their successors); a centre in no lane but within lane_edge_tolerance "
+               "of one's edge (lanes drawn apart, the road's edge) is on that lane",
+               "map left/right/successors; prediction.lane_edge_tolerance",
                "a position in no reachable lane (e.g. wrong way): M1 only"),
     Assumption(Rule.NO_SHOULDER, "every vehicle but the ego", "no change onto a lane of kind shoulder",
                "prediction.others_use_shoulder", "a vehicle on a shoulder: it follows that shoulder"),

@@ -114,6 +114,9 @@ class PredictionParams:
     pedestrian_radius: float = 0.4      # body radius added to the reachable disc
     others_use_shoulder: bool = False   # legal behaviour: others do not change onto the shoulder
     heading_tolerance: float = 0.5 * math.pi  # |yaw - lane heading| beyond this: not following that lane
+    # a vehicle whose centre is in no lane but this close to one's edge is on it: recorded maps draw adjacent
+    # lanes centimetres apart, and a car on the line between them is in traffic, not off the road
+    lane_edge_tolerance: float = 0.3
     frame_margin: float = 0.05          # added to every curvilinear box (polyline/linearisation error)
     # every occupancy grows by these along s and across d for the ego's tracking error (Sec. III: the
     # vehicle follows the verified trajectory up to a bounded error). 0 = exact tracking, as the paper's
@@ -138,7 +141,7 @@ class PredictionParams:
         _positive(self, "pedestrian_a_max", "pedestrian_v_max", "pedestrian_radius")
         _positive(self, "cut_in_reaction_time")
         for name in ("frame_margin", "tracking_margin_lon", "tracking_margin_lat", "beside_tolerance",
-                     "beside_lateral_speed"):
+                     "beside_lateral_speed", "lane_edge_tolerance"):
             val = getattr(self, name)
             if not (math.isfinite(val) and val >= 0):
                 raise ParameterError(f"prediction.{name} must be a finite number >= 0")

@@ -193,3 +193,34 @@ def test_a_vehicle_over_the_lane_line_is_in_both_lanes(straight):
         car = box(over.x + over.v * math.cos(yaw) * t, y0 + over.v * math.sin(yaw) * t, yaw,
                   ((-2.25, -0.95), (2.25, -0.95), (2.25, 0.95), (-2.25, 0.95)))
         assert not ego.intersects(car), f"the verified motion meets the car at t = {t:.1f} s"
+
+
+def _lanes_drawn_apart(gap: float):
+    """Two straight lanes 3.5 m wide along +x whose edges are ``gap`` apart (as recorded maps draw them)."""
+    from verifier.road import parse_road_map
+
+    line = lambda y: [[float(x), y] for x in range(0, 401, 4)]          # noqa: E731
+    return parse_road_map({"format": "fsgw-road-map", "version": 1, "name": "apart", "lanes": [
+        {"id": "right", "centerline": line(0.0), "width": 3.5, "speed_limit": 30.0, "left": "left"},
+        {"id": "left", "centerline": line(3.5 + gap), "width": 3.5, "speed_limit": 30.0, "right": "right"}]})
+
+
+@pytest.mark.parametrize("tolerance, lane_bound", [(0.3, True), (0.0, False)])
+def test_a_car_on_the_line_between_lanes_drawn_apart_follows_them(tolerance, lane_bound):
+    """A car centred in the 6 cm gap between two lanes is in traffic: its boxes stay in the two lanes (with
+    no tolerance it is off every lane, M1 only, and its box spreads across the whole road and beyond)."""
+    m = _lanes_drawn_apart(0.06)
+    P = Predictor(m, CurvilinearFrame(m.lanes["right"].centerline, band=25.0),
+                  PredictionParams(lane_edge_tolerance=tolerance))
+    car = Obstacle(1, ObjClass.CAR, 0.0, 100.0, 1.78, 0.0, 20.0, 4.5, 1.9)
+    b = boxes_of(P.predict((car,), 0.0, 0.1, 30), 29, 0)
+    inside = b[:, 2].min() >= -1.75 - 3 * M and b[:, 3].max() <= 3.56 + 1.75 + 3 * M
+    assert inside == lane_bound
+
+
+def test_a_car_beyond_the_tolerance_off_the_road_is_not_put_on_a_lane():
+    m = _lanes_drawn_apart(0.06)
+    P = Predictor(m, CurvilinearFrame(m.lanes["right"].centerline, band=25.0), PredictionParams())
+    car = Obstacle(1, ObjClass.CAR, 0.0, 100.0, -1.75 - 0.5, 0.0, 20.0, 4.5, 1.9)    # 0.5 m past the edge
+    b = boxes_of(P.predict((car,), 0.0, 0.1, 30), 29, 0)
+    assert b[:, 2].min() < -1.75 - 1.0

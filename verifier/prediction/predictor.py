@@ -91,13 +91,24 @@ class Predictor:
         return frozenset(self.lane_ids[j] for j in active.tolist()
                          if self._in_lane(j, s_all[j], d_all[j], np.full(x.shape, yaw)).any())
 
-    def _in_lane(self, j: int, s: np.ndarray, d: np.ndarray, yaw: np.ndarray) -> np.ndarray:
-        """Points projected to (s, d) on lane j that lie in it with a heading along it."""
+    def _in_lane(self, j: int, s: np.ndarray, d: np.ndarray, yaw: np.ndarray, widen: float = 0.0) -> np.ndarray:
+        """Points projected to (s, d) on lane j that lie in it (or within ``widen`` of its edges) with a heading
+        along it."""
         lane = self.road.lanes[self.lane_ids[j]]
         with np.errstate(invalid="ignore"):
-            inside = np.isfinite(s) & (np.abs(d) <= 0.5 * lane.width) & (s >= 0) & (s <= lane.length)
+            inside = np.isfinite(s) & (np.abs(d) <= 0.5 * lane.width + widen) & (s >= 0) & (s <= lane.length)
         h = lane.frame.heading_at(np.where(inside, s, 0.0))
         return inside & (np.abs(np.remainder(yaw - h + math.pi, 2 * math.pi) - math.pi) <= self.p.heading_tolerance)
+
+    def _locate_strays(self, on_lane: np.ndarray, s_all: np.ndarray, d_all: np.ndarray, active: np.ndarray,
+                       yaw: np.ndarray, following: np.ndarray) -> None:
+        """Lane-following obstacles whose centre is in no lane but within ``lane_edge_tolerance`` of one (a
+        gap between lanes drawn apart, the road's edge) are on the lanes that near (in place)."""
+        stray = following & ~on_lane.any(axis=0)
+        if not stray.any() or self.p.lane_edge_tolerance <= 0:
+            return
+        for j in active.tolist():
+            on_lane[j] |= stray & self._in_lane(j, s_all[j], d_all[j], yaw, self.p.lane_edge_tolerance)
 
     def _touched(self, attrs: np.ndarray, centred: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(lanes, obstacles): the lanes (heading along the obstacle's) its footprint's corners are in, for the
@@ -203,6 +214,7 @@ class Predictor:
                 ok_proj[j] = np.isfinite(s_all[j])
             following = np.array([getattr(self.limits(o.obj_class), "lane_following", False) for o in obstacles],
                                  dtype=bool)
+            self._locate_strays(on_lane, s_all, d_all, active, oyaw, following)
             touched, depth = self._touched(attrs, on_lane.any(axis=0) & following)
             sliver = self._beside(ego, attrs, on_lane, touched, depth)
             on_lane |= touched

@@ -1,8 +1,8 @@
 """CAN codec: cantools encode/decode of gateway/fsgw.dbc plus AUTOSAR E2E profile 2 (CRC byte 0, counter
 byte 1 low nibble, one DataID per message from the DBC attribute ``DataID``) and, with a ``SecOC``, the
-authentication trailer of ``secoc.py``. Received frames are checked with cantools' profile-2 helper; frames
-we send get the table-driven CRC of ``e2e.py`` (the same CRC, tested equal to cantools' helper, and 14x
-faster on the 100 frames of a verified trajectory)."""
+authentication trailer of ``secoc.py``. Every frame's CRC, sent or received, is the table-driven one of
+``e2e.py`` (tested equal to cantools' profile-2 helper on any payload and DataID, and 15x faster: the
+helper's bit-by-bit loop took about half of a received frame's decode)."""
 
 from __future__ import annotations
 
@@ -16,7 +16,6 @@ from typing import Mapping
 
 import can
 import cantools
-from cantools.autosar import compute_profile2_crc
 
 from .e2e import profile2_crc
 from .secoc import SYNC_MESSAGE, TRAILER_BYTES, Node, SecOC
@@ -102,13 +101,12 @@ class Codec:
         for key, value in data.items():
             if key not in limits:
                 raise ValueError(f"{name}: no signal {key}")
-            if not isinstance(value, numbers.Real) or not math.isfinite(value):
-                raise ValueError(f"{name}.{key}: not a finite number ({value!r})")
+            kind = type(value)
+            if kind is not int and (kind is not float or not math.isfinite(value)):   # the usual two: fast
+                value = data[key] = _plain(name, key, value)
             lo, hi = limits[key]
             if (lo is not None and value < lo) or (hi is not None and value > hi):
                 raise ValueError(f"{name}.{key} = {value} outside [{lo}, {hi}]")
-            # plain Python numbers: cantools takes any other type (numpy's too) for a choice name
-            data[key] = int(value) if isinstance(value, numbers.Integral) else float(value)
         try:
             # the range check above is cantools' strict check (and 2.5x cheaper than strict=True)
             payload = bytearray(m.encode(data, strict=False, scaling=True, padding=True))
@@ -139,7 +137,7 @@ class Codec:
         payload = bytes(msg.data)
         if len(payload) != m.length:
             raise DecodeError(Check.DLC, f"{m.name}: length {len(payload)}, expected {m.length}")
-        crc = compute_profile2_crc(payload, self.data_id[m.name])    # the acceptance test: cantools' own
+        crc = profile2_crc(payload, self.data_id[m.name])
         if crc != payload[0]:
             raise DecodeError(Check.CRC, f"{m.name}: CRC mismatch (got 0x{payload[0]:02x}, expected 0x{crc:02x})")
         self._authenticate(m.name, payload)
@@ -168,6 +166,14 @@ class Codec:
             return
         if why is not None:
             raise DecodeError(Check.AUTH, f"{name}: {why.value}")
+
+
+def _plain(name: str, key: str, value) -> int | float:
+    """A finite real number as a plain Python one: cantools takes any other type (numpy's too) for a choice
+    name. ValueError otherwise."""
+    if not isinstance(value, numbers.Real) or not math.isfinite(value):
+        raise ValueError(f"{name}.{key}: not a finite number ({value!r})")
+    return int(value) if isinstance(value, numbers.Integral) else float(value)
 
 
 def receive_filters(codec: Codec) -> list[dict]:

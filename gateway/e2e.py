@@ -1,5 +1,5 @@
 """AUTOSAR E2E profile 2 CRC (CRC-8H2F over bytes 1.. of the payload and the DataID), table-driven, for
-the frames the gateway sends (received frames are checked with cantools' helper itself, codec.py).
+every frame the codec sends or receives (codec.py).
 
 cantools' ``compute_profile2_crc`` runs crccheck's bit-by-bit loop: about 23 us for a 64-byte CAN FD frame,
 2.3 ms for one verified trajectory of 100 points. The table has the same polynomial, initial value and

@@ -15,9 +15,10 @@ these rows say little about the QPs themselves.
 Each episode is run online-style: the scene advances 0.1 s per cycle (every actor at constant speed) and
 is verified again, as the gateway does, so warm starts carry from cycle to cycle. The eight rows (family x
 obstacle count) take turns, one 20-cycle episode each, so a slow phase of the machine falls on all rows.
-A third family, "recorded-us101" (``bench/recorded_family.py``): the replay study's cycles on recorded
-traffic (``--recordings``; by default the repository's US-101 clip), real obstacle counts, the JSON's
-"families" list.
+The JSON's "families" list: "qp-heavy", the verifications at 32 obstacles (both scene families) in which
+both QPs ran, with their share of that row; and "recorded-us101" (``bench/recorded_family.py``): the replay
+study's cycles on recorded traffic (``--recordings``; by default the repository's US-101 clip), real
+obstacle counts.
 The scenes' QPs as solved (their P, q, A, l, u, ``bench/direct_solvers.py``): ours as run, warm-started,
 against Clarabel and PIQP called directly, cold, on a sample (the JSON's "qp").
 QP references (on the QP problems recorded during the same run): (i) CVXPY + ECOS rebuilt per call (the
@@ -156,6 +157,26 @@ def episode(road, n_obs, rng, cycles, family="mixed"):
     return out
 
 
+QP_HEAVY_OBSTACLES = 32
+
+
+def qp_heavy(rows: list[dict]) -> dict:
+    """The "qp-heavy" family: the verifications at QP_HEAVY_OBSTACLES obstacles (both scene families) in
+    which both the longitudinal and the lateral QP ran, with the share of that row's verifications they are."""
+    picked = [(c, ok, lo, la, (w[1] - w[0]) * 1e3, ans) for r in rows
+              for c, ok, lo, la, w, ans in zip(r["cpu"], r["ok"], r["lon"], r["lat"], r["wins"], r["ans"])
+              if lo >= 1 and la >= 1]
+    total = sum(len(r["cpu"]) for r in rows)
+    st, wall = stats([p[0] for p in picked]), stats([p[4] for p in picked])
+    return {"name": "qp-heavy", "obstacles": QP_HEAVY_OBSTACLES, "runs": len(picked),
+            "share_of_verifications": len(picked) / max(total, 1),
+            "cpu_median_ms": st["median"], "cpu_p99_ms": st["p99"], "wall_median_ms": wall["median"],
+            "wall_p99_ms": wall["p99"], "verified": int(sum(p[1] for p in picked)),
+            "lon_qps_per_verification": float(np.mean([p[2] for p in picked])) if picked else float("nan"),
+            "lat_qps_per_verification": float(np.mean([p[3] for p in picked])) if picked else float("nan"),
+            "qps_answered_by": dict(sum((p[5] for p in picked), Counter()))}
+
+
 def _print_families(families: list[dict]) -> None:
     print(f"\n{'family':<16} {'runs':>5} {'obstacles':>9} {'cpu med':>8} {'cpu p99':>8} {'wall med':>9} "
           f"{'wall p99':>9} {'verified':>9} {'lon QPs':>8} {'lat QPs':>8}")
@@ -249,8 +270,9 @@ def main(argv=None) -> int:
     rows = [(family, n_obs) for family in ("mixed", "behind") for n_obs in (1, 8, 32, 64)]
     per_episode = 20
     # per row: stage times (with "total"), each verification's (start, end) [monotonic s], verdict counts
-    acc = {row: {"stages": {}, "wins": [], "verified": 0, "full": 0, "fallback": 0, "cpu": [], "lon": [],
-                 "lat": [], "answered": Counter()} for row in rows}
+    # and per verification its verdict, CPU time, QP counts and answers ("ok", "cpu", "lon", "lat", "ans")
+    acc = {row: {"stages": {}, "wins": [], "verified": 0, "ok": [], "ans": [], "full": 0, "fallback": 0, "cpu": [],
+                 "lon": [], "lat": [], "answered": Counter()} for row in rows}
     meter = VerificationMeter(verifier)
     recorders = {"lon": ProblemRecorder(verifier.planner.lon.qp), "lat": ProblemRecorder(verifier.planner.lat.qp)}
     # the rows take turns, an episode each, so that a slow phase of this machine hits them all alike
@@ -265,9 +287,11 @@ def main(argv=None) -> int:
                 for k, n in m.qps.items():
                     r[k].append(n)
                 r["answered"].update(m.answered)
+                r["ans"].append(m.answered)
                 for key, val in v.timings_ms.items():
                     r["stages"].setdefault(key, []).append(val)
                 r["verified"] += v.verified
+                r["ok"].append(bool(v.verified))
                 r["full"] += v.verified and v.failsafe_start_index == len(sc.intended) - 1
                 r["fallback"] += v.verified and not v.failsafe.qp_optimal
     for family, n_obs in rows:
@@ -294,7 +318,8 @@ def main(argv=None) -> int:
             print(f"median time 64 vs 1 obstacle: x{fam[-1]['median_ms'] / fam[0]['median_ms']:.2f}")
     if probe is not None:
         _stall_report(probe.stop(), scenes_out, [acc[row] for row in rows])
-    families = [recorded_family(args.recordings, args.recorded_cycles)]
+    families = [qp_heavy([acc[row] for row in rows if row[1] == QP_HEAVY_OBSTACLES]),
+                recorded_family(args.recordings, args.recorded_cycles)]
     _print_families(families)
     direct = {k: compare(r.problems, args.ref_calls, np.random.default_rng(11)) for k, r in recorders.items()}
     _print_direct(direct)

@@ -59,9 +59,11 @@ class ContractMonitor:
         ego_lane = lanes[0]
         lane_id = ego_lane.id if ego_lane is not None else None
         if lane_id != self._ego_lane:         # the ego changed lanes: who is in its new lane did not cut in
+            # into the lane's continuation (a successor lanelet): its followers behind stay followers
+            kept = self._followers if self._continues(self._ego_lane, lane_id) else set()
             self._ego_lane = lane_id
-            self._in_ego_lane.clear()
-            self._followers.clear()
+            self._in_ego_lane = {k: True for k in kept}
+            self._followers = set(kept)
             self._beside.clear()
         for a, lane in zip(agents, lanes[1:]):
             if a.cls in VEHICLES:
@@ -92,7 +94,7 @@ class ContractMonitor:
             self._note(t, a.obj_id, Rule.SPEED, f"{a.v:.2f} m/s on a {lane.speed_limit:.1f} m/s lane")
         if lane is not None and lane.kind == "shoulder" and not self.params.prediction.others_use_shoulder:
             self._note(t, a.obj_id, Rule.NO_SHOULDER, f"on {lane.id}")
-        self._cut_in(t, a, ego, ego_lane)
+        self._cut_in(t, a, ego, ego_lane, lane)
         self._held_beside(t, a, ego, ego_lane, lane)
 
     def _held_beside(self, t: float, a, ego, lane, own) -> None:
@@ -113,10 +115,13 @@ class ContractMonitor:
                                           f"{place[0]:.2f} m ahead of its front")
         self._beside[a.obj_id] = min(least, depth)
 
-    def _cut_in(self, t: float, a, ego, lane) -> None:
+    def _cut_in(self, t: float, a, ego, lane, own) -> None:
         """Rule CUT_IN at the moment the vehicle's footprint first reaches the ego's lane; rule FOLLOWER
-        while it is in that lane behind the ego."""
+        while it is in that lane behind the ego, or in a lanelet before it (``own``: the vehicle's lane)."""
         inside = lane is not None and self._touches(lane, a)
+        if not inside and a.obj_id in self._followers and self._continues(getattr(own, "id", None),
+                                                                          getattr(lane, "id", None)):
+            return
         was = self._in_ego_lane.get(a.obj_id)
         self._in_ego_lane[a.obj_id] = inside
         if not inside:
@@ -188,6 +193,10 @@ class ContractMonitor:
             for i in np.flatnonzero(ok).tolist():
                 best[i], out[i] = abs(d[j][i]), lane
         return out
+
+    def _continues(self, before: str | None, after: str | None) -> bool:
+        """Is lane ``after`` a successor of lane ``before`` (the same lane, the next lanelet)?"""
+        return before is not None and after is not None and after in self.road.lanes[before].successors
 
     @staticmethod
     def _depth(lane, a) -> float:

@@ -107,3 +107,32 @@ def test_a_car_partly_in_the_ego_lane_beside_it_goes_no_deeper(deeper, broken):
     mon = run(lambda t: (50.0 + EGO_V * t, change(t, 1.0, centre, centre - deeper, 1.0) if t < 3.0
                          else change(t, 3.0, centre - deeper, centre, 1.0), EGO_V))
     assert rules(mon) == broken
+
+
+def _lanelets():
+    """One straight lane drawn as two lanelets, a (x 0-100) and its successor b (x 100-300)."""
+    from verifier.road import parse_road_map
+
+    line = lambda x0, x1: [[float(x), 0.0] for x in range(x0, x1 + 1, 5)]      # noqa: E731
+    return parse_road_map({"format": "fsgw-road-map", "version": 1, "name": "lanelets", "lanes": [
+        {"id": "a", "centerline": line(0, 100), "width": 3.5, "speed_limit": 30.0, "successors": ["b"]},
+        {"id": "b", "centerline": line(100, 300), "width": 3.5, "speed_limit": 30.0}]})
+
+
+@pytest.mark.parametrize("follower_v, blamed", [(10.0, True), (2.0, False)])
+def test_a_follower_stays_one_when_the_ego_passes_into_the_next_lanelet(follower_v, blamed):
+    """The ego crosses from lanelet a into b at 2 m/s; a faster car behind it, still in a, reaches its rear
+    (the footprints meet): it ran into the ego from behind, though the ego's lanelet changed meanwhile."""
+    mon = ContractMonitor(_lanelets(), Params())
+    p = Params().vehicle
+    for i in range(16):
+        t = i * DT
+        ego = SimpleNamespace(x=99.0 + 2.0 * t, y=0.0, yaw=0.0, v=2.0)
+        other = SimpleNamespace(obj_id=7, cls=CAR, x=91.4 + follower_v * t, y=0.0, yaw=0.0, v=follower_v, a=0.0,
+                                length=4.5, width=1.8)
+        mon.observe(t, ego, [other])
+        if other.x + 2.25 >= ego.x - p.rear_overhang:       # the footprints meet
+            assert other.x + 2.25 < 100.0                      # the car is still wholly in lanelet a
+            mon.collided(t, 7)
+            break
+    assert (rules(mon) == {Rule.FOLLOWER}) == blamed

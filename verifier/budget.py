@@ -37,8 +37,8 @@ COST_PLAN_ATTEMPT = 2e-4        # one planning attempt's constraint extraction a
 COST_QP_SOLVE = 1e-4            # one QP solve's data update and checks, plus
 COST_ADMM_ITERATION = 5e-6      # per ADMM iteration
 COST_POLISH = 3e-4              # per active-set polish
-COST_IPM_SETUP = 1e-3           # the interior-point fallback's data and set-up update, plus per iteration (a fit
-COST_IPM_ITERATION = 8e-5       # of CPU time over 52 recorded US-101 QPs on a loaded machine: 0.47 + 0.083 ms)
+COST_IPM_SETUP = 1.5e-3         # the interior-point fallback's set-up (CPU medians 1.2-1.6 ms on the recorded QPs),
+COST_IPM_ITERATION = 6e-5       # plus per interior-point iteration (a fit over the recorded QPs: 0.06 ms)
 FALLBACK_S = 0.005              # the most a QP's interior-point fallback may take, beyond the QP's own limit
 
 

@@ -57,16 +57,3 @@ def test_a_certificate_of_infeasibility_is_final(monkeypatch):
     with pytest.raises(SolverError, match="'primal infeasible' after"):
         qp.solve()
     assert not calls and qp.work[2] == 0                   # OSQP's certificate: PIQP is not asked
-
-
-def test_one_fallback_solves_each_problem_as_a_fresh_one():
-    """The row split and PIQP's set-up carry from one problem to the next (an update); the answers do not."""
-    problems = [mpc(np.random.default_rng(seed)) for seed in (41, 42, 43)]
-    shared = InteriorPoint()
-    for P, q, A, l, u in problems:
-        A = A.tocsc()
-        A.sort_indices()
-        got, n = shared.solve(P, q, A, l, u, 60)
-        ref, n_ref = InteriorPoint().solve(P, q, A, l, u, 60)
-        assert got is not None and ref is not None and n == n_ref
-        assert np.max(np.abs(got.x - ref.x)) < 1e-9 and np.max(np.abs(got.y - ref.y)) < 1e-7

@@ -15,8 +15,6 @@ from ..safe_distance import ego_braking_distance
 from ..safe_set import LeaderBound
 from .context import FOLLOWER_SLACK, FailSafeStart, PlanningContext, memo
 
-STANDING = 1e-3     # [m/s] the ego stands at the horizon's end (eq. 4's distance is then 0)
-
 
 class Constraints:
     """The constraint extraction of ``FailSafePlanner`` (its parameters ``p``, horizon ``N``, times ``_t``)."""
@@ -219,18 +217,16 @@ class Constraints:
         d_b = np.cumsum(v[1:] * psi_b * dt)
         return d_b, psi_b
 
-    def terminal_postcheck(self, ctx: PlanningContext, x0: FailSafeStart, lon: LonSolution, dN: np.ndarray,
-                           a_brake: float, reach: float | None = None) -> str:
+    def terminal_postcheck(self, ctx: PlanningContext, x0: FailSafeStart, lon: LonSolution, lo: float,
+                           hi: float, a_brake: float, reach: float | None = None) -> str:
         """Soundness beyond the horizon, independent of which boxes the QP was given: every box of the last
         interval that touches the lane band and is not behind the ego must satisfy S1 (eq. 4, exact); cut-in
         rows only where a legal changer may be (rule 2, judged through the braking after the horizon).
-        ``dN``: the circle centres' lateral positions at the end; ``reach``: the footprint's reach across the
-        path beside them (None: the circle radius). An ego standing at the end is not held behind a box it
-        stands beside clear of (``_beside_at_rest``)."""
+        ``reach``: the footprint's reach across the path beside the circle centres [lo, hi] (None: the
+        circle radius)."""
         vp, fp = self.p.vehicle, self.p.failsafe
         occ, N, k0 = ctx.occ, self.N, x0.k0
         r = vp.circle_radius
-        lo, hi = float(np.min(dN)), float(np.max(dN))
         sl = occ.interval(k0 + N - 1, k0 + N)
         d_lo_r, d_hi_r = self._grown(ctx, reach)
         band = (d_lo_r[sl] < hi) & (d_hi_r[sl] > lo) & (~occ.cut_in[sl] | self.active_cut_ins(ctx, x0, lon)[sl])
@@ -238,24 +234,14 @@ class Constraints:
         rear = lon.s[-1] - r
         front = lon.s[-1] + vp.center_offset + vp.front_reach
         keep = band & ~fol & (occ.s_hi[sl] >= rear)
+        if not keep.any():
+            need = ctx.s_end
+        else:
+            need = min(float(occ.s_stop[sl][keep].min()), ctx.s_end)
         D = ego_braking_distance(lon.v[-1], a_brake, fp.delta_brake)
-        if keep.any() and lon.v[-1] <= STANDING:
-            keep &= ~self._beside_at_rest(occ, sl, lon, dN, r if reach is None else reach)
-        need = min(float(occ.s_stop[sl][keep].min()), ctx.s_end) if keep.any() else ctx.s_end
         if front + D > need + fp.residual_tolerance:
             return f"ends outside the invariably safe set (needs {front + D - need:.2f} m more, eq. 4)"
         return ""
-
-    def _beside_at_rest(self, occ, sl: slice, lon: LonSolution, dN: np.ndarray, reach: float) -> np.ndarray:
-        """Per row of the last interval: the standing ego is clear of where its road user can ever be, at or
-        beyond its least stop position (no reversing) across the row's band: every circle whose section
-        reaches that far lies beside the band (within the lateral QP's residual tolerance, as its bounds)."""
-        h, tol = self.p.vehicle.section_half_length, self.p.failsafe.residual_tolerance
-        s_c = lon.s[-1] + self.lat.offsets                                 # circle centres along the path
-        reaches = s_c[None, :] + h >= occ.s_stop[sl][:, None]
-        apart = ((dN[None, :] + reach <= occ.d_lo[sl][:, None] + tol)
-                 | (dN[None, :] - reach >= occ.d_hi[sl][:, None] - tol))
-        return np.all(~reaches | apart, axis=1)
 
     def _cut_in_ahead(self, ctx: PlanningContext, x0: FailSafeStart, lon: LonSolution, lo: float,
                       hi: float) -> bool:

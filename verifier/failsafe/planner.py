@@ -87,7 +87,8 @@ class FailSafePlanner(Constraints, Profiles, WarmStarts):
             lon, a_after = self._evasive_profile(ctx, x0, man, lane, bounds[1], notes)
         traj, d, lat_objective = self._lateral(ctx, x0, lon, man, lane, self._followers(ctx, x0, *band), band)
         dN = d[-1] + self.lat.offsets * float(traj.yaw[-1] - ctx.ref.heading_at(lon.s[-1]))
-        why = self.terminal_postcheck(ctx, x0, lon, dN, a_after, self._body(man, x0)[0])
+        why = self.terminal_postcheck(ctx, x0, lon, float(dN.min()), float(dN.max()), a_after,
+                                      self._body(man, x0)[0])
         if why:
             raise Rejected(why)
         terminal = Terminal.STANDSTILL if lon.v[-1] < 0.05 else Terminal.SAFE_DISTANCE

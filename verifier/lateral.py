@@ -16,8 +16,9 @@ import scipy.sparse as sp
 from .errors import SolverError
 from .params import Params
 from .memory import shifted_steps
+from .qp import InteriorPoint, ReducedPolisher
 from .budget import QPLimits
-from .qp import CheckedQP, InteriorPoint, ReducedPolisher, csc_positions
+from .qp import CheckedQP, csc_positions
 from .qp.builder import RowBuilder
 
 PSI_MAX = 0.35   # keeps the small-angle model of eq. 14 valid

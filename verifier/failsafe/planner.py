@@ -128,7 +128,7 @@ class FailSafePlanner(Constraints, Profiles, WarmStarts):
             lim = qp_limits(ctx.budget, self.p.solver.osqp_time_limit_brake)
             lon = self._charged(ctx, self.lon.qp, self.lon.solve, np.array([x0.s, x0.v, x0.a, x0.j]),
                                 s_min_b, s_max_b, a_min, s1_rhs=rhs_b, time_limit=lim.time_limit,
-                                max_iter=lim.max_iter, fallback_iter=lim.fallback_iter)
+                                max_iter=lim.max_iter)
             self._remember(Maneuver.BRAKE, ego, ctx, x0, lon)
             return lon
         except SolverError as exc:
@@ -200,7 +200,7 @@ class FailSafePlanner(Constraints, Profiles, WarmStarts):
             lim = qp_limits(ctx.budget, limit)
             lon = self._charged(ctx, self.lon.qp, self.lon.solve, np.array([x0.s, x0.v, x0.a, x0.j]),
                                 s_min_t, s_max_t, -a_brake, s1_rhs=rhs_t, eva_rhs=eva_rhs, t_eva=t_eva,
-                                time_limit=lim.time_limit, max_iter=lim.max_iter, fallback_iter=lim.fallback_iter)
+                                time_limit=lim.time_limit, max_iter=lim.max_iter)
             self._remember(man, lane, ctx, x0, lon)
             backoff.succeeded()
             return lon
@@ -240,7 +240,7 @@ class FailSafePlanner(Constraints, Profiles, WarmStarts):
         start = self._lat_start(man, lane, lon, t_start, ctx.dt)
         lat = self._charged(ctx, self.lat.qp, self.lat.solve, np.array([x0.d, x0.psi, x0.kappa, x0.kappa_dot]),
                             lon.v, lon.a, kref, lane.center, dmin, dmax, terminal, time_limit=lim.time_limit,
-                            max_iter=lim.max_iter, fallback_iter=lim.fallback_iter, start_from=start, psi_max=psi_cap)
+                            max_iter=lim.max_iter, start_from=start, psi_max=psi_cap)
         if lat.optimum is not None:
             self._lat_last.remember(self._lat_key(man, lane, lon), t_start, lat.optimum)
         x, y = ctx.ref.to_cartesian(lon.s, lat.d)

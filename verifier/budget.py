@@ -37,6 +37,9 @@ COST_PLAN_ATTEMPT = 2e-4        # one planning attempt's constraint extraction a
 COST_QP_SOLVE = 1e-4            # one QP solve's data update and checks, plus
 COST_ADMM_ITERATION = 5e-6      # per ADMM iteration
 COST_POLISH = 3e-4              # per active-set polish
+COST_IPM_SETUP = 1e-3           # the interior-point fallback's data and set-up update, plus per iteration (a fit
+COST_IPM_ITERATION = 8e-5       # of CPU time over 52 recorded US-101 QPs on a loaded machine: 0.47 + 0.083 ms)
+FALLBACK_S = 0.005              # the most a QP's interior-point fallback may take, beyond the QP's own limit
 
 
 class ComputeBudget(Protocol):
@@ -92,10 +95,12 @@ class BudgetExhausted(VerifierError):
 
 @dataclass(frozen=True)
 class QPLimits:
-    """Bounds of one QP solve: wall-clock seconds (0: none) and ADMM iterations (None: the QP's own)."""
+    """Bounds of one QP solve: wall-clock seconds (0: none), ADMM iterations (None: the QP's own) and the
+    interior-point fallback's iterations (0: no fallback)."""
 
     time_limit: float = 0.0
     max_iter: int | None = None
+    fallback_iter: int = 0
 
 
 def verification_seconds(cycle_budget_s: float) -> float:
@@ -110,11 +115,14 @@ def qp_limits(budget: ComputeBudget, limit: float) -> QPLimits:
     if left < QP_MIN_S:
         raise BudgetExhausted(f"compute budget exhausted ({budget.remaining() * 1e3:.1f} ms left)")
     seconds = min(limit, left)
+    # the fallback's iterations by the work model under either budget (PIQP has no time limit)
+    fallback = max(0, int((min(FALLBACK_S, left - seconds) - COST_IPM_SETUP) / COST_IPM_ITERATION))
     if is_modelled(budget):
-        return QPLimits(0.0, max(1, int((seconds - COST_QP_SOLVE - COST_POLISH) / COST_ADMM_ITERATION)))
-    return QPLimits(seconds, None)
+        return QPLimits(0.0, max(1, int((seconds - COST_QP_SOLVE - COST_POLISH) / COST_ADMM_ITERATION)), fallback)
+    return QPLimits(seconds, None, fallback)
 
 
-def qp_cost(iterations: int, polishes: int) -> float:
-    """The work model's cost of one QP solve."""
-    return COST_QP_SOLVE + COST_ADMM_ITERATION * iterations + COST_POLISH * polishes
+def qp_cost(iterations: int, polishes: int, interior: int = 0) -> float:
+    """The work model's cost of one QP solve: its ADMM iterations, polishes and interior-point iterations."""
+    ipm = COST_IPM_SETUP + COST_IPM_ITERATION * interior if interior else 0.0
+    return COST_QP_SOLVE + COST_ADMM_ITERATION * iterations + COST_POLISH * polishes + ipm

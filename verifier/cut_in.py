@@ -23,7 +23,7 @@ import numpy as np
 from .safe_distance import ego_braking_distance
 
 SUBSTEPS = 2        # grid points per time step of the trajectory
-MARGIN = 0.05       # [m] the grid's rounding (see ``violations``)
+MARGIN = 0.02       # [m] the grid's rounding, taken off the envelope (see ``violations``)
 
 
 @dataclass(frozen=True)
@@ -83,7 +83,8 @@ def violations(rule: CutInRule, front: np.ndarray, v: np.ndarray, dt: float, tai
 
     The grid has SUBSTEPS points per step, the front interpolated linearly between the trajectory's
     points. Between grid points the front and H change smoothly (accelerations of at most ~10 m/s^2: less
-    than 0.01 m off their chords over a grid cell), which MARGIN covers."""
+    than 0.01 m off their chords over a grid cell), so the envelope is taken MARGIN closer (never closer
+    than the front at the entry: a front that has not moved meets no changer, H >= 0)."""
     K = len(front) - 1
     P = K * SUBSTEPS
     idx = np.arange(P + 1)
@@ -102,17 +103,18 @@ def violations(rule: CutInRule, front: np.ndarray, v: np.ndarray, dt: float, tai
     H = g[:, None] + vc[:, None] * t - 0.5 * rule.a_other * t * t
     j = idx[:, None] + m
     inside = j <= P
-    bad = ((F[np.minimum(j, P)] - F[:, None] > H + MARGIN) & (m > m_safe[:, None]) & (m < m_sat[:, None])
-           & inside)
+    bad = ((F[np.minimum(j, P)] - F[:, None] > np.maximum(H - MARGIN, 0.0)) & (m > m_safe[:, None])
+           & (m < m_sat[:, None]) & inside)
     after = np.zeros((P + 1, P + 1), dtype=bool)
     e_idx, m_idx = np.nonzero(bad)
     after[e_idx, e_idx + m_idx] = True
     # once H has reached B, the front is past F(e) + B from there on (the front never goes back)
-    beyond = np.maximum(idx + m_sat, np.searchsorted(F, F + B + MARGIN, side="right"))
+    reach = F + np.maximum(B - MARGIN, 0.0)                         # the least stop of every changer
+    beyond = np.maximum(idx + m_sat, np.searchsorted(F, reach, side="right"))
     after |= idx[None, :] >= beyond[:, None]
     after = np.logical_or.accumulate(after[::-1], axis=0)[::-1]      # entering at e or any later point
     end = -np.inf if tail is None else float(front[-1] + tail)
-    late = np.logical_or.accumulate((F + B + MARGIN < end)[::-1])[::-1]
+    late = np.logical_or.accumulate((reach < end)[::-1])[::-1]
     return Breaches(after=after, late=late, front=F, end=end)
 
 

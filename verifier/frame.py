@@ -160,6 +160,14 @@ class CurvilinearFrame:
         """κ_Γ(s), continuous (linear between vertex curvatures)."""
         return np.interp(s, self.s_vertex, self.kappa_vertex)
 
+    def drift(self, s, x) -> np.ndarray:
+        """How far across the path (in d) a point x metres along the tangent at s lies from where the flat
+        model d + x sin(psi) puts it: -integral_0^x (θ_Γ(s + u) - θ_Γ(s)) du by Simpson's rule (exact on an
+        arc to second order: -κ x^2 / 2)."""
+        s, x = np.asarray(s, dtype=float), np.asarray(x, dtype=float)
+        th0 = self.heading_at(s)
+        return -x / 6.0 * (4.0 * (self.heading_at(s + 0.5 * x) - th0) + (self.heading_at(s + x) - th0))
+
 
 class FrameSet:
     """Several frames (e.g. every lane of a map) projecting the same points in one vectorised pass."""

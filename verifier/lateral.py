@@ -16,9 +16,8 @@ import scipy.sparse as sp
 from .errors import SolverError
 from .params import Params
 from .memory import shifted_steps
-from .qp import ReducedPolisher
 from .budget import QPLimits
-from .qp import CheckedQP, csc_positions
+from .qp import CheckedQP, InteriorPoint, ReducedPolisher, csc_positions
 from .qp.builder import RowBuilder
 
 PSI_MAX = 0.35   # keeps the small-angle model of eq. 14 valid
@@ -87,7 +86,7 @@ class LateralQP:
                             # qp/polish.py's certified polish runs anyway; OSQP's own fails on most of these QPs
                             check_termination=10, polishing=False,
                             polisher=ReducedPolisher(A, np.arange(4 * N), np.arange(4 * N)),
-                            polish_after=sv.polish_after)
+                            polish_after=sv.polish_after, interior=InteriorPoint())
 
     def _constraints(self) -> sp.csc_matrix:
         """A at unit speed and zero reference curvature: dynamics rows (4 per step), circle rows (3 per step),
@@ -150,12 +149,13 @@ class LateralQP:
 
     def solve(self, x0: np.ndarray, v: np.ndarray, a: np.ndarray, kappa_ref: np.ndarray, d_target: float,
               d_min: np.ndarray, d_max: np.ndarray, terminal: tuple[float, float] | None = None,
-              time_limit: float | None = None, max_iter: int | None = None,
+              time_limit: float | None = None, max_iter: int | None = None, fallback_iter: int = 0,
               start_from: tuple[np.ndarray, np.ndarray, int] | None = None,
               psi_max: float | None = None) -> LatSolution:
         """x0 = (d, ψ, κ, κ̇); v, a, kappa_ref of steps 0..N (N+1 values); circle bounds (N, 3) for steps
         1..N; ``terminal`` = (lo, hi) for every circle at step N (inside the target lane); ``time_limit``
-        [s] for OSQP (None: the configured one); ``start_from`` = (x, y, shift): the optimum of an earlier
+        [s] for OSQP (None: the configured one), ``max_iter`` its iterations, ``fallback_iter`` the interior-point
+        fallback's (CheckedQP); ``start_from`` = (x, y, shift): the optimum of an earlier
         solve (LatSolution.optimum) whose start lies ``shift`` steps before this one, to start from;
         ``psi_max``: a tighter bound on |ψ| than PSI_MAX (the footprint's lateral reach depends on it)."""
         fp, vp, sv = self.params.failsafe, self.params.vehicle, self.params.solver
@@ -176,7 +176,7 @@ class LateralQP:
         q[self._ix_d] = -2 * fp.w_d * d_target
         q[self._ix_kappa] = -2 * fp.w_kappa * kref[1:]
         self.qp.update(q=q, l=l, u=u, Ax=Ax)
-        self.qp.set_limits(QPLimits(sv.osqp_time_limit if time_limit is None else time_limit, max_iter))
+        self.qp.set_limits(QPLimits(sv.osqp_time_limit if time_limit is None else time_limit, max_iter, fallback_iter))
         if start_from is not None and start_from[0].shape == (self.n,) and start_from[1].shape == (self.m,):
             self.qp.guess(*self.shifted(*start_from))
         res = self.qp.solve()

@@ -18,9 +18,8 @@ import scipy.sparse as sp
 from .errors import SolverError
 from .params import Params
 from .memory import shifted_steps
-from .qp import ReducedPolisher
 from .budget import QPLimits
-from .qp import CheckedQP, csc_positions
+from .qp import CheckedQP, InteriorPoint, ReducedPolisher, csc_positions
 from .qp.builder import RowBuilder
 from .safe_distance import secants
 
@@ -78,7 +77,7 @@ class LongitudinalQP:
                             check_termination=10, polishing=True,
                             polisher=ReducedPolisher(A, np.arange(4 * N), np.arange(4 * N), hinges=hinges,
                                                      max_iter=POLISH_ITER),
-                            polish_after=sv.polish_after)
+                            polish_after=sv.polish_after, interior=InteriorPoint())
         self._alpha = alpha
         self._teva = 1.0
 
@@ -190,11 +189,11 @@ class LongitudinalQP:
 
     def solve(self, x0: np.ndarray, s_min: np.ndarray, s_max: np.ndarray, a_min: float,
               s1_rhs: float = np.inf, eva_rhs: float = np.inf, t_eva: float = 1.0,
-              time_limit: float | None = None, max_iter: int | None = None) -> LonSolution:
+              time_limit: float | None = None, max_iter: int | None = None, fallback_iter: int = 0) -> LonSolution:
         """x0 = (s, v, a, j) absolute; bounds for steps 1..N on the reference point (rear axle).
 
         ``s1_rhs``: s_N + g_i(v_N) <= s1_rhs for every secant (eq. 26); ``eva_rhs``: s_N + t_eva v_N <=
-        eva_rhs (eq. 24). Raises SolverError when infeasible or inaccurate.
+        eva_rhs (eq. 24); the limits as ``LateralQP.solve``'s. Raises SolverError when infeasible or inaccurate.
         """
         fp, vp = self.params.failsafe, self.params.vehicle
         x0 = np.asarray(x0, dtype=float)
@@ -217,7 +216,7 @@ class LongitudinalQP:
                             a_min, s1_rhs - s0, eva_rhs - s0, alpha, t_eva)
         self.qp.update(l=l, u=u, Ax=Ax)
         self.qp.set_limits(QPLimits(self.params.solver.osqp_time_limit if time_limit is None else time_limit,
-                                    max_iter))
+                                    max_iter, fallback_iter))
         if Ax is not None:
             self._alpha, self._teva = alpha, t_eva
         res = self.qp.solve()

@@ -19,6 +19,7 @@ from .budget import COST_PREDICTION, COST_PREDICTION_BOX, QP_MIN_S, UNLIMITED, B
 from .consistency import check_trajectory
 from .errors import FrameError, InputError, SolverError, VerifierError
 from .failsafe import FailSafePlanner, FailSafeStart, PlanningContext, Prefix
+from .frame import CurvilinearFrame
 from .model import EgoState, Failure, Scene, Trajectory, Verdict
 from .params import Params
 from .cut_in import CutInRule, CutIns
@@ -198,7 +199,7 @@ class Verifier:
         prefix = Prefix(s + (vp.length - vp.rear_overhang) * np.cos(psi) + 0.5 * vp.width * np.abs(np.sin(psi)),
                         np.maximum(intended.v, 0.0), intended.a)
         active = cut_ins.active(prefix.front, prefix.v, fp.dt, prefix.a_up(fit.n - 1))
-        return cut_ins, prefix, self._first_collision(occ, s, fit.d, psi, fit.n, active)
+        return cut_ins, prefix, self._first_collision(occ, fit.route.frame, s, fit.d, psi, fit.n, active)
 
     def _context(self, fit: OnRoute, occ: OccupancySet, cut_ins: CutIns, prefix: Prefix,
                  budget: ComputeBudget) -> PlanningContext:
@@ -275,7 +276,8 @@ class Verifier:
         out[max(k_min + N - 1, 0):] = np.inf
         return out
 
-    def _first_collision(self, occ: OccupancySet, s, d, psi, n, active_cut_in: np.ndarray) -> int:
+    def _first_collision(self, occ: OccupancySet, frame: CurvilinearFrame, s, d, psi, n,
+                         active_cut_in: np.ndarray) -> int:
         """First interval q in which the ego's three circles (swept) may meet an occupancy, or n. Cut-in
         rows count only where a legal changer may be while the ego is there (``active_cut_in``)."""
         vp = self.params.vehicle
@@ -284,7 +286,7 @@ class Verifier:
             return n
         off = np.array([0.0, 0.5 * vp.wheelbase, vp.wheelbase])
         sc = s[:, None] + off[None, :] * np.cos(psi)[:, None]
-        dc = d[:, None] + off[None, :] * np.sin(psi)[:, None]
+        dc = d[:, None] + off[None, :] * np.sin(psi)[:, None] + frame.drift(s[:, None], off[None, :])
         sl = occ.interval(0, n - 1)
         rows = np.arange(sl.start, sl.stop)
         rows = rows[~occ.cut_in[rows] | active_cut_in[rows]]

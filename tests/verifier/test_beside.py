@@ -86,3 +86,37 @@ def test_the_verified_motion_keeps_clear_of_the_car_at_its_depth(over):
         other = footprint(car.x + V * t, EDGE - deepest + 0.5 * WIDTH, 0.0, car.length, WIDTH, 0.5 * car.length)
         ego = footprint(float(tr.x[k]), float(tr.y[k]), float(tr.yaw[k]), vp.length, vp.width, vp.rear_overhang)
         assert not intersects(ego, other), f"t = {t:.1f} s"
+
+
+def test_an_ego_standing_beside_a_held_car_is_not_held_behind_it():
+    """The horizon's end, the ego standing where the car beside may stop (its least stop position lies
+    between the ego's rear and front circles): only the circles whose sections reach that position must
+    clear the car's band, since it never comes back (no reversing); one of those inside the band is refused."""
+    from verifier.failsafe.context import FailSafeStart, PlanningContext
+
+    m, sc = scene(0.3)
+    ver = Verifier(m)
+    assert ver.verify(sc).verified
+    occ, route = ver.last_occupancy, ver.last_route
+    planner, N = ver.planner, ver.planner.N
+    car = list(occ.obstacle_ids).index(sc.obstacles[0].obj_id)
+    last = (occ.obs == car) & (occ.step == N - 1) & (occ.d_lo > 0.5)         # its own lane's row
+    assert last.sum() == 1
+    s_stop, d_lo = float(occ.s_stop[last][0]), float(occ.d_lo[last][0])
+    ego_lane, neigh, road_lo, road_hi = ver.routes.corridors(route, float(route.frame.to_curvilinear(
+        np.array([sc.ego.x]), np.array([sc.ego.y]))[0][0]))
+    ctx = PlanningContext(route.frame, occ, ego_lane, neigh, road_lo, road_hi, route.lane_spans[-1][2], 0.0, 0.1)
+    probe = FailSafeStart(k0=0, s=0.0, d=0.0, psi=0.0, v=V, a=0.0, j=0.0, kappa=0.0, kappa_dot=0.0)
+    travel = float(planner.emergency_braking(probe).s[-1])
+    x0 = FailSafeStart(k0=0, s=s_stop - 1.0 - travel, d=0.0, psi=0.0, v=V, a=0.0, j=0.0, kappa=0.0, kappa_dot=0.0)
+    lon = planner.emergency_braking(x0)
+    assert lon.v[-1] == 0.0
+    h = ver.params.vehicle.section_half_length
+    circles = lon.s[-1] + planner.lat.offsets
+    assert circles[0] + h < s_stop <= circles[1] + h                      # the rear section stops short of it
+    reach = ver.params.vehicle.lateral_extent(0.05)
+    into = d_lo - reach + 0.2                                             # a circle reaching 0.2 m into its band
+    clear = d_lo - reach - 0.2
+    assert planner.terminal_postcheck(ctx, x0, lon, np.array([into, clear, clear]), -8.0, reach) == ""
+    assert "invariably safe set" in planner.terminal_postcheck(ctx, x0, lon, np.array([clear, into, clear]), -8.0,
+                                                               reach)

@@ -19,8 +19,8 @@ def scene_with(*obstacles, v0: float = 15.0):
     return m, Scene(ego_from(plan), tuple(obstacles), plan)
 
 
-def stopped_car(x: float) -> Obstacle:
-    return Obstacle(obj_id=1, obj_class=ObjClass.STATIC, t=0.0, x=x, y=-1.75, yaw=0.0, v=0.0, length=4.5, width=1.8)
+def stopped_car(x: float, y: float = -1.75) -> Obstacle:
+    return Obstacle(obj_id=1, obj_class=ObjClass.STATIC, t=0.0, x=x, y=y, yaw=0.0, v=0.0, length=4.5, width=1.8)
 
 
 def test_each_way_of_not_verifying_has_its_kind():
@@ -29,7 +29,8 @@ def test_each_way_of_not_verifying_has_its_kind():
     assert v.verify(clear).failure is None
     x0 = float(clear.intended.x[0])
     assert v.verify(scene_with(stopped_car(x0 + 6.0))[1]).failure is Failure.COLLISION
-    assert v.verify(scene_with(stopped_car(x0 + 14.0))[1]).failure is Failure.NO_FAILSAFE
+    # centred in the lane 7.5 m ahead of the front: no stop in time, no room beside it
+    assert v.verify(scene_with(stopped_car(x0 + 14.0, y=0.0))[1]).failure is Failure.NO_FAILSAFE
     off = replace(clear, ego=replace(clear.ego, x=clear.ego.x + 5.0))
     assert v.verify(off).failure is Failure.INPUT
     bad = replace(clear, intended=replace(clear.intended, v=np.full(len(clear.intended), np.nan)))

@@ -15,6 +15,8 @@ from ..safe_distance import ego_braking_distance
 from ..safe_set import LeaderBound
 from .context import FOLLOWER_SLACK, FailSafeStart, PlanningContext, memo
 
+STANDING = 1e-3     # [m/s] the ego stands at the horizon's end (eq. 4's distance is then 0)
+
 
 class Constraints:
     """The constraint extraction of ``FailSafePlanner`` (its parameters ``p``, horizon ``N``, times ``_t``)."""
@@ -31,6 +33,16 @@ class Constraints:
         """d_lo - r and d_hi + r of every box (r: the circle radius unless given), once per verification."""
         r = self.p.vehicle.circle_radius if r is None else r
         return memo(ctx, ("grown", r), lambda: (ctx.occ.d_lo - r, ctx.occ.d_hi + r))
+
+    def _drift(self, ctx: PlanningContext, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(len(s), 3): what the three circles' lower and upper lateral bounds move by so that the flat model
+        d + off psi holds on a curved path: the frame's drift (``CurvilinearFrame.drift``) over each circle's
+        section, its least taken off the lower bound's room and its largest off the upper one's."""
+        h = self.p.vehicle.section_half_length
+        off = self.lat.offsets
+        x = np.stack([off - h, off, off + h, np.clip(0.0, off - h, off + h)])         # (4, 3): the section's
+        b = ctx.ref.drift(s[:, None, None], x[None, :, :])                              # extremes on an arc
+        return -b.min(axis=1), -b.max(axis=1)
 
     def _body(self, man: Maneuver, x0: FailSafeStart) -> tuple[float, float | None]:
         """The footprint's reach across the path beside each circle centre, and the heading bound of the
@@ -152,8 +164,9 @@ class Constraints:
         hi_i = np.maximum(sc[:-1], sc[1:]) + r - 1e-2
         ov = (occ.s_lo[rows, None] < np.take(hi_i, m, axis=0)) & (occ.s_hi[rows, None] > np.take(lo_i, m, axis=0))
         half_w = 0.5 * vp.width
-        dmin = np.full((N + 1, 3), ctx.road_lo + half_w)
-        dmax = np.full((N + 1, 3), ctx.road_hi - half_w)
+        lift, drop = self._drift(ctx, s)
+        dmin = ctx.road_lo + half_w + lift
+        dmax = ctx.road_hi - half_w + drop
         # the start may already sit outside (e.g. parked askew): never demand more than it has
         d0c = x0.d + off * x0.psi
         dmin = np.minimum(dmin, d0c[None, :])
@@ -164,11 +177,12 @@ class Constraints:
         b = below[r_all]
         rr, cc = r_all[b], c_all[b]
         dmin_f, dmax_f = dmin.ravel(), dmax.ravel()         # views: 1-D ufunc.at is ~8x faster than 2-D
+        lift_f, drop_f = lift.ravel(), drop.ravel()
         for st in (m[rr], m[rr] + 1):
-            np.maximum.at(dmin_f, st * 3 + cc, occ.d_hi[rows[rr]] + reach)
+            np.maximum.at(dmin_f, st * 3 + cc, occ.d_hi[rows[rr]] + reach + lift_f[st * 3 + cc])
         rr, cc = r_all[~b], c_all[~b]
         for st in (m[rr], m[rr] + 1):
-            np.minimum.at(dmax_f, st * 3 + cc, occ.d_lo[rows[rr]] - reach)
+            np.minimum.at(dmax_f, st * 3 + cc, occ.d_lo[rows[rr]] - reach + drop_f[st * 3 + cc])
         dmin, dmax = dmin[1:], dmax[1:]
         dmin.setflags(write=False)
         dmax.setflags(write=False)
@@ -217,16 +231,19 @@ class Constraints:
         d_b = np.cumsum(v[1:] * psi_b * dt)
         return d_b, psi_b
 
-    def terminal_postcheck(self, ctx: PlanningContext, x0: FailSafeStart, lon: LonSolution, lo: float,
-                           hi: float, a_brake: float, reach: float | None = None) -> str:
+    def terminal_postcheck(self, ctx: PlanningContext, x0: FailSafeStart, lon: LonSolution, dN: np.ndarray,
+                           a_brake: float, reach: float | None = None) -> str:
         """Soundness beyond the horizon, independent of which boxes the QP was given: every box of the last
         interval that touches the lane band and is not behind the ego must satisfy S1 (eq. 4, exact); cut-in
         rows only where a legal changer may be (rule 2, judged through the braking after the horizon).
-        ``reach``: the footprint's reach across the path beside the circle centres [lo, hi] (None: the
-        circle radius)."""
+        ``dN``: the circle centres' lateral positions at the end; ``reach``: the footprint's reach across the
+        path beside them (None: the circle radius). An ego standing at the end is not held behind a box it
+        stands beside clear of (``_beside_at_rest``)."""
         vp, fp = self.p.vehicle, self.p.failsafe
         occ, N, k0 = ctx.occ, self.N, x0.k0
         r = vp.circle_radius
+        lift, drop = self._drift(ctx, lon.s[-1:])
+        lo, hi = float(np.min(dN - lift[0])), float(np.max(dN - drop[0]))     # the body on the curved path
         sl = occ.interval(k0 + N - 1, k0 + N)
         d_lo_r, d_hi_r = self._grown(ctx, reach)
         band = (d_lo_r[sl] < hi) & (d_hi_r[sl] > lo) & (~occ.cut_in[sl] | self.active_cut_ins(ctx, x0, lon)[sl])
@@ -234,14 +251,27 @@ class Constraints:
         rear = lon.s[-1] - r
         front = lon.s[-1] + vp.center_offset + vp.front_reach
         keep = band & ~fol & (occ.s_hi[sl] >= rear)
-        if not keep.any():
-            need = ctx.s_end
-        else:
-            need = min(float(occ.s_stop[sl][keep].min()), ctx.s_end)
         D = ego_braking_distance(lon.v[-1], a_brake, fp.delta_brake)
+        if keep.any() and lon.v[-1] <= STANDING:
+            keep &= ~self._beside_at_rest(occ, sl, lon, (dN - lift[0], dN - drop[0]), r if reach is None else reach)
+        need = min(float(occ.s_stop[sl][keep].min()), ctx.s_end) if keep.any() else ctx.s_end
         if front + D > need + fp.residual_tolerance:
             return f"ends outside the invariably safe set (needs {front + D - need:.2f} m more, eq. 4)"
         return ""
+
+    def _beside_at_rest(self, occ, sl: slice, lon: LonSolution, dN: tuple[np.ndarray, np.ndarray],
+                        reach: float) -> np.ndarray:
+        """Per row of the last interval: the standing ego is clear of where its road user can ever be, at or
+        beyond its least stop position (no reversing) across the row's band: every circle whose section
+        reaches that far lies beside the band (within the lateral QP's residual tolerance, as its bounds).
+        ``dN``: the circle centres' lowest and highest lateral positions on the curved path."""
+        h, tol = self.p.vehicle.section_half_length, self.p.failsafe.residual_tolerance
+        s_c = lon.s[-1] + self.lat.offsets                                 # circle centres along the path
+        reaches = s_c[None, :] + h >= occ.s_stop[sl][:, None]
+        low, high = dN
+        apart = ((high[None, :] + reach <= occ.d_lo[sl][:, None] + tol)
+                 | (low[None, :] - reach >= occ.d_hi[sl][:, None] - tol))
+        return np.all(~reaches | apart, axis=1)
 
     def _cut_in_ahead(self, ctx: PlanningContext, x0: FailSafeStart, lon: LonSolution, lo: float,
                       hi: float) -> bool:

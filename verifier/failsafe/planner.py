@@ -87,8 +87,7 @@ class FailSafePlanner(Constraints, Profiles, WarmStarts):
             lon, a_after = self._evasive_profile(ctx, x0, man, lane, bounds[1], notes)
         traj, d, lat_objective = self._lateral(ctx, x0, lon, man, lane, self._followers(ctx, x0, *band), band)
         dN = d[-1] + self.lat.offsets * float(traj.yaw[-1] - ctx.ref.heading_at(lon.s[-1]))
-        why = self.terminal_postcheck(ctx, x0, lon, float(dN.min()), float(dN.max()), a_after,
-                                      self._body(man, x0)[0])
+        why = self.terminal_postcheck(ctx, x0, lon, dN, a_after, self._body(man, x0)[0])
         if why:
             raise Rejected(why)
         terminal = Terminal.STANDSTILL if lon.v[-1] < 0.05 else Terminal.SAFE_DISTANCE
@@ -128,7 +127,7 @@ class FailSafePlanner(Constraints, Profiles, WarmStarts):
             lim = qp_limits(ctx.budget, self.p.solver.osqp_time_limit_brake)
             lon = self._charged(ctx, self.lon.qp, self.lon.solve, np.array([x0.s, x0.v, x0.a, x0.j]),
                                 s_min_b, s_max_b, a_min, s1_rhs=rhs_b, time_limit=lim.time_limit,
-                                max_iter=lim.max_iter)
+                                max_iter=lim.max_iter, fallback_iter=lim.fallback_iter)
             self._remember(Maneuver.BRAKE, ego, ctx, x0, lon)
             return lon
         except SolverError as exc:
@@ -200,7 +199,7 @@ class FailSafePlanner(Constraints, Profiles, WarmStarts):
             lim = qp_limits(ctx.budget, limit)
             lon = self._charged(ctx, self.lon.qp, self.lon.solve, np.array([x0.s, x0.v, x0.a, x0.j]),
                                 s_min_t, s_max_t, -a_brake, s1_rhs=rhs_t, eva_rhs=eva_rhs, t_eva=t_eva,
-                                time_limit=lim.time_limit, max_iter=lim.max_iter)
+                                time_limit=lim.time_limit, max_iter=lim.max_iter, fallback_iter=lim.fallback_iter)
             self._remember(man, lane, ctx, x0, lon)
             backoff.succeeded()
             return lon
@@ -240,7 +239,7 @@ class FailSafePlanner(Constraints, Profiles, WarmStarts):
         start = self._lat_start(man, lane, lon, t_start, ctx.dt)
         lat = self._charged(ctx, self.lat.qp, self.lat.solve, np.array([x0.d, x0.psi, x0.kappa, x0.kappa_dot]),
                             lon.v, lon.a, kref, lane.center, dmin, dmax, terminal, time_limit=lim.time_limit,
-                            max_iter=lim.max_iter, start_from=start, psi_max=psi_cap)
+                            max_iter=lim.max_iter, fallback_iter=lim.fallback_iter, start_from=start, psi_max=psi_cap)
         if lat.optimum is not None:
             self._lat_last.remember(self._lat_key(man, lane, lon), t_start, lat.optimum)
         x, y = ctx.ref.to_cartesian(lon.s, lat.d)

@@ -177,7 +177,7 @@ class Profiles:
         held = x0.d + self.lat.offsets * x0.psi
         if (dmin > held[None, :] + 1e-9).any() or (dmax < held[None, :] - 1e-9).any():
             return False
-        return not self.terminal_postcheck(ctx, x0, lon, float(held.min()), float(held.max()), a_min, reach)
+        return not self.terminal_postcheck(ctx, x0, lon, held, a_min, reach)
 
     def _lateral_precheck(self, x0: FailSafeStart, lon: LonSolution, dmin, dmax) -> str:
         d_b, psi_b = self.lateral_reach(x0, lon.v, lon.a)

@@ -17,6 +17,7 @@ import scipy.sparse as sp
 from ..backoff import Backoff
 from ..budget import POLISH_RESERVE_S, POLISH_SHARE, QPLimits
 from ..errors import SolverError
+from .interior import InteriorPoint
 from .polish import ReducedPolisher
 
 INF = 1e20
@@ -32,6 +33,9 @@ GUESS_ITER = 8
 # statuses after which ADMM goes on (warm, from where it stopped) towards the next polish
 _GO_ON = frozenset(int(s.value) for s in (osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
                                           osqp.SolverStatus.OSQP_MAX_ITER_REACHED))
+# statuses after which the interior-point fallback is tried: every one but a certificate of infeasibility
+_CERTAIN = frozenset(int(s.value) for s in (osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE,
+                                            osqp.SolverStatus.OSQP_DUAL_INFEASIBLE))
 
 
 @dataclass(frozen=True, eq=False)
@@ -42,7 +46,7 @@ class QPResult:
     iterations: int
     solve_ms: float
     primal_residual: float
-    polished: str = "osqp"      # whose answer: "osqp" (OSQP's polish), "active-set" (ours) or "admm"
+    polished: str = "osqp"      # whose answer: "osqp" (OSQP's polish), "active-set" (ours), "admm" or "piqp"
 
 
 class CheckedQP:
@@ -58,15 +62,21 @@ class CheckedQP:
     updates wait until a solve needs OSQP (``_flush``). A failed try costs one polish; after a failed try
     from the last optimum the next solves go to OSQP first, 2, 4, ... up to 32 of them after failures in a
     row (``Backoff``: where the active set keeps changing, the try rarely pays).
+
+    With ``interior``, a problem that OSQP leaves unanswered without a certificate of infeasibility (out of
+    iterations or time, inaccurate) is solved by the interior-point fallback within the limits'
+    ``fallback_iter`` iterations (``interior.py``); its answer is checked like OSQP's.
     """
 
     def __init__(self, P: sp.spmatrix, q: np.ndarray, A: sp.spmatrix, l: np.ndarray, u: np.ndarray,
                  residual_tolerance: float | np.ndarray = 1e-3, name: str = "QP",
                  col_scale: np.ndarray | None = None,
                  polisher: ReducedPolisher | None = None, polish_after: int = 0, direct_iter: int = 2,
-                 **settings) -> None:
+                 interior: InteriorPoint | None = None, **settings) -> None:
         self.name = name
         self.polisher = polisher
+        self.interior = interior
+        self._fallback_iter = 0             # of the next solves (set_limits)
         self.direct_iter = direct_iter
         self._pending: dict = {}            # data updates not yet given to OSQP (a direct polish needs none)
         self._pending_ws: tuple[np.ndarray, np.ndarray | None] | None = None
@@ -110,7 +120,7 @@ class CheckedQP:
         self._time_limit = self.settings.get("time_limit", 0.0)
         self._max_iter_setting = int(self.settings.get("max_iter", 4000))
         self._max_iter = self._max_iter_setting          # of the next solves (set_limits)
-        self.work = (0, 0)                  # (ADMM iterations, polishes) of the last solve, failed or not
+        self.work = (0, 0, 0)   # (ADMM iterations, polishes, interior-point iterations) of the last solve
         self._polishes = 0
         self._polish_reserve = POLISH_RESERVE_S   # [s] follows what the polishes cost (_run)
         if self.polish_after:
@@ -206,7 +216,9 @@ class CheckedQP:
         self.set_limits(QPLimits(seconds, None))
 
     def set_limits(self, limits: QPLimits) -> None:
-        """Bound the next solves: wall-clock seconds (0: none) and ADMM iterations (None: the set-up's)."""
+        """Bound the next solves: wall-clock seconds (0: none), ADMM iterations (None: the set-up's) and the
+        interior-point fallback's iterations."""
+        self._fallback_iter = limits.fallback_iter
         if limits.time_limit != self._time_limit:
             self.solver.update_settings(time_limit=limits.time_limit if limits.time_limit > 0 else NO_TIME_LIMIT)
             self._time_limit = limits.time_limit
@@ -247,19 +259,42 @@ class CheckedQP:
         """
         t = time.perf_counter()
         self._polishes = 0
-        self.work = (0, 0)
+        self.work = (0, 0, 0)
         direct = self._direct(t)
         if direct is not None:
-            self.work = (0, self._polishes)
+            self.work = (0, self._polishes, 0)
             return direct
         deadline = t + self._time_limit if self._time_limit > 0 else None
         run = self._run(deadline)
         iters = int(run[0].info.iter)
-        self.work = (iters, self._polishes)
+        self.work = (iters, self._polishes, 0)
         res, solved, x, y, source = run
         if self.polish_after and not solved and source != "active-set" and res.info.status_val in _GO_ON:
             run, iters = self._continued(t, deadline, run, iters)
-        return self._accepted(t, run, iters)
+        try:
+            return self._accepted(t, run, iters)
+        except SolverError:
+            fallback = self._fallback(t, run[0].info.status_val, iters)
+            if fallback is None:
+                raise
+            return fallback
+
+    def _fallback(self, t: float, status: int, iters: int) -> QPResult | None:
+        """The interior-point fallback's answer, if it has iterations left, OSQP gave no certificate of
+        infeasibility, and the answer passes our residual check."""
+        if self.interior is None or self._fallback_iter <= 0 or status in _CERTAIN:
+            return None
+        ans, n = self.interior.solve(self._P_full, self.q, self.A, self.l, self.u, self._fallback_iter)
+        self.work = (iters, self._polishes, n)
+        if ans is None:
+            return None
+        viol, within = self._violation(ans.x)
+        if not within:
+            return None
+        out = QPResult(ans.x, ans.y, self._objective(ans.x), iters, (time.perf_counter() - t) * 1e3, viol, "piqp")
+        self.last = out
+        self._pending_ws = (ans.x / self.c, ans.y)
+        return out
 
     def _continued(self, t: float, deadline: float | None, run: tuple, iters: int) -> tuple[tuple, int]:
         """ADMM on from where ``run`` stopped, 2k, 4k, ... iterations at a time with a polish after each,
@@ -279,7 +314,7 @@ class CheckedQP:
                 run = self._run(deadline)
                 res, solved, _, _, source = run
                 iters += int(res.info.iter)
-                self.work = (iters, self._polishes)
+                self.work = (iters, self._polishes, 0)
                 if solved or source == "active-set" or res.info.status_val not in _GO_ON:
                     break
         finally:
@@ -326,7 +361,7 @@ class CheckedQP:
         backoff = None
         if guess is None:             # the last problem's active set: backed off where it keeps failing
             backoff = self._direct_backoff
-            if last is None or last.polished != "active-set" or not backoff.ready():
+            if last is None or last.polished not in ("active-set", "piqp") or not backoff.ready():
                 return None
             self._polishes += 1
             done = self.polisher.polish(self._P_full, self.q, self.A, self.l, self.u, last.x, last.y,

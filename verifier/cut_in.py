@@ -23,7 +23,7 @@ import numpy as np
 from .safe_distance import ego_braking_distance
 
 SUBSTEPS = 2        # grid points per time step of the trajectory
-MARGIN = 0.02       # [m] the grid's rounding, taken off the envelope (see ``violations``)
+MARGIN = 0.01       # [m] the grid's rounding of H, taken off the envelope (see ``violations``)
 
 
 @dataclass(frozen=True)
@@ -84,7 +84,9 @@ def violations(rule: CutInRule, front: np.ndarray, v: np.ndarray, dt: float, tai
     The grid has SUBSTEPS points per step, the front interpolated linearly between the trajectory's
     points. Between grid points the front and H change smoothly (accelerations of at most ~10 m/s^2: less
     than 0.01 m off their chords over a grid cell), so the envelope is taken MARGIN closer (never closer
-    than the front at the entry: a front that has not moved meets no changer, H >= 0)."""
+    than the front at the entry: a front that has not moved meets no changer, H >= 0). Where H has reached
+    B, the changer stands at F(e) + B in closed form: a front that stops there touches it, which is no
+    collision."""
     K = len(front) - 1
     P = K * SUBSTEPS
     idx = np.arange(P + 1)
@@ -109,12 +111,12 @@ def violations(rule: CutInRule, front: np.ndarray, v: np.ndarray, dt: float, tai
     e_idx, m_idx = np.nonzero(bad)
     after[e_idx, e_idx + m_idx] = True
     # once H has reached B, the front is past F(e) + B from there on (the front never goes back)
-    reach = F + np.maximum(B - MARGIN, 0.0)                         # the least stop of every changer
-    beyond = np.maximum(idx + m_sat, np.searchsorted(F, reach, side="right"))
+    stop = F + B                                                    # the least stop of every changer
+    beyond = np.maximum(idx + m_sat, np.searchsorted(F, stop, side="right"))
     after |= idx[None, :] >= beyond[:, None]
     after = np.logical_or.accumulate(after[::-1], axis=0)[::-1]      # entering at e or any later point
     end = -np.inf if tail is None else float(front[-1] + tail)
-    late = np.logical_or.accumulate((reach < end)[::-1])[::-1]
+    late = np.logical_or.accumulate((stop < end)[::-1])[::-1]
     return Breaches(after=after, late=late, front=F, end=end)
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -20,7 +21,7 @@ from .consistency import check_trajectory
 from .errors import FrameError, InputError, SolverError, VerifierError
 from .failsafe import FailSafePlanner, FailSafeStart, PlanningContext, Prefix
 from .frame import CurvilinearFrame
-from .model import EgoState, Failure, Scene, Trajectory, Verdict
+from .model import EgoState, Failure, Obstacle, Scene, Trajectory, Verdict
 from .params import Params
 from .cut_in import CutInRule, CutIns
 from .prediction import EgoLanes, OccupancySet
@@ -120,7 +121,7 @@ class Verifier:
         occ = self._predict(scene, fit, k_min, budget)
         timings["prediction"] = (time.perf_counter() - t) * 1e3
         t = time.perf_counter()
-        cut_ins, prefix, k_col = self._intended_check(occ, fit)
+        cut_ins, prefix, k_col = self._intended_check(occ, fit, scene.obstacles)
         timings["intended_check"] = (time.perf_counter() - t) * 1e3
         k_max = min(k_col, fit.n - 1)
         if k_max < k_min:
@@ -191,11 +192,15 @@ class Verifier:
         self.last_occupancy, self.last_route, self._last_predict = occ, route, args
         return occ
 
-    def _intended_check(self, occ: OccupancySet, fit: OnRoute) -> tuple[CutIns, Prefix, int]:
+    def _intended_check(self, occ: OccupancySet, fit: OnRoute, obstacles: Sequence[Obstacle]
+                        ) -> tuple[CutIns, Prefix, int]:
         """The cut-in rule's view, the intended prefix's front and speeds, and its first unsafe interval."""
         fp, vp = self.params.failsafe, self.params.vehicle
         s, psi, intended = fit.s, fit.psi, fit.intended
-        cut_ins = CutIns(occ, self.cut_in_rule)
+        # a body's extent along any direction is at least its shorter side
+        extent = np.zeros(len(occ.obstacle_ids))
+        extent[:len(obstacles)] = [min(o.length, o.width) for o in obstacles]
+        cut_ins = CutIns(occ, self.cut_in_rule, extent)
         prefix = Prefix(s + (vp.length - vp.rear_overhang) * np.cos(psi) + 0.5 * vp.width * np.abs(np.sin(psi)),
                         np.maximum(intended.v, 0.0), intended.a)
         active = cut_ins.active(prefix.front, prefix.v, fp.dt, prefix.a_up(fit.n - 1))
@@ -278,15 +283,20 @@ class Verifier:
 
     def _first_collision(self, occ: OccupancySet, frame: CurvilinearFrame, s, d, psi, n,
                          active_cut_in: np.ndarray) -> int:
-        """First interval q in which the ego's three circles (swept) may meet an occupancy, or n. Cut-in
-        rows count only where a legal changer may be while the ego is there (``active_cut_in``)."""
+        """First interval q in which the ego's footprint (swept) may meet an occupancy, or n. Cut-in rows
+        count only where a legal changer may be while the ego is there (``active_cut_in``). The footprint is
+        the three circles' sections, each bounded along and across the path by its box at the known heading
+        (never more than the circle)."""
         vp = self.params.vehicle
-        r = vp.circle_radius
+        r, h, hw = vp.circle_radius, vp.section_half_length, 0.5 * vp.width
         if n < 2 or len(occ) == 0:
             return n
-        off = np.array([0.0, 0.5 * vp.wheelbase, vp.wheelbase])
-        sc = s[:, None] + off[None, :] * np.cos(psi)[:, None]
+        off = self.planner.lat.offsets
+        cos, sin = np.cos(psi), np.abs(np.sin(psi))
+        sc = s[:, None] + off[None, :] * cos[:, None]
         dc = d[:, None] + off[None, :] * np.sin(psi)[:, None] + frame.drift(s[:, None], off[None, :])
+        ext_s = np.minimum(h * np.abs(cos) + hw * sin, r)[:, None]       # (n, 1) each section's half box
+        ext_d = np.minimum(hw * np.abs(cos) + h * sin, r)[:, None]
         sl = occ.interval(0, n - 1)
         rows = np.arange(sl.start, sl.stop)
         rows = rows[~occ.cut_in[rows] | active_cut_in[rows]]
@@ -295,10 +305,12 @@ class Verifier:
             return n
         sa, sb = np.take(sc, q, axis=0), np.take(sc, q + 1, axis=0)     # np.take: fast row gathers
         da, db = np.take(dc, q, axis=0), np.take(dc, q + 1, axis=0)
-        s_lo = np.minimum(sa, sb) - r
-        s_hi = np.maximum(sa, sb) + r
-        d_lo = np.minimum(da, db) - r
-        d_hi = np.maximum(da, db) + r
+        es_a, es_b = np.take(ext_s, q, axis=0), np.take(ext_s, q + 1, axis=0)
+        ed_a, ed_b = np.take(ext_d, q, axis=0), np.take(ext_d, q + 1, axis=0)
+        s_lo = np.minimum(sa - es_a, sb - es_b)
+        s_hi = np.maximum(sa + es_a, sb + es_b)
+        d_lo = np.minimum(da - ed_a, db - ed_b)
+        d_hi = np.maximum(da + ed_a, db + ed_b)
         hit = ((occ.s_lo[rows, None] < s_hi) & (occ.s_hi[rows, None] > s_lo)
                & (occ.d_lo[rows, None] < d_hi) & (occ.d_hi[rows, None] > d_lo))
         hit_q = q[np.any(hit, axis=1)]

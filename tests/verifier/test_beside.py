@@ -92,6 +92,7 @@ def test_an_ego_standing_beside_a_held_car_is_not_held_behind_it():
     """The horizon's end, the ego standing where the car beside may stop (its least stop position lies
     between the ego's rear and front circles): only the circles whose sections reach that position must
     clear the car's band, since it never comes back (no reversing); one of those inside the band is refused."""
+    from verifier.failsafe.body import body_at
     from verifier.failsafe.context import FailSafeStart, PlanningContext
 
     m, sc = scene(0.3)
@@ -114,9 +115,9 @@ def test_an_ego_standing_beside_a_held_car_is_not_held_behind_it():
     h = ver.params.vehicle.section_half_length
     circles = lon.s[-1] + planner.lat.offsets
     assert circles[0] + h < s_stop <= circles[1] + h                      # the rear section stops short of it
-    reach = ver.params.vehicle.lateral_extent(0.05)
-    into = d_lo - reach + 0.2                                             # a circle reaching 0.2 m into its band
-    clear = d_lo - reach - 0.2
-    assert planner.terminal_postcheck(ctx, x0, lon, np.array([into, clear, clear]), -8.0, reach) == ""
+    body = body_at(ver.params.vehicle, planner.lat.offsets, 0.05)
+    into = d_lo - body.across + 0.2                                       # a circle reaching 0.2 m into its band
+    clear = d_lo - body.across - 0.2
+    assert planner.terminal_postcheck(ctx, x0, lon, np.array([into, clear, clear]), -8.0, body) == ""
     assert "invariably safe set" in planner.terminal_postcheck(ctx, x0, lon, np.array([clear, into, clear]), -8.0,
-                                                               reach)
+                                                               body)

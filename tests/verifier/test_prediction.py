@@ -40,14 +40,14 @@ def test_lane_following_car_hand_bounds(straight):
     vm = 16.7 * 1.2
     t1 = (vm ** 2 - 100) / (2 * 8 * 7.32)
     far = (vm ** 3 - 1000) / (3 * 8 * 7.32) + vm * (3 - t1)
-    assert own[0] == pytest.approx(104.25 - 2 * M, abs=1.0 + 1e-6)      # slab resolution 1 m
+    assert own[0] == pytest.approx(104.25 - M, abs=1.0 + 1e-6)          # slab resolution 1 m
     assert own[0] <= 104.25 - M                                      # never tighter than the truth
     assert own[1] >= 100 + far + 2 - 1e-6
-    assert own[1] <= 100 + far + 2 + 1.0 + 3 * M
-    assert own[2] == pytest.approx(-1.75 - 2 * M) and own[3] == pytest.approx(1.75 + 2 * M)
+    assert own[1] <= 100 + far + 2 + 1.0 + M
+    assert own[2] == pytest.approx(-1.75 - M) and own[3] == pytest.approx(1.75 + M)   # the frame margin once
     # legal lane changes: the left lane and not the shoulder (others do not drive on it)
     lanes = sorted(round(float(x), 1) for x in b[:, 2])
-    assert lanes == [round(-1.75 - 2 * M, 1), round(1.75 - 2 * M, 1)]
+    assert lanes == [round(-1.75 - M, 1), round(1.75 - M, 1)]
     # M1 limits the lateral spread at the start: at k = 0 the box hugs the car (no lane change yet)
     b0 = boxes_of(occ, 0, 0)
     assert b0[:, 2].min() == pytest.approx(-1.0 - 0.5 * 8 * 0.1 ** 2 - M, abs=1e-6)

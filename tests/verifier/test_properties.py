@@ -105,7 +105,8 @@ def check_failsafe(v: Verifier, verdict, scene):
         psi = tr.yaw[-1] - v.last_route.frame.heading_at(fs.s[-1])
         circles = fs.d[-1] + np.array([0.0, 0.5, 1.0]) * vp.wheelbase * psi
         r = vp.circle_radius
-        front = fs.s[-1] + vp.center_offset + vp.front_reach
+        # the footprint's front corner at its final heading to the path
+        front = fs.s[-1] + (vp.length - vp.rear_overhang) * math.cos(psi) + 0.5 * vp.width * abs(math.sin(psi))
         touch = (occ.d_lo[sl] - r < circles.max()) & (occ.d_hi[sl] + r > circles.min())
         ahead = occ.s_hi[sl] >= fs.s[-1] - r
         rows = np.nonzero(touch & ahead & ~occ.follow[sl])[0]

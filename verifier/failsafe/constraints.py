@@ -13,9 +13,11 @@ from ..longitudinal import LonSolution
 from ..model import Maneuver
 from ..safe_distance import ego_braking_distance
 from ..safe_set import LeaderBound
+from .body import Body, body_at
 from .context import FOLLOWER_SLACK, FailSafeStart, PlanningContext, memo
 
 STANDING = 1e-3     # [m/s] the ego stands at the horizon's end (eq. 4's distance is then 0)
+FORCED_SLACK = 0.01  # [m] beyond the start's forced lateral excursion, for the QP's tolerance
 
 
 class Constraints:
@@ -44,14 +46,19 @@ class Constraints:
         b = ctx.ref.drift(s[:, None, None], x[None, :, :])                              # extremes on an arc
         return -b.min(axis=1), -b.max(axis=1)
 
-    def _body(self, man: Maneuver, x0: FailSafeStart) -> tuple[float, float | None]:
-        """The footprint's reach across the path beside each circle centre, and the heading bound of the
-        lateral QP that makes it hold (None: the QP's own): braking keeps a small heading, so its footprint
-        is nearly as narrow as the vehicle; the evasive manoeuvres turn up to the QP's limit."""
-        if man != Maneuver.BRAKE:
-            return self.p.vehicle.lateral_extent(PSI_MAX), None
-        psi_cap = min(max(self.p.failsafe.brake_heading_limit, abs(x0.psi) + 0.02), PSI_MAX)
-        return self.p.vehicle.lateral_extent(psi_cap), psi_cap
+    def _body(self, man: Maneuver, x0: FailSafeStart) -> Body:
+        """The footprint at the heading bound of the manoeuvre's lateral QP: braking keeps a small heading, so
+        its footprint is nearly as narrow and short as the vehicle (it fits beside traffic in the lanes next
+        to it and behind a leader); the evasive manoeuvres turn up to the QP's limit."""
+        cap = PSI_MAX
+        if man == Maneuver.BRAKE:
+            cap = min(max(self.p.failsafe.brake_heading_limit, abs(x0.psi) + 0.02), PSI_MAX)
+        hit = self._bodies.get(cap)
+        if hit is None:
+            if len(self._bodies) >= 256:
+                self._bodies.clear()
+            hit = self._bodies[cap] = body_at(self.p.vehicle, self.lat.offsets, cap)
+        return hit
 
     def _followers_of(self, ctx: PlanningContext, x0: FailSafeStart, lo: float, hi: float) -> np.ndarray:
         occ = ctx.occ
@@ -71,23 +78,22 @@ class Constraints:
         return mask
 
     def longitudinal_bounds(self, ctx: PlanningContext, x0: FailSafeStart, lo: float, hi: float,
-                            with_followers: bool, pass_speed: float | None = None):
+                            with_followers: bool, pass_speed: float | None, body: Body):
         """s_max (eq. 19) and s_min (eq. 20) for states 1..N, the terminal leader, on the rear axle.
 
         ``pass_speed``: boxes that the ego, at this constant speed, would already have passed completely
         are left to the lateral QP (which checks every box along the planned s(t), so an unpassable one
-        still makes the manoeuvre infeasible); None: stay behind every box ahead (eq. 19).
-        Memoised per context (read-only arrays).
+        still makes the manoeuvre infeasible); None: stay behind every box ahead (eq. 19). ``body``: the
+        footprint the manoeuvre keeps (``_body``). Memoised per context (read-only arrays).
         """
-        return memo(ctx, ("lon", x0, lo, hi, with_followers, pass_speed),
-                     lambda: self._longitudinal_bounds(ctx, x0, lo, hi, with_followers, pass_speed))
+        return memo(ctx, ("lon", x0, lo, hi, with_followers, pass_speed, body.psi_cap),
+                     lambda: self._longitudinal_bounds(ctx, x0, lo, hi, with_followers, pass_speed, body))
 
     def _longitudinal_bounds(self, ctx: PlanningContext, x0: FailSafeStart, lo: float, hi: float,
-                             with_followers: bool, pass_speed: float | None):
+                             with_followers: bool, pass_speed: float | None, body: Body):
         vp = self.p.vehicle
         occ, N, k0 = ctx.occ, self.N, x0.k0
-        r = vp.circle_radius
-        front = vp.center_offset + vp.front_reach      # rear axle -> front of the collision model
+        front, back = body.front, -float(body.behind[0])     # rear axle -> the footprint's ends
         sl = occ.interval(k0, k0 + N)
         d_lo_r, d_hi_r = self._grown(ctx)
         d_lo_r, d_hi_r = d_lo_r[sl], d_hi_r[sl]
@@ -111,8 +117,8 @@ class Constraints:
             band = (d_lo_r < hi) & (d_hi_r > lo)
             fol_rows = np.flatnonzero(band & is_fol) + sl.start
             mf = occ.step[fol_rows] - k0
-            np.maximum.at(s_min, mf + 1, occ.s_hi[fol_rows] + r)
-            np.maximum.at(s_min, np.maximum(mf, 1), occ.s_hi[fol_rows] + r)
+            np.maximum.at(s_min, mf + 1, occ.s_hi[fol_rows] + back)
+            np.maximum.at(s_min, np.maximum(mf, 1), occ.s_hi[fol_rows] + back)
         last = lead_rows[m == N - 1]
         if last.size:
             stops = occ.s_stop[last]
@@ -129,28 +135,26 @@ class Constraints:
         s_max.setflags(write=False)
         return s_min, s_max, lead, s1_rhs
 
-    def lateral_bounds(self, ctx: PlanningContext, x0: FailSafeStart, s: np.ndarray, d_target: float,
-                       ignore: np.ndarray, ignore_band: tuple[float, float], active: np.ndarray,
-                       reach: float | None = None):
-        """d_i,min / d_i,max for the three circles along the planned s(t) (steps 1..N), and road bounds;
+    def lateral_bounds(self, ctx: PlanningContext, x0: FailSafeStart, lon: LonSolution, d_target: float,
+                       ignore: np.ndarray, ignore_band: tuple[float, float], active: np.ndarray, body: Body):
+        """d_i,min / d_i,max for the three circles along the planned profile (steps 1..N), and road bounds;
         ``ignore``: mask of the obstacles (legal followers) whose rows in ``ignore_band`` are left out;
-        ``active``: the cut-in rows that count along this s(t) (``active_cut_ins``); ``reach``: the footprint's
-        reach across the path beside a circle centre (``_body``; None: the circle radius). Memoised per context
-        on the identity of ``s``, ``ignore`` and ``active`` (kept in the memo, so never reused)."""
-        reach = self.p.vehicle.circle_radius if reach is None else reach
-        key = ("lat", x0, id(s), d_target, id(ignore), ignore_band, id(active), reach)
+        ``active``: the cut-in rows that count along this profile (``active_cut_ins``); ``body``: the
+        footprint's parts around the circle centres (``_body``). Memoised per context on the identity of
+        ``lon``, ``ignore`` and ``active`` (kept in the memo, so never reused)."""
+        key = ("lat", x0, id(lon), d_target, id(ignore), ignore_band, id(active), body.psi_cap)
         hit = ctx.memo.get(key)
-        if hit is None or hit[0] is not s or hit[1] is not ignore or hit[2] is not active:
-            hit = ctx.memo[key] = (s, ignore, active,
-                                   self._lateral_bounds(ctx, x0, s, d_target, ignore, ignore_band, active, reach))
+        if hit is None or hit[0] is not lon or hit[1] is not ignore or hit[2] is not active:
+            hit = ctx.memo[key] = (lon, ignore, active,
+                                   self._lateral_bounds(ctx, x0, lon, d_target, ignore, ignore_band, active, body))
         return hit[3]
 
-    def _lateral_bounds(self, ctx: PlanningContext, x0: FailSafeStart, s: np.ndarray, d_target: float,
-                        ignore: np.ndarray, ignore_band: tuple[float, float], active: np.ndarray, reach: float):
+    def _lateral_bounds(self, ctx: PlanningContext, x0: FailSafeStart, lon: LonSolution, d_target: float,
+                        ignore: np.ndarray, ignore_band: tuple[float, float], active: np.ndarray, body: Body):
+        s = lon.s
         vp = self.p.vehicle
         occ, N, k0 = ctx.occ, self.N, x0.k0
-        r = vp.circle_radius
-        off = self.lat.offsets
+        reach = body.across
         sl = occ.interval(k0, k0 + N)
         rows = np.arange(sl.start, sl.stop)
         d_lo_r, d_hi_r = self._grown(ctx)
@@ -159,18 +163,18 @@ class Constraints:
         skip |= occ.cut_in[sl] & ~active[sl]
         rows = rows[~skip]
         m = occ.step[rows] - k0
-        sc = s[:, None] + off[None, :]                  # circle arc positions (N+1, 3)
-        lo_i = np.minimum(sc[:-1], sc[1:]) - r + 1e-2   # swept over each interval (N, 3)
-        hi_i = np.maximum(sc[:-1], sc[1:]) + r - 1e-2
+        lo_i = np.minimum(s[:-1], s[1:])[:, None] + body.behind[None, :] + 1e-2   # each part swept over each
+        hi_i = np.maximum(s[:-1], s[1:])[:, None] + body.ahead[None, :] - 1e-2    # interval (N, 3)
         ov = (occ.s_lo[rows, None] < np.take(hi_i, m, axis=0)) & (occ.s_hi[rows, None] > np.take(lo_i, m, axis=0))
         half_w = 0.5 * vp.width
         lift, drop = self._drift(ctx, s)
         dmin = ctx.road_lo + half_w + lift
         dmax = ctx.road_hi - half_w + drop
-        # the start may already sit outside (e.g. parked askew): never demand more than it has
-        d0c = x0.d + off * x0.psi
-        dmin = np.minimum(dmin, d0c[None, :])
-        dmax = np.maximum(dmax, d0c[None, :])
+        # the start may already sit outside (e.g. parked askew) or be carried out by its heading: never
+        # demand more of the road's edges than steering back at the limits leaves (obstacles stay exact)
+        low, high = self._forced_excursion(ctx, x0, lon)
+        dmin = np.minimum(dmin, low[None, :])
+        dmax = np.maximum(dmax, high[None, :])
         centre = 0.5 * (occ.d_lo[rows] + occ.d_hi[rows])
         below = centre < d_target                      # obstacle right of the target: pass on its left
         r_all, c_all = np.nonzero(ov)
@@ -187,6 +191,18 @@ class Constraints:
         dmin.setflags(write=False)
         dmax.setflags(write=False)
         return dmin, dmax
+
+    def _forced_excursion(self, ctx: PlanningContext, x0: FailSafeStart, lon: LonSolution
+                          ) -> tuple[np.ndarray, np.ndarray]:
+        """Per circle, the lowest and highest lateral position the start forces along ``lon``: its own, or
+        how far its heading carries it while steering back at the limits (``LateralQP.steer_back``), with
+        FORCED_SLACK for the solver's tolerance."""
+        d0c = x0.d + self.lat.offsets * x0.psi
+        state = np.array([x0.d, x0.psi, x0.kappa, x0.kappa_dot])
+        kref = ctx.ref.curvature_at(lon.s)
+        low = self.lat.steer_back(state, lon.v, lon.a, kref, +1.0).min(axis=0) - FORCED_SLACK
+        high = self.lat.steer_back(state, lon.v, lon.a, kref, -1.0).max(axis=0) + FORCED_SLACK
+        return np.minimum(low, d0c), np.maximum(high, d0c)
 
     def _road_lateral(self, ctx: PlanningContext, x0: FailSafeStart) -> float:
         """Lateral acceleration that following the road's curvature needs at the current speed."""
@@ -232,42 +248,44 @@ class Constraints:
         return d_b, psi_b
 
     def terminal_postcheck(self, ctx: PlanningContext, x0: FailSafeStart, lon: LonSolution, dN: np.ndarray,
-                           a_brake: float, reach: float | None = None) -> str:
+                           a_brake: float, body: Body | None = None) -> str:
         """Soundness beyond the horizon, independent of which boxes the QP was given: every box of the last
         interval that touches the lane band and is not behind the ego must satisfy S1 (eq. 4, exact); cut-in
         rows only where a legal changer may be (rule 2, judged through the braking after the horizon).
-        ``dN``: the circle centres' lateral positions at the end; ``reach``: the footprint's reach across the
-        path beside them (None: the circle radius). An ego standing at the end is not held behind a box it
-        stands beside clear of (``_beside_at_rest``)."""
+        ``dN``: the circle centres' lateral positions at the end; ``body``: the footprint around them
+        (``_body``; None: the circles). An ego standing at the end is not held behind a box it stands beside
+        clear of (``_beside_at_rest``)."""
         vp, fp = self.p.vehicle, self.p.failsafe
         occ, N, k0 = ctx.occ, self.N, x0.k0
         r = vp.circle_radius
+        reach = r if body is None else body.across
+        ahead = self.lat.offsets + r if body is None else body.ahead
         lift, drop = self._drift(ctx, lon.s[-1:])
-        lo, hi = float(np.min(dN - lift[0])), float(np.max(dN - drop[0]))     # the body on the curved path
+        low, high = dN - lift[0], dN - drop[0]                     # the body on the curved path
         sl = occ.interval(k0 + N - 1, k0 + N)
         d_lo_r, d_hi_r = self._grown(ctx, reach)
-        band = (d_lo_r[sl] < hi) & (d_hi_r[sl] > lo) & (~occ.cut_in[sl] | self.active_cut_ins(ctx, x0, lon)[sl])
-        fol = self._followers(ctx, x0, lo, hi)[occ.obs[sl]] & occ.follow[sl]
-        rear = lon.s[-1] - r
-        front = lon.s[-1] + vp.center_offset + vp.front_reach
-        keep = band & ~fol & (occ.s_hi[sl] >= rear)
+        band = ((d_lo_r[sl] < float(high.max())) & (d_hi_r[sl] > float(low.min()))
+                & (~occ.cut_in[sl] | self.active_cut_ins(ctx, x0, lon)[sl]))
+        fol = self._followers(ctx, x0, float(low.min()), float(high.max()))[occ.obs[sl]] & occ.follow[sl]
+        front = lon.s[-1] + float(ahead[-1])
+        keep = band & ~fol & (occ.s_hi[sl] >= lon.s[-1] - r)
         D = ego_braking_distance(lon.v[-1], a_brake, fp.delta_brake)
         if keep.any() and lon.v[-1] <= STANDING:
-            keep &= ~self._beside_at_rest(occ, sl, lon, (dN - lift[0], dN - drop[0]), r if reach is None else reach)
+            keep &= ~self._beside_at_rest(occ, sl, lon.s[-1] + ahead, (low, high), reach)
         need = min(float(occ.s_stop[sl][keep].min()), ctx.s_end) if keep.any() else ctx.s_end
         if front + D > need + fp.residual_tolerance:
             return f"ends outside the invariably safe set (needs {front + D - need:.2f} m more, eq. 4)"
         return ""
 
-    def _beside_at_rest(self, occ, sl: slice, lon: LonSolution, dN: tuple[np.ndarray, np.ndarray],
+    def _beside_at_rest(self, occ, sl: slice, ahead: np.ndarray, dN: tuple[np.ndarray, np.ndarray],
                         reach: float) -> np.ndarray:
         """Per row of the last interval: the standing ego is clear of where its road user can ever be, at or
-        beyond its least stop position (no reversing) across the row's band: every circle whose section
-        reaches that far lies beside the band (within the lateral QP's residual tolerance, as its bounds).
-        ``dN``: the circle centres' lowest and highest lateral positions on the curved path."""
-        h, tol = self.p.vehicle.section_half_length, self.p.failsafe.residual_tolerance
-        s_c = lon.s[-1] + self.lat.offsets                                 # circle centres along the path
-        reaches = s_c[None, :] + h >= occ.s_stop[sl][:, None]
+        beyond its least stop position (no reversing) across the row's band: every part of the footprint
+        that reaches that far (``ahead``: each part's furthest point along the path) lies beside the band
+        (within the lateral QP's residual tolerance, as its bounds). ``dN``: the circle centres' lowest and
+        highest lateral positions on the curved path."""
+        tol = self.p.failsafe.residual_tolerance
+        reaches = ahead[None, :] >= occ.s_stop[sl][:, None]
         low, high = dN
         apart = ((high[None, :] + reach <= occ.d_lo[sl][:, None] + tol)
                  | (low[None, :] - reach >= occ.d_hi[sl][:, None] - tol))

@@ -38,6 +38,7 @@ class FailSafePlanner(Constraints, Profiles, WarmStarts):
         self._lat_last = StartMemory(4, self.N)
         self._lon_backoff: dict = {}      # (manoeuvre, lane) -> Backoff of its full QP time limit
         self._profiles: dict = {}       # min_position_profile results: the search asks for each several times
+        self._bodies: dict = {}         # heading bound -> Body (_body)
         self._t = params.failsafe.dt * np.arange(1, self.N + 1)      # times of states 1..N
         self._t.setflags(write=False)
         self._unit = np.linspace(0.0, 1.0, 40)                        # road curvature samples ahead
@@ -48,7 +49,7 @@ class FailSafePlanner(Constraints, Profiles, WarmStarts):
         turn, the first that passes every check wins."""
         charge(ctx.budget, COST_PLAN_ATTEMPT)
         band = self._ego_band(ctx, x0)
-        bounds = self.longitudinal_bounds(ctx, x0, *band, with_followers=False)
+        bounds = self.longitudinal_bounds(ctx, x0, *band, False, None, self._body(Maneuver.BRAKE, x0))
         reasons: list[str] = []
         for man, lane in self._order(ctx, x0, bounds[1], evasive_only):
             if ctx.budget.remaining() <= 0:
@@ -87,7 +88,7 @@ class FailSafePlanner(Constraints, Profiles, WarmStarts):
             lon, a_after = self._evasive_profile(ctx, x0, man, lane, bounds[1], notes)
         traj, d, lat_objective = self._lateral(ctx, x0, lon, man, lane, self._followers(ctx, x0, *band), band)
         dN = d[-1] + self.lat.offsets * float(traj.yaw[-1] - ctx.ref.heading_at(lon.s[-1]))
-        why = self.terminal_postcheck(ctx, x0, lon, dN, a_after, self._body(man, x0)[0])
+        why = self.terminal_postcheck(ctx, x0, lon, dN, a_after, self._body(man, x0))
         if why:
             raise Rejected(why)
         terminal = Terminal.STANDSTILL if lon.v[-1] < 0.05 else Terminal.SAFE_DISTANCE
@@ -143,11 +144,11 @@ class FailSafePlanner(Constraints, Profiles, WarmStarts):
         # box instead bounds s by a superset of boxes (tighter s_max and leader), so it cannot pass the
         # precheck when this fails
         s_min_t, s_max_t, lead_t, rhs_t = self.longitudinal_bounds(ctx, x0, lane.d_lo + hw, lane.d_hi - hw, True,
-                                                                   x0.v)
+                                                                   x0.v, self._body(man, x0))
         why = self._lon_precheck(x0, -a_brake, s_max_t, rhs_t)
         if why:
             raise Rejected(why)
-        eva_rhs, t_eva = self._evasive_terminal(ctx, lane, lead_t)
+        eva_rhs, t_eva = self._evasive_terminal(ctx, x0, man, lane, lead_t)
         lon = self._evasive_qp(ctx, x0, man, lane, a_brake, (s_min_t, s_max_t, rhs_t), (eva_rhs, t_eva), notes)
         return lon, -a_brake
 
@@ -166,14 +167,14 @@ class FailSafePlanner(Constraints, Profiles, WarmStarts):
             raise Rejected("evasive plus road lateral acceleration leaves no braking")
         return a_brake
 
-    def _evasive_terminal(self, ctx: PlanningContext, lane: LaneCorridor, lead_t: LeaderBound
-                          ) -> tuple[float, float]:
-        """The evasive-distance terminal bound (eq. 24) on the front, and t_eva; inf when not used."""
-        fp, vp = self.p.failsafe, self.p.vehicle
+    def _evasive_terminal(self, ctx: PlanningContext, x0: FailSafeStart, man: Maneuver, lane: LaneCorridor,
+                          lead_t: LeaderBound) -> tuple[float, float]:
+        """The evasive-distance terminal bound (eq. 24) on the rear axle, and t_eva; inf when not used."""
+        fp = self.p.failsafe
         if not fp.terminal_evasive:
             return np.inf, 1.0
         t_eva = evasive_time(abs(lane.center - ctx.ego_lane.center), fp.a_lat_evasive, fp.delta_steer)
-        return evasive_rhs(lead_t, t_eva) - vp.center_offset - vp.front_reach, t_eva
+        return evasive_rhs(lead_t, t_eva) - self._body(man, x0).front, t_eva
 
     def _evasive_qp(self, ctx: PlanningContext, x0: FailSafeStart, man: Maneuver, lane: LaneCorridor,
                     a_brake: float, bounds_t: tuple, terminal: tuple[float, float], notes: list[str]
@@ -223,9 +224,9 @@ class FailSafePlanner(Constraints, Profiles, WarmStarts):
 
     def _lateral(self, ctx, x0, lon: LonSolution, man, lane: LaneCorridor, fol_ego, band):
         vp = self.p.vehicle
-        reach, psi_cap = self._body(man, x0)
-        dmin, dmax = self.lateral_bounds(ctx, x0, lon.s, lane.center, fol_ego, band,
-                                         self.active_cut_ins(ctx, x0, lon), reach)
+        body = self._body(man, x0)
+        dmin, dmax = self.lateral_bounds(ctx, x0, lon, lane.center, fol_ego, band,
+                                         self.active_cut_ins(ctx, x0, lon), body)
         why = self._lateral_precheck(x0, lon, dmin, dmax)
         if why:
             raise SolverError(why)
@@ -239,7 +240,8 @@ class FailSafePlanner(Constraints, Profiles, WarmStarts):
         start = self._lat_start(man, lane, lon, t_start, ctx.dt)
         lat = self._charged(ctx, self.lat.qp, self.lat.solve, np.array([x0.d, x0.psi, x0.kappa, x0.kappa_dot]),
                             lon.v, lon.a, kref, lane.center, dmin, dmax, terminal, time_limit=lim.time_limit,
-                            max_iter=lim.max_iter, fallback_iter=lim.fallback_iter, start_from=start, psi_max=psi_cap)
+                            max_iter=lim.max_iter, fallback_iter=lim.fallback_iter, start_from=start,
+                            psi_max=body.psi_cap)
         if lat.optimum is not None:
             self._lat_last.remember(self._lat_key(man, lane, lon), t_start, lat.optimum)
         x, y = ctx.ref.to_cartesian(lon.s, lat.d)

@@ -165,19 +165,19 @@ class Profiles:
             return False
         ego = ctx.ego_lane
         lo_b, hi_b = self._ego_band(ctx, x0)
-        s_min_b, s_max_b, _, rhs_b = self.longitudinal_bounds(ctx, x0, lo_b, hi_b, with_followers=False)
+        body = self._body(Maneuver.BRAKE, x0)
+        s_min_b, s_max_b, _, rhs_b = self.longitudinal_bounds(ctx, x0, lo_b, hi_b, False, None, body)
         a_min = self.braking_limit(ctx, x0)
         if a_min > -MIN_BRAKING or self._lon_precheck(x0, a_min, s_max_b, rhs_b):
             return False
         lon = self.emergency_braking(x0, a_min)
         fol_ego = self._followers(ctx, x0, lo_b, hi_b)
-        reach, _ = self._body(Maneuver.BRAKE, x0)
-        dmin, dmax = self.lateral_bounds(ctx, x0, lon.s, ego.center, fol_ego, (lo_b, hi_b),
-                                         self.active_cut_ins(ctx, x0, lon), reach)
+        dmin, dmax = self.lateral_bounds(ctx, x0, lon, ego.center, fol_ego, (lo_b, hi_b),
+                                         self.active_cut_ins(ctx, x0, lon), body)
         held = x0.d + self.lat.offsets * x0.psi
         if (dmin > held[None, :] + 1e-9).any() or (dmax < held[None, :] - 1e-9).any():
             return False
-        return not self.terminal_postcheck(ctx, x0, lon, held, a_min, reach)
+        return not self.terminal_postcheck(ctx, x0, lon, held, a_min, body)
 
     def _lateral_precheck(self, x0: FailSafeStart, lon: LonSolution, dmin, dmax) -> str:
         d_b, psi_b = self.lateral_reach(x0, lon.v, lon.a)

@@ -54,9 +54,10 @@ class _Chain:
 
 
 class LaneTables:
-    """For one reference frame: every lane chain of the map cut into 1 m slabs, each slab's curvilinear box."""
+    """For one reference frame: every lane chain of the map cut into 1 m slabs, each slab's curvilinear box
+    (exact at the slab's corners; the rows built from it add the frame margin once, ``occupancy.boxes``)."""
 
-    def __init__(self, road: RoadMap, ref: CurvilinearFrame, chain_length: float, margin: float,
+    def __init__(self, road: RoadMap, ref: CurvilinearFrame, chain_length: float,
                  shared: dict | None = None) -> None:
         """``shared``: a cache of the chains' geometry, which does not depend on the reference frame (one
         per map: Verifier passes its own to every route's tables)."""
@@ -87,7 +88,7 @@ class LaneTables:
                 anybad = np.any(np.isnan(S), axis=0)
                 S = np.where(anybad[None, :], 0.0, S)
                 D = np.where(anybad[None, :], 0.0, D)
-                box = np.stack([S.min(0) - margin, S.max(0) + margin, D.min(0) - margin, D.max(0) + margin], axis=1)
+                box = np.stack([S.min(0), S.max(0), D.min(0), D.max(0)], axis=1)
                 box[anybad] = [np.inf, -np.inf, np.inf, -np.inf]   # off the reference band: irrelevant
                 sm = np.where(anybad, 0.0, 0.5 * (S.min(0) + S.max(0)))
                 href = ref.heading_at(sm)

@@ -42,7 +42,7 @@ class Predictor:
         self.ref = ref
         self.p = params
         shared = {} if shared is None else shared
-        self.tables = LaneTables(road, ref, chain_length, params.frame_margin, shared)
+        self.tables = LaneTables(road, ref, chain_length, shared)
         self.lane_ids = list(road.lanes)
         if "lane_frames" not in shared:
             shared["lane_frames"] = FrameSet([road.lanes[lid].frame for lid in self.lane_ids])
@@ -63,7 +63,7 @@ class Predictor:
         # lateral extent of all lanes near the reference path (for the "can it reach the road" test)
         spans = np.abs(self.tables.d_extent).ravel()
         finite = spans[np.isfinite(spans)]
-        self.road_half_width = float(np.max(finite)) if finite.size else 0.0
+        self.road_half_width = (float(np.max(finite)) if finite.size else 0.0) + params.frame_margin
 
     def limits(self, cls: ObjClass) -> ClassLimits | None:
         if cls in (ObjClass.CAR, ObjClass.TRUCK, ObjClass.MOTORCYCLE):

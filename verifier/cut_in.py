@@ -123,16 +123,14 @@ def violations(rule: CutInRule, front: np.ndarray, v: np.ndarray, dt: float, tai
 class CutIns:
     """The cut-in rows of an occupancy (``OccupancySet.cut_in``) judged against one trajectory at a time."""
 
-    def __init__(self, occ, rule: CutInRule, extent: np.ndarray | None = None) -> None:
-        """``extent``: per obstacle of the occupancy, a least length of its body along the path (its rear
-        is that far behind the front of its box); None: 0."""
+    def __init__(self, occ, rule: CutInRule) -> None:
         self.rule = rule
         self.size = len(occ)
         self.rows = np.flatnonzero(occ.cut_in)
         self.step = occ.step[self.rows]
         self.obs = occ.obs[self.rows]
         self.s_lo = occ.s_lo[self.rows]
-        self.rear_hi = occ.s_hi[self.rows] - (0.0 if extent is None else np.asarray(extent)[self.obs])
+        self.s_hi = occ.s_hi[self.rows]
         self.v_hi = occ.v_hi[self.rows]
 
     def active(self, front: np.ndarray, v: np.ndarray, dt: float, a_up: float,
@@ -148,9 +146,9 @@ class CutIns:
         if K < 1 or not within.any():
             return out
         rows, step, obs = self.rows[within], self.step[within], self.obs[within]
-        s_lo, rear_hi, v_hi = self.s_lo[within], self.rear_hi[within], self.v_hi[within]
-        # it can enter at a step if its rear can be the safe gap (at its top speed) ahead of the front
-        can = rear_hi >= front[step] + self.rule.gap(v[step], v_hi)
+        s_lo, s_hi, v_hi = self.s_lo[within], self.s_hi[within], self.v_hi[within]
+        # it can enter at a step if its furthest position is the safe gap (at its top speed) ahead of the front
+        can = s_hi >= front[step] + self.rule.gap(v[step], v_hi)
         uncapped = None
         for c in np.unique(obs[can]).tolist():
             mine = obs == c

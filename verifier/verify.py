@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
 
 import numpy as np
 
@@ -20,8 +19,9 @@ from .budget import COST_PREDICTION, COST_PREDICTION_BOX, QP_MIN_S, UNLIMITED, B
 from .consistency import check_trajectory
 from .errors import FrameError, InputError, SolverError, VerifierError
 from .failsafe import FailSafePlanner, FailSafeStart, PlanningContext, Prefix
+from .failsafe.body import along_the_arc
 from .frame import CurvilinearFrame
-from .model import EgoState, Failure, Obstacle, Scene, Trajectory, Verdict
+from .model import EgoState, Failure, Scene, Trajectory, Verdict
 from .params import Params
 from .cut_in import CutInRule, CutIns
 from .prediction import EgoLanes, OccupancySet
@@ -121,7 +121,7 @@ class Verifier:
         occ = self._predict(scene, fit, k_min, budget)
         timings["prediction"] = (time.perf_counter() - t) * 1e3
         t = time.perf_counter()
-        cut_ins, prefix, k_col = self._intended_check(occ, fit, scene.obstacles)
+        cut_ins, prefix, k_col = self._intended_check(occ, fit)
         timings["intended_check"] = (time.perf_counter() - t) * 1e3
         k_max = min(k_col, fit.n - 1)
         if k_max < k_min:
@@ -192,15 +192,11 @@ class Verifier:
         self.last_occupancy, self.last_route, self._last_predict = occ, route, args
         return occ
 
-    def _intended_check(self, occ: OccupancySet, fit: OnRoute, obstacles: Sequence[Obstacle]
-                        ) -> tuple[CutIns, Prefix, int]:
+    def _intended_check(self, occ: OccupancySet, fit: OnRoute) -> tuple[CutIns, Prefix, int]:
         """The cut-in rule's view, the intended prefix's front and speeds, and its first unsafe interval."""
         fp, vp = self.params.failsafe, self.params.vehicle
         s, psi, intended = fit.s, fit.psi, fit.intended
-        # a body's extent along any direction is at least its shorter side
-        extent = np.zeros(len(occ.obstacle_ids))
-        extent[:len(obstacles)] = [min(o.length, o.width) for o in obstacles]
-        cut_ins = CutIns(occ, self.cut_in_rule, extent)
+        cut_ins = CutIns(occ, self.cut_in_rule)
         prefix = Prefix(s + (vp.length - vp.rear_overhang) * np.cos(psi) + 0.5 * vp.width * np.abs(np.sin(psi)),
                         np.maximum(intended.v, 0.0), intended.a)
         active = cut_ins.active(prefix.front, prefix.v, fp.dt, prefix.a_up(fit.n - 1))
@@ -293,22 +289,25 @@ class Verifier:
             return n
         off = self.planner.lat.offsets
         cos, sin = np.cos(psi), np.abs(np.sin(psi))
-        sc = s[:, None] + off[None, :] * cos[:, None]
         dc = d[:, None] + off[None, :] * np.sin(psi)[:, None] + frame.drift(s[:, None], off[None, :])
         ext_s = np.minimum(h * np.abs(cos) + hw * sin, r)[:, None]       # (n, 1) each section's half box
         ext_d = np.minimum(hw * np.abs(cos) + h * sin, r)[:, None]
+        # along the arc beside a curved path (body.along_the_arc): the curvature over the body's length
+        kappa = np.maximum(np.abs(frame.curvature_at(s)), np.abs(frame.curvature_at(s + off[-1] + r)))
+        kd = (kappa * (np.abs(d) + off[-1] * sin + r))[:, None]
+        centre = off[None, :] * cos[:, None]                            # never beyond the circles
+        back = s[:, None] + np.maximum(along_the_arc(centre - ext_s, kd, upper=False), centre - r)
+        fore = s[:, None] + np.minimum(along_the_arc(centre + ext_s, kd, upper=True), centre + r)
         sl = occ.interval(0, n - 1)
         rows = np.arange(sl.start, sl.stop)
         rows = rows[~occ.cut_in[rows] | active_cut_in[rows]]
         q = occ.step[rows]
         if rows.size == 0:
             return n
-        sa, sb = np.take(sc, q, axis=0), np.take(sc, q + 1, axis=0)     # np.take: fast row gathers
-        da, db = np.take(dc, q, axis=0), np.take(dc, q + 1, axis=0)
-        es_a, es_b = np.take(ext_s, q, axis=0), np.take(ext_s, q + 1, axis=0)
+        da, db = np.take(dc, q, axis=0), np.take(dc, q + 1, axis=0)     # np.take: fast row gathers
         ed_a, ed_b = np.take(ext_d, q, axis=0), np.take(ext_d, q + 1, axis=0)
-        s_lo = np.minimum(sa - es_a, sb - es_b)
-        s_hi = np.maximum(sa + es_a, sb + es_b)
+        s_lo = np.minimum(np.take(back, q, axis=0), np.take(back, q + 1, axis=0))
+        s_hi = np.maximum(np.take(fore, q, axis=0), np.take(fore, q + 1, axis=0))
         d_lo = np.minimum(da - ed_a, db - ed_b)
         d_hi = np.maximum(da + ed_a, db + ed_b)
         hit = ((occ.s_lo[rows, None] < s_hi) & (occ.s_hi[rows, None] > s_lo)

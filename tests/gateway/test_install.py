@@ -87,8 +87,10 @@ def test_the_units_execstart_starts_the_service(venv, tmp_path):
     sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     sock.bind(sock_path)
     sock.settimeout(0.2)
-    p = subprocess.Popen(argv, cwd=tmp_path, env=dict(os.environ, NOTIFY_SOCKET=sock_path),
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    log = tmp_path / "service.log"             # a file, not a pipe nobody drains while it runs
+    with open(log, "wb") as out:
+        p = subprocess.Popen(argv, cwd=tmp_path, env=dict(os.environ, NOTIFY_SOCKET=sock_path), stdout=out,
+                             stderr=subprocess.STDOUT)
     try:
         msgs, end = [], time.monotonic() + 60
         while time.monotonic() < end and not any("READY=1" in m for m in msgs) and p.poll() is None:
@@ -96,11 +98,11 @@ def test_the_units_execstart_starts_the_service(venv, tmp_path):
                 msgs.append(sock.recv(4096).decode())
             except socket.timeout:
                 pass
-        assert any("READY=1" in m for m in msgs), p.stderr.read().decode() if p.poll() is not None else msgs
+        assert any("READY=1" in m for m in msgs), log.read_text() if p.poll() is not None else msgs
         time.sleep(2.0)
-        assert p.poll() is None                   # still running
+        assert p.poll() is None, log.read_text()                   # still running
         p.send_signal(signal.SIGTERM)
-        assert p.wait(10) == 0
+        assert p.wait(10) == 0, log.read_text()
     finally:
         if p.poll() is None:
             p.kill()

@@ -195,14 +195,16 @@ def test_sigterm_stops_the_service_within_a_second(tmp_path):
     cfg = tmp_path / "c.toml"
     cfg.write_text('[can]\ninterface = "virtual"\nchannel = "fsgw-sig"\n[zenoh]\nenabled = false\n')
     env = dict(os.environ, NOTIFY_SOCKET=path)
-    p = subprocess.Popen([sys.executable, "-m", "gateway.cli", "run", "--config", str(cfg)], cwd=ROOT, env=env,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    log = tmp_path / "service.log"             # a file, not a pipe nobody drains while it runs
+    with open(log, "wb") as out:
+        p = subprocess.Popen([sys.executable, "-m", "gateway.cli", "run", "--config", str(cfg)], cwd=ROOT, env=env,
+                             stdout=out, stderr=subprocess.STDOUT)
     try:
         msgs = []
         end = time.monotonic() + 30
         while time.monotonic() < end and not any("READY=1" in m for _, m in msgs):
             msgs += _collect(sock, 0.2)
-        assert any("READY=1" in m for _, m in msgs), p.stderr.read().decode() if p.poll() is not None else msgs
+        assert any("READY=1" in m for _, m in msgs), log.read_text() if p.poll() is not None else msgs
         t = time.monotonic()
         p.send_signal(signal.SIGTERM)
         rc = p.wait(5)

@@ -67,3 +67,22 @@ def test_the_braking_body_on_a_curve_keeps_clear_of_a_car_beside():
                 verified += 1
                 assert violation(ver, verdict, sc) is None, (d0, psi0)
     assert verified >= 6
+
+
+@pytest.mark.parametrize("radius", [50.0, 150.0, -150.0])
+@pytest.mark.parametrize("d", [-3.0, 0.0, 3.0])
+def test_a_tangential_offset_beside_a_curve_lands_within_its_arc_bounds(radius, d):
+    """body.along_the_arc: a point d beside the path moved x along the path's tangent lands between the lower
+    and upper arc bounds for kappa d (the footprint's spans along a curved path), the inner side further."""
+    from verifier.failsafe.body import along_the_arc
+
+    frame = arc(abs(radius)) if radius > 0 else CurvilinearFrame(arc(-radius).points * [1.0, -1.0])
+    s0, x = 60.0, np.array([-1.0, -0.75, 0.75, 2.25, 3.88])
+    px, py = frame.to_cartesian(np.array([s0]), np.array([d]))
+    th = float(frame.heading_at(np.array([s0]))[0])
+    s, _, _ = frame.to_curvilinear(px + x * math.cos(th), py + x * math.sin(th))
+    kd = abs(d / radius)
+    lo, hi = along_the_arc(x, kd, upper=False), along_the_arc(x, kd, upper=True)
+    assert np.all(s - s0 >= lo - 0.01) and np.all(s - s0 <= hi + 0.01)      # third order: under 1 cm here
+    if d * radius > 0:                                        # the inner side: longer than the tangent
+        assert np.all(np.abs(s - s0) > np.abs(x) * (1.0 + 0.5 * kd))

@@ -51,16 +51,6 @@ def test_a_changer_that_cannot_be_that_far_back_is_never_met():
     assert not active.any()                              # ... where no changer can be
 
 
-def test_a_changer_enters_by_its_rear():
-    """A changer whose box reaches just past the safe gap ahead of the front cannot enter with its rear that
-    far ahead: given its body's least extent along the path, it is never met."""
-    front, v = cruising(10.0)
-    occ = occupancy(front[:K] - 5.0, width=0.0)
-    occ.s_hi = front[:K] + RULE.gap(v[:K], 25.0) + 4.5        # its box's front: 4.5 m past the safe gap
-    assert CutIns(occ, RULE).active(front, v, DT, a_up=0.0).any()                      # by its front: met
-    assert not CutIns(occ, RULE, np.array([4.6])).active(front, v, DT, a_up=0.0).any()  # by its rear: never
-
-
 def test_standing_still_meets_no_changer():
     front = np.full(K + 1, 50.0)
     active = CutIns(occupancy(np.zeros(K)), RULE).active(front, np.zeros(K + 1), DT, a_up=0.0, tail=0.0)

@@ -1,7 +1,8 @@
 """The ego's footprint at a bounded heading to the path: how far each of the three circles' parts reaches
 across and along the path. The circles (radius r) cover the footprint at any heading; a manoeuvre whose
 lateral QP bounds the heading |psi| <= psi_cap needs only the parts' boxes at such headings, which are
-narrower and shorter (VehicleParams.lateral_extent across; ``Body.behind`` / ``Body.ahead`` along)."""
+narrower and shorter (VehicleParams.lateral_extent across; ``Body.behind`` / ``Body.ahead`` along). Along a
+curved path a point d beside it covers 1 / (1 - kappa d) of arc length per metre (``along_the_arc``)."""
 
 from __future__ import annotations
 
@@ -49,3 +50,13 @@ def _furthest(a: np.ndarray, hw: float, cap: float) -> np.ndarray:
     """max over |psi| <= cap of a cos psi + hw |sin psi| (a >= 0): a corner's reach along the path."""
     psi = np.minimum(cap, np.arctan2(hw, a))
     return a * np.cos(psi) + hw * np.sin(psi)
+
+
+def along_the_arc(offsets: np.ndarray, kappa_d: float | np.ndarray, upper: bool) -> np.ndarray:
+    """Tangential offsets as arc lengths of the path beside which they lie, |kappa d| <= ``kappa_d`` (the
+    path's curvature times the point's distance from it): a metre along the tangent covers between
+    1 / (1 + kappa d) and 1 / (1 - kappa d) of arc, to first order. ``upper``: the furthest forward each
+    can land (else the furthest back)."""
+    kd = np.minimum(np.abs(kappa_d), 0.5)
+    longer, shorter = offsets / (1.0 - kd), offsets / (1.0 + kd)
+    return np.maximum(longer, shorter) if upper else np.minimum(longer, shorter)

@@ -13,11 +13,12 @@ from ..longitudinal import LonSolution
 from ..model import Maneuver
 from ..safe_distance import ego_braking_distance
 from ..safe_set import LeaderBound
-from .body import Body, body_at
+from .body import Body, along_the_arc, body_at
 from .context import FOLLOWER_SLACK, FailSafeStart, PlanningContext, memo
 
 STANDING = 1e-3     # [m/s] the ego stands at the horizon's end (eq. 4's distance is then 0)
 FORCED_SLACK = 0.01  # [m] beyond the start's forced lateral excursion, for the QP's tolerance
+ALONG_SLACK = 0.01   # [m] the footprint's ends kept clear of a box beyond the QP's residual tolerance
 
 
 class Constraints:
@@ -60,6 +61,29 @@ class Constraints:
             hit = self._bodies[cap] = body_at(self.p.vehicle, self.lat.offsets, cap)
         return hit
 
+    def _spans(self, ctx: PlanningContext, x0: FailSafeStart, body: Body) -> tuple[np.ndarray, np.ndarray]:
+        """The body's parts' (behind, ahead) in arc length along the path near x0: stretched by the path's
+        sharpest curvature within the horizon's reach times the furthest a body point can be from it, never
+        beyond the circles."""
+        def compute() -> tuple[np.ndarray, np.ndarray]:
+            reach = x0.v * self.p.failsafe.horizon + 10.0
+            kappa = float(np.max(np.abs(ctx.ref.curvature_at(x0.s + reach * self._unit))))
+            r = self.p.vehicle.circle_radius
+            far = max(abs(ctx.road_lo), abs(ctx.road_hi)) + r
+            off = self.lat.offsets          # never beyond the circles (their model is flat)
+            return (np.maximum(along_the_arc(body.behind, kappa * far, upper=False), off - r),
+                    np.minimum(along_the_arc(body.ahead, kappa * far, upper=True), off + r))
+
+        return memo(ctx, ("spans", x0.s, x0.v, body.psi_cap), compute)
+
+    def _kept_clear(self, ctx: PlanningContext, x0: FailSafeStart, body: Body) -> tuple[np.ndarray, np.ndarray]:
+        """``_spans`` grown by what a QP answer may exceed its bounds by (``residual_tolerance``) and
+        ALONG_SLACK: a profile within its tolerance keeps the footprint's ends clear of the boxes it stays
+        behind or ahead of."""
+        behind, ahead = self._spans(ctx, x0, body)
+        grow = self.p.failsafe.residual_tolerance + ALONG_SLACK
+        return behind - grow, ahead + grow
+
     def _followers_of(self, ctx: PlanningContext, x0: FailSafeStart, lo: float, hi: float) -> np.ndarray:
         occ = ctx.occ
         sl = occ.interval(x0.k0, x0.k0 + self.N)
@@ -93,7 +117,8 @@ class Constraints:
                              with_followers: bool, pass_speed: float | None, body: Body):
         vp = self.p.vehicle
         occ, N, k0 = ctx.occ, self.N, x0.k0
-        front, back = body.front, -float(body.behind[0])     # rear axle -> the footprint's ends
+        behind, ahead = self._kept_clear(ctx, x0, body)
+        front, back = float(ahead[-1]), -float(behind[0])     # rear axle -> the footprint's ends
         sl = occ.interval(k0, k0 + N)
         d_lo_r, d_hi_r = self._grown(ctx)
         d_lo_r, d_hi_r = d_lo_r[sl], d_hi_r[sl]
@@ -102,7 +127,8 @@ class Constraints:
         blocking = (d_lo_r < lo) & (d_hi_r > hi) & ~occ.cut_in[sl]    # cut-ins: rule 2, judged on the profile
         fol = self._followers(ctx, x0, lo, hi)
         is_fol = fol[occ.obs[sl]] & occ.follow[sl]
-        lead_rows = np.flatnonzero(blocking & ~is_fol) + sl.start
+        behind_start = occ.s_hi[sl] < x0.s - back       # the ego never goes back: it cannot run into these
+        lead_rows = np.flatnonzero(blocking & ~is_fol & ~behind_start) + sl.start
         m = occ.step[lead_rows] - k0                    # interval index 0..N-1 touches states m and m+1
         if pass_speed is not None:
             rear = x0.s + pass_speed * ((m + 1) * self.p.failsafe.dt) - vp.circle_radius
@@ -163,8 +189,9 @@ class Constraints:
         skip |= occ.cut_in[sl] & ~active[sl]
         rows = rows[~skip]
         m = occ.step[rows] - k0
-        lo_i = np.minimum(s[:-1], s[1:])[:, None] + body.behind[None, :] + 1e-2   # each part swept over each
-        hi_i = np.maximum(s[:-1], s[1:])[:, None] + body.ahead[None, :] - 1e-2    # interval (N, 3)
+        behind, ahead = self._spans(ctx, x0, body)
+        lo_i = np.minimum(s[:-1], s[1:])[:, None] + behind[None, :]     # each part swept over each interval
+        hi_i = np.maximum(s[:-1], s[1:])[:, None] + ahead[None, :]      # (N, 3)
         ov = (occ.s_lo[rows, None] < np.take(hi_i, m, axis=0)) & (occ.s_hi[rows, None] > np.take(lo_i, m, axis=0))
         half_w = 0.5 * vp.width
         lift, drop = self._drift(ctx, s)
@@ -259,7 +286,8 @@ class Constraints:
         occ, N, k0 = ctx.occ, self.N, x0.k0
         r = vp.circle_radius
         reach = r if body is None else body.across
-        ahead = self.lat.offsets + r if body is None else body.ahead
+        ahead = self.lat.offsets + r if body is None else self._kept_clear(ctx, x0, body)[1]
+        front = lon.s[-1] + float(ahead[-1])
         lift, drop = self._drift(ctx, lon.s[-1:])
         low, high = dN - lift[0], dN - drop[0]                     # the body on the curved path
         sl = occ.interval(k0 + N - 1, k0 + N)
@@ -267,7 +295,6 @@ class Constraints:
         band = ((d_lo_r[sl] < float(high.max())) & (d_hi_r[sl] > float(low.min()))
                 & (~occ.cut_in[sl] | self.active_cut_ins(ctx, x0, lon)[sl]))
         fol = self._followers(ctx, x0, float(low.min()), float(high.max()))[occ.obs[sl]] & occ.follow[sl]
-        front = lon.s[-1] + float(ahead[-1])
         keep = band & ~fol & (occ.s_hi[sl] >= lon.s[-1] - r)
         D = ego_braking_distance(lon.v[-1], a_brake, fp.delta_brake)
         if keep.any() and lon.v[-1] <= STANDING:

@@ -242,33 +242,6 @@ class LateralQP:
         st_u[:, 1] = np.maximum(st_u[:, 1], relax)
         return st_l, st_u
 
-    def steer_back(self, x0: np.ndarray, v: np.ndarray, a: np.ndarray, kappa_ref: np.ndarray, direction: float
-                   ) -> np.ndarray:
-        """The circle centres' lateral positions (N+1, 3) when the vehicle steers towards ``direction``
-        (+1: higher d, -1: lower) as hard as the QP's curvature bounds allow from x0 = (d, psi, kappa,
-        kappa_dot) along v, a: how far its heading carries it the other way before it turns back. The
-        model is ``discretisation``'s, step by step (scalars: 50 small steps)."""
-        vp, N, dt = self.params.vehicle, self.N, self.dt
-        st_l, st_u = self._state_bounds(np.asarray(x0, dtype=float), v, np.asarray(a, dtype=float), kappa_ref,
-                                        None, None)
-        kappa_to = (st_u[:, 1] if direction > 0 else st_l[:, 1]).tolist()
-        kd_lo, kd_hi, kdd = st_l[:, 2].tolist(), st_u[:, 2].tolist(), vp.kappa_ddot_max
-        vs, kr = np.asarray(v, dtype=float).tolist(), np.asarray(kappa_ref, dtype=float).tolist()
-        d, psi, kap, kd = (float(q) for q in x0)
-        ds, psis = [d], [psi]
-        for k in range(N):
-            w = vs[k]
-            kd_to = min(max((kappa_to[k] - kap) / dt, kd_lo[k]), kd_hi[k])
-            u = min(max((kd_to - kd) / dt, -kdd), kdd)
-            d, psi, kap, kd = (d + dt * w * psi + dt ** 2 * w * w / 2 * (kap - kr[k]) + dt ** 3 * w * w / 6 * kd
-                               + dt ** 4 * w * w / 24 * u,
-                               psi + dt * w * (kap - kr[k]) + dt ** 2 * w / 2 * kd + dt ** 3 * w / 6 * u,
-                               kap + dt * kd + dt ** 2 / 2 * u,
-                               kd + dt * u)
-            ds.append(d)
-            psis.append(psi)
-        return np.array(ds)[:, None] + np.array(psis)[:, None] * self.offsets[None, :]
-
     def shifted(self, x: np.ndarray, y: np.ndarray, shift: int) -> tuple[np.ndarray, np.ndarray]:
         """A solution (x, y) of this QP moved ``shift`` steps earlier, its last step repeated: every block
         of variables (states, inputs) and of rows (dynamics, circles, states, inputs) is step-major."""

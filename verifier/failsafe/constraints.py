@@ -17,7 +17,6 @@ from .body import Body, along_the_arc, body_at
 from .context import FOLLOWER_SLACK, FailSafeStart, PlanningContext, memo
 
 STANDING = 1e-3     # [m/s] the ego stands at the horizon's end (eq. 4's distance is then 0)
-FORCED_SLACK = 0.01  # [m] beyond the start's forced lateral excursion, for the QP's tolerance
 ALONG_SLACK = 0.01   # [m] the footprint's ends kept clear of a box beyond the QP's residual tolerance
 
 
@@ -197,11 +196,10 @@ class Constraints:
         lift, drop = self._drift(ctx, s)
         dmin = ctx.road_lo + half_w + lift
         dmax = ctx.road_hi - half_w + drop
-        # the start may already sit outside (e.g. parked askew) or be carried out by its heading: never
-        # demand more of the road's edges than steering back at the limits leaves (obstacles stay exact)
-        low, high = self._forced_excursion(ctx, x0, lon)
-        dmin = np.minimum(dmin, low[None, :])
-        dmax = np.maximum(dmax, high[None, :])
+        # the start may already sit outside (e.g. parked askew): never demand more than it has
+        d0c = x0.d + self.lat.offsets * x0.psi
+        dmin = np.minimum(dmin, d0c[None, :])
+        dmax = np.maximum(dmax, d0c[None, :])
         centre = 0.5 * (occ.d_lo[rows] + occ.d_hi[rows])
         below = centre < d_target                      # obstacle right of the target: pass on its left
         r_all, c_all = np.nonzero(ov)
@@ -218,18 +216,6 @@ class Constraints:
         dmin.setflags(write=False)
         dmax.setflags(write=False)
         return dmin, dmax
-
-    def _forced_excursion(self, ctx: PlanningContext, x0: FailSafeStart, lon: LonSolution
-                          ) -> tuple[np.ndarray, np.ndarray]:
-        """Per circle, the lowest and highest lateral position the start forces along ``lon``: its own, or
-        how far its heading carries it while steering back at the limits (``LateralQP.steer_back``), with
-        FORCED_SLACK for the solver's tolerance."""
-        d0c = x0.d + self.lat.offsets * x0.psi
-        state = np.array([x0.d, x0.psi, x0.kappa, x0.kappa_dot])
-        kref = ctx.ref.curvature_at(lon.s)
-        low = self.lat.steer_back(state, lon.v, lon.a, kref, +1.0).min(axis=0) - FORCED_SLACK
-        high = self.lat.steer_back(state, lon.v, lon.a, kref, -1.0).max(axis=0) + FORCED_SLACK
-        return np.minimum(low, d0c), np.maximum(high, d0c)
 
     def _road_lateral(self, ctx: PlanningContext, x0: FailSafeStart) -> float:
         """Lateral acceleration that following the road's curvature needs at the current speed."""

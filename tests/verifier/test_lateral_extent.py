@@ -60,7 +60,7 @@ def test_each_part_of_the_footprint_lies_within_its_span_along_the_path(cap):
     assert np.all(body.behind <= lo + 1e-9) and np.all(body.ahead >= hi - 1e-9)
     circles = np.minimum(off + vp.circle_radius, body.ahead)
     assert np.allclose(body.ahead, np.minimum(hi, circles), atol=2e-3)
-    assert body.front == pytest.approx(min(hi[-1], vp.wheelbase + vp.circle_radius), abs=2e-3)
+    assert body.ahead[-1] == pytest.approx(min(hi[-1], vp.wheelbase + vp.circle_radius), abs=2e-3)
 
 
 def test_a_car_beside_the_body_is_not_a_collision_of_the_circles():

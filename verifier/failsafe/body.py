@@ -23,11 +23,6 @@ class Body:
     behind: np.ndarray      # (3,) per part: its least along-path offset from the rear axle [m]
     ahead: np.ndarray       # (3,) per part: its largest [m]
 
-    @property
-    def front(self) -> float:
-        """Rear axle -> the footprint's furthest point along the path."""
-        return float(self.ahead[-1])
-
 
 def body_at(vp: VehicleParams, offsets: np.ndarray, psi_cap: float) -> Body:
     """The Body of a vehicle whose circle centres lie ``offsets`` ahead of the rear axle: each part is its

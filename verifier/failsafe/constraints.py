@@ -65,8 +65,7 @@ class Constraints:
         sharpest curvature within the horizon's reach times the furthest a body point can be from it, never
         beyond the circles."""
         def compute() -> tuple[np.ndarray, np.ndarray]:
-            reach = x0.v * self.p.failsafe.horizon + 10.0
-            kappa = float(np.max(np.abs(ctx.ref.curvature_at(x0.s + reach * self._unit))))
+            kappa = self._curvature_ahead(ctx, x0)
             r = self.p.vehicle.circle_radius
             far = max(abs(ctx.road_lo), abs(ctx.road_hi)) + r
             off = self.lat.offsets          # never beyond the circles (their model is flat)
@@ -82,6 +81,11 @@ class Constraints:
         behind, ahead = self._spans(ctx, x0, body)
         grow = self.p.failsafe.residual_tolerance + ALONG_SLACK
         return behind - grow, ahead + grow
+
+    def _ends(self, ctx: PlanningContext, x0: FailSafeStart, body: Body) -> tuple[float, float]:
+        """Rear axle -> the footprint's front and back along the path, kept clear (``_kept_clear``)."""
+        behind, ahead = self._kept_clear(ctx, x0, body)
+        return float(ahead[-1]), -float(behind[0])
 
     def _followers_of(self, ctx: PlanningContext, x0: FailSafeStart, lo: float, hi: float) -> np.ndarray:
         occ = ctx.occ
@@ -116,8 +120,7 @@ class Constraints:
                              with_followers: bool, pass_speed: float | None, body: Body):
         vp = self.p.vehicle
         occ, N, k0 = ctx.occ, self.N, x0.k0
-        behind, ahead = self._kept_clear(ctx, x0, body)
-        front, back = float(ahead[-1]), -float(behind[0])     # rear axle -> the footprint's ends
+        front, back = self._ends(ctx, x0, body)
         sl = occ.interval(k0, k0 + N)
         d_lo_r, d_hi_r = self._grown(ctx)
         d_lo_r, d_hi_r = d_lo_r[sl], d_hi_r[sl]
@@ -217,13 +220,17 @@ class Constraints:
         dmax.setflags(write=False)
         return dmin, dmax
 
-    def _road_lateral(self, ctx: PlanningContext, x0: FailSafeStart) -> float:
-        """Lateral acceleration that following the road's curvature needs at the current speed."""
+    def _curvature_ahead(self, ctx: PlanningContext, x0: FailSafeStart) -> float:
+        """The road's sharpest |curvature| within the horizon's reach of x0 (and 10 m)."""
         def compute() -> float:
             reach = x0.v * self.p.failsafe.horizon + 10.0
-            return x0.v ** 2 * float(np.max(np.abs(ctx.ref.curvature_at(x0.s + reach * self._unit))))
+            return float(np.max(np.abs(ctx.ref.curvature_at(x0.s + reach * self._unit))))
 
-        return memo(ctx, ("road_lateral", x0.s, x0.v), compute)
+        return memo(ctx, ("curvature ahead", x0.s, x0.v), compute)
+
+    def _road_lateral(self, ctx: PlanningContext, x0: FailSafeStart) -> float:
+        """Lateral acceleration that following the road's curvature needs at the current speed."""
+        return x0.v ** 2 * self._curvature_ahead(ctx, x0)
 
     def active_cut_ins(self, ctx: PlanningContext, x0: FailSafeStart, lon: LonSolution) -> np.ndarray:
         """Mask over the occupancy's rows: the cut-in rows a legal changer may occupy along the intended

@@ -174,7 +174,7 @@ class FailSafePlanner(Constraints, Profiles, WarmStarts):
         if not fp.terminal_evasive:
             return np.inf, 1.0
         t_eva = evasive_time(abs(lane.center - ctx.ego_lane.center), fp.a_lat_evasive, fp.delta_steer)
-        return evasive_rhs(lead_t, t_eva) - float(self._kept_clear(ctx, x0, self._body(man, x0))[1][-1]), t_eva
+        return evasive_rhs(lead_t, t_eva) - self._ends(ctx, x0, self._body(man, x0))[0], t_eva
 
     def _evasive_qp(self, ctx: PlanningContext, x0: FailSafeStart, man: Maneuver, lane: LaneCorridor,
                     a_brake: float, bounds_t: tuple, terminal: tuple[float, float], notes: list[str]

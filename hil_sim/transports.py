@@ -22,7 +22,7 @@ import can
 
 from gateway.command import Mode
 
-from .gateway_config import write_gateway_config
+from .gateway_config import unit_tracking_margins, write_gateway_config
 from .priority import niced_command
 
 UDP_GROUP = "239.74.163.2"
@@ -81,7 +81,9 @@ def run_external(sc, transport: str, channel: str | None = None, log_dir: Path |
     channel = channel or (UDP_GROUP if transport == "udp_multicast" else "vcan0")
     tmp = Path(tempfile.mkdtemp(prefix="fsgw-hil-"))
     cfg = tmp / "gateway.toml"
-    write_gateway_config(cfg, sc.map_ref, tmp / "secoc.keys", can=(transport, channel))
+    # real time across processes: the vehicle tracks within the unit's margins, not exactly as in lock-step
+    write_gateway_config(cfg, sc.map_ref, tmp / "secoc.keys", can=(transport, channel),
+                         tracking=unit_tracking_margins())
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     if transport == "udp_multicast":
         with Netns() as ns:

@@ -35,3 +35,20 @@ def test_started_file_read_while_being_written(tmp_path):
     f.write_text(repr(123.5))
     assert _started_at(f) == 123.5
     assert abs(_started_at(tmp_path / "missing") - time.monotonic()) < 1.0
+
+
+def test_a_gateway_process_is_configured_with_the_units_tracking_margins(tmp_path):
+    """Across processes in real time the vehicle does not track exactly: the external gateway's config
+    carries the unit's tracking margins (systemd/fsgw.toml), which the gateway reads."""
+    import tomllib
+
+    from gateway.config import parse_config
+    from hil_sim.gateway_config import UNIT_CONFIG, unit_tracking_margins, write_gateway_config
+
+    unit = tomllib.loads(UNIT_CONFIG.read_text())["verifier"]["prediction"]
+    margins = unit_tracking_margins()
+    assert margins == (unit["tracking_margin_lon"], unit["tracking_margin_lat"]) and min(margins) > 0
+    cfg = write_gateway_config(tmp_path / "gw.toml", load_scenario("static-obstacle").map_ref, tmp_path / "k",
+                               tracking=margins)
+    pred = parse_config(tomllib.loads(cfg.read_text()), tmp_path).params.prediction
+    assert (pred.tracking_margin_lon, pred.tracking_margin_lat) == margins

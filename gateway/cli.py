@@ -83,7 +83,6 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_record(args: argparse.Namespace) -> int:
     """Record a CAN bus to a log file until SIGTERM/SIGINT or ``--duration``; the bus from ``--config`` or
     ``--interface``/``--channel``. Prints the number of frames recorded."""
-    import signal
     import threading
 
     import can
@@ -91,6 +90,7 @@ def cmd_record(args: argparse.Namespace) -> int:
     from .config import ConfigError
     from .record import RecordError, RotatingRecorder, record
     from .resources import load_config
+    from .runtime import stop_on_signals
 
     try:
         cfg = load_config(args.config) if args.config else None
@@ -103,9 +103,7 @@ def cmd_record(args: argparse.Namespace) -> int:
     fd = cfg.can.fd if cfg else True
     kw = {"fd": fd} if interface in ("socketcan", "udp_multicast") else {}
     stop = threading.Event()
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            signal.signal(sig, lambda *_: stop.set())
+    stop_on_signals(stop)
     try:
         bus = can.Bus(interface=interface, channel=channel, ignore_config=True, **kw)
     except (can.CanError, OSError, ValueError) as exc:

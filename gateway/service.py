@@ -4,7 +4,6 @@ Prometheus endpoint, the Foxglove live view, sd_notify, clean shutdown on SIGTER
 from __future__ import annotations
 
 import logging
-import signal
 import threading
 import time
 
@@ -13,7 +12,7 @@ import can
 from verifier import RoadMap, Verifier
 
 from .app import Gateway
-from .runtime import realtime_tuning
+from .runtime import realtime_tuning, stop_on_signals
 from .codec import Codec, receive_filters
 from .config import Config, ConfigError
 from .resources import road_map
@@ -61,7 +60,7 @@ def run_service(cfg: Config, stop: threading.Event | None = None, bus: can.BusAB
         metrics = _metrics(cfg, gw)
         realtime_tuning()
         gw.start_receiver()
-        _stop_on_signals(stop, notifier)
+        stop_on_signals(stop, first=_announce_stop(notifier))
         notifier.ready(f"running on {cfg.can.interface}:{cfg.can.channel}, map {cfg.map_path}")
         log.info("fsgw running: vehicle %s, %s:%s, period %.0f ms, budget %.0f ms", cfg.vehicle_id,
                  cfg.can.interface, cfg.can.channel, cfg.period_s * 1e3, cfg.budget_s * 1e3)
@@ -160,16 +159,13 @@ def _status_line(gw: Gateway, notifier: Notifier):
     return status
 
 
-def _stop_on_signals(stop: threading.Event, notifier: Notifier) -> None:
-    """SIGTERM and SIGINT set ``stop`` (when running on the main thread)."""
-    def on_signal(signum, _frame) -> None:
+def _announce_stop(notifier: Notifier):
+    """What a stop signal logs and tells systemd before the loop ends."""
+    def announce(signum: int) -> None:
         log.info("signal %d: stopping", signum)
         notifier.stopping()
-        stop.set()
 
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, on_signal)
-        signal.signal(signal.SIGINT, on_signal)
+    return announce
 
 
 def recorder_for(cfg: Config) -> RotatingRecorder | None:

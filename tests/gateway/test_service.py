@@ -384,3 +384,28 @@ def test_diagnostics_never_slow_the_cycle():
     # a tap that waited for the subscriber would take up to its 5 s stall; 0.1 s leaves room for CI noise
     assert max(alone) < 0.1 and max(stalled) < 0.1
     assert np.median(stalled) < 0.002
+
+
+def test_a_stop_signal_ends_a_loop_waiting_on_the_stop_event():
+    """SIGTERM lands on the main thread between two bytecodes, often inside ``stop.wait()`` with the
+    event's lock held: the handler must not set the event there (that deadlocked the service's shutdown).
+    A loop that only waits on the event, signalled at random moments, ends every time."""
+    import random
+
+    child = ("import threading\nfrom gateway.runtime import stop_on_signals\nstop = threading.Event()\n"
+             "stop_on_signals(stop)\nprint('ready', flush=True)\nwhile not stop.is_set():\n    stop.wait(0.0)\n")
+    rng = random.Random(7)
+    hung = 0
+    for _ in range(40):
+        p = subprocess.Popen([sys.executable, "-c", child], stdout=subprocess.PIPE, text=True, cwd=ROOT)
+        assert p.stdout.readline().strip() == "ready"
+        time.sleep(rng.random() * 0.02)
+        p.send_signal(signal.SIGTERM)
+        try:
+            assert p.wait(5) == 0
+        except subprocess.TimeoutExpired:
+            hung += 1
+            p.kill()
+            p.wait()
+        p.stdout.close()
+    assert hung == 0

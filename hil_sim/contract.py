@@ -38,11 +38,11 @@ class ContractMonitor:
     ego_rear_overhang: float = 0.75
     ego_width: float = 2.0
     breaches: list[Breach] = field(default_factory=list)
-    _in_ego_lane: dict = field(default_factory=dict)
-    _followers: set = field(default_factory=set)
+    _in_ego_lane: dict = field(default_factory=dict)     # (id, ego lane): in that lane at the last step
+    _followers: set = field(default_factory=set)         # (id, ego lane): a follower in that lane
     _beside: dict = field(default_factory=dict)          # rule BESIDE: the least depth while held
     _start: dict = field(default_factory=dict)
-    _ego_lane: str | None = None
+    _ego_lanes: tuple = ()                               # the lanes the ego's footprint is in
     _frames: FrameSet | None = None
     _ids: list = field(default_factory=list)
     entries: list[tuple[float, int, float]] = field(default_factory=list)   # (t, id, gap): every cut-in
@@ -56,35 +56,46 @@ class ContractMonitor:
 
     def observe(self, t: float, ego, agents) -> None:
         lanes = self._lanes_of([ego] + list(agents))
-        ego_lane = lanes[0]
-        lane_id = ego_lane.id if ego_lane is not None else None
-        if lane_id != self._ego_lane:         # the ego changed lanes: who is in its new lane did not cut in
-            # into the lane's continuation (a successor lanelet): its followers behind stay followers
-            kept = self._followers if self._continues(self._ego_lane, lane_id) else set()
-            self._ego_lane = lane_id
-            self._in_ego_lane = {k: True for k in kept}
-            self._followers = set(kept)
-            self._beside.clear()
+        ego_lanes = self._footprint_lanes(ego, lanes[0])
+        self._relane(tuple(lane.id for lane in ego_lanes))
         for a, lane in zip(agents, lanes[1:]):
             if a.cls in VEHICLES:
-                self._vehicle(t, a, lane, ego, ego_lane)
+                self._vehicle(t, a, lane, ego, ego_lanes)
             elif a.cls == PEDESTRIAN:
                 self._pedestrian(t, a)
             elif a.cls == STATIC:
                 self._static(t, a)
 
+    def _relane(self, ids: tuple) -> None:
+        """The ego's lanes changed: who is in a lane new to it did not cut in; into a lane continuing one of
+        its lanes (a successor lanelet) that lane's followers behind stay followers."""
+        old = self._ego_lanes
+        if ids == old:
+            return
+        self._ego_lanes = ids
+        inside, followers = {}, set()
+        for lid in ids:
+            for was in (lid,) if lid in old else [p for p in old if self._continues(p, lid)]:
+                kept = {k[0] for k in self._followers if k[1] == was}
+                followers |= {(k, lid) for k in kept}
+                inside.update({(k, lid): True for k in kept})
+                if was == lid:
+                    inside.update({k: v for k, v in self._in_ego_lane.items() if k[1] == lid})
+        self._in_ego_lane, self._followers = inside, followers
+        self._beside.clear()
+
     # ------------------------------------------------------------------ per class
     def collided(self, t: float, obj_id: int) -> None:
         """A collision of the ego with ``obj_id`` at t. A follower that touches the ego has reached it (rule
         FOLLOWER): the footprints may meet a step before their extents along the lane overlap."""
-        if obj_id in self._followers:
+        if any(k[0] == obj_id for k in self._followers):
             self._note(t, obj_id, Rule.FOLLOWER, "ran into the ego from behind in its lane")
 
     def _note(self, t: float, obj_id: int, rule: Rule, detail: str) -> None:
         if not any(b.obj_id == obj_id and b.rule == rule for b in self.breaches):   # the first of each
             self.breaches.append(Breach(t, obj_id, rule, detail))
 
-    def _vehicle(self, t: float, a, lane, ego, ego_lane) -> None:
+    def _vehicle(self, t: float, a, lane, ego, ego_lanes: list) -> None:
         lim = limits_for(self.params.prediction, a.cls == BICYCLE)
         if not acceleration_ok(a.a, a.v, lim, 1e-3):
             self._note(t, a.obj_id, Rule.ACCELERATION, f"|a| = {abs(a.a):.2f} m/s^2")
@@ -94,16 +105,18 @@ class ContractMonitor:
             self._note(t, a.obj_id, Rule.SPEED, f"{a.v:.2f} m/s on a {lane.speed_limit:.1f} m/s lane")
         if lane is not None and lane.kind == "shoulder" and not self.params.prediction.others_use_shoulder:
             self._note(t, a.obj_id, Rule.NO_SHOULDER, f"on {lane.id}")
-        self._cut_in(t, a, ego, ego_lane, lane)
-        self._held_beside(t, a, ego, ego_lane, lane)
+        for ego_lane in ego_lanes:
+            self._cut_in(t, a, ego, ego_lane, lane)
+        self._held_beside(t, a, ego, ego_lanes, lane)
 
-    def _held_beside(self, t: float, a, ego, lane, own) -> None:
-        """Rule BESIDE: a vehicle whose centre is outside the ego's lane, partly in it, not wholly behind the
+    def _held_beside(self, t: float, a, ego, ego_lanes: list, own) -> None:
+        """Rule BESIDE: a vehicle whose centre is outside the ego's lanes, partly in one, not wholly behind the
         ego and less than rule 2's gap ahead of its front, goes no deeper into it than the least it reached
         while so."""
-        place = None
-        if lane is not None and (own is None or own.id != lane.id) and self._touches(lane, a):
-            place = self._along(lane, a, ego)
+        place = lane = None
+        if own is None or own.id not in self._ego_lanes:
+            lane = next((el for el in ego_lanes if self._touches(el, a)), None)
+            place = self._along(lane, a, ego) if lane is not None else None
         held = place is not None and not place[1] and place[0] < safe_cut_in_gap(ego.v, a.v, self.params)
         if not held or any(b.rule == Rule.CUT_IN for b in self.broken(a.obj_id)):   # one illegal cut-in, one breach
             self._beside.pop(a.obj_id, None)
@@ -116,24 +129,25 @@ class ContractMonitor:
         self._beside[a.obj_id] = min(least, depth)
 
     def _cut_in(self, t: float, a, ego, lane, own) -> None:
-        """Rule CUT_IN at the moment the vehicle's footprint first reaches the ego's lane; rule FOLLOWER
-        while it is in that lane behind the ego, or in a lanelet before it (``own``: the vehicle's lane)."""
-        inside = lane is not None and self._touches(lane, a)
-        if not inside and a.obj_id in self._followers and self._continues(getattr(own, "id", None),
-                                                                          getattr(lane, "id", None)):
+        """Rule CUT_IN at the moment the vehicle's footprint first reaches one of the ego's lanes (``lane``);
+        rule FOLLOWER while it is in that lane behind the ego, or in a lanelet before it (``own``: the
+        vehicle's lane)."""
+        key = (a.obj_id, lane.id)
+        inside = self._touches(lane, a)
+        if not inside and key in self._followers and self._continues(getattr(own, "id", None), lane.id):
             return
-        was = self._in_ego_lane.get(a.obj_id)
-        self._in_ego_lane[a.obj_id] = inside
+        was = self._in_ego_lane.get(key)
+        self._in_ego_lane[key] = inside
         if not inside:
-            self._followers.discard(a.obj_id)
+            self._followers.discard(key)
             return
         place = self._along(lane, a, ego)
         if place is None:
             return
         gap, behind, overlap = place
         if behind and not was:              # first seen there or entered, wholly behind: a follower
-            self._followers.add(a.obj_id)
-        elif a.obj_id in self._followers and overlap > 0.0:
+            self._followers.add(key)
+        elif key in self._followers and overlap > 0.0:
             self._note(t, a.obj_id, Rule.FOLLOWER, f"reached {overlap:.2f} m past the ego's rear in its lane")
         if was is None or was:              # first seen there (a leader or follower), or stayed
             return
@@ -192,6 +206,25 @@ class ContractMonitor:
                   & (np.cos(yaw - heading) >= 0.0) & (np.abs(d[j]) < best))
             for i in np.flatnonzero(ok).tolist():
                 best[i], out[i] = abs(d[j][i]), lane
+        return out
+
+    def _footprint_lanes(self, ego, own) -> list:
+        """The lanes the ego is in: its reference point's (``own``) first, then every other lane one of its
+        footprint's corners is in (heading along it)."""
+        c, s = math.cos(ego.yaw), math.sin(ego.yaw)
+        hw = 0.5 * self.ego_width
+        ends = (-self.ego_rear_overhang, self.ego_length - self.ego_rear_overhang)
+        x = np.array([ego.x + c * u - s * w for u in ends for w in (-hw, hw)])
+        y = np.array([ego.y + s * u + c * w for u in ends for w in (-hw, hw)])
+        s_all, d_all, active = self._frames.project(x, y)
+        out = [] if own is None else [own]
+        for j in active.tolist():
+            lane = self.road.lanes[self._ids[j]]
+            heading = lane.frame.heading_at(np.nan_to_num(s_all[j]))
+            inside = (np.isfinite(s_all[j]) & (np.abs(d_all[j]) <= 0.5 * lane.width) & (s_all[j] >= 0)
+                      & (s_all[j] <= lane.length) & (np.cos(ego.yaw - heading) >= 0.0))
+            if inside.any() and all(lane.id != o.id for o in out):
+                out.append(lane)
         return out
 
     def _continues(self, before: str | None, after: str | None) -> bool:

@@ -28,8 +28,15 @@ TAIL = """
 - Rule 2 ("a lane change into the ego's lane leaves the ego its safe distance") is judged when the
   changer's footprint first reaches the ego's lane, with the ego's speed then and its own: `eq. 4` of the
   paper with the ego's reaction time `prediction.cut_in_reaction_time` and its hardest braking.
-- A vehicle ahead of the ego in a lane the ego's footprint is in is the ego's leader, not a changer: it may
-  move anywhere its lanes allow, also into the lane the ego is changing to.
+- "The ego's lane" in these rules is every lane the ego is in: the lane of its reference point and every
+  lane its footprint reaches into (the verifier adds the lanes of the route it verifies). A vehicle
+  ahead of the ego in such a lane is the ego's leader, not a changer: it may move anywhere its lanes allow,
+  also into the lane the ego is changing to. A vehicle wholly behind the ego in such a lane is its
+  follower there, also in the next lane when the ego's side is over the line: it does not drive into the
+  ego's part in its lane, and it gets ahead of the ego only by rule 2.
+- The verifier does not judge the ego's own lane changes: it verifies that the intended trajectory and the
+  fail-safe keep clear of every legal behaviour; a follower is trusted to keep its distance also when the
+  ego has just moved in front of it.
 """
 
 

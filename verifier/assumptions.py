@@ -78,7 +78,7 @@ CONTRACT: tuple[Assumption, ...] = (
                "prediction.beside_tolerance, .beside_lateral_speed",
                "going deeper: an illegal cut-in (the collision is its own); seen moving into the lane faster than "
                "beside_lateral_speed, the rule is dropped for it: it is in the ego's lane, free to move in it"),
-    Assumption(Rule.FOLLOWER, "vehicles behind the ego in the ego's lane",
+    Assumption(Rule.FOLLOWER, "vehicles behind the ego in the ego's lane (any lane its footprint reaches into)",
                "its front stays behind the ego's rear while any part of it is in the ego's lane (it overtakes by "
                "leaving the lane, and returns by rule CUT_IN); the verifier ignores its occupancy",
                "-", "reaching beside the ego while still in its lane (a collision is its own)"),

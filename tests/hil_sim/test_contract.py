@@ -136,3 +136,33 @@ def test_a_follower_stays_one_when_the_ego_passes_into_the_next_lanelet(follower
             mon.collided(t, 7)
             break
     assert (rules(mon) == {Rule.FOLLOWER}) == blamed
+
+
+def run_with_ego(ego_y, path_of_other, seconds: float) -> ContractMonitor:
+    """As ``run``, the ego's lateral position ego_y(t) (its left side over the lane line above y = 0.75)."""
+    mon = ContractMonitor(road("straight_2lane_shoulder"), Params())
+    for i in range(int(seconds / DT) + 1):
+        t = i * DT
+        ego = SimpleNamespace(x=50.0 + EGO_V * t, y=ego_y(t), yaw=0.0, v=EGO_V)
+        x, y, v = path_of_other(t)
+        mon.observe(t, ego, [SimpleNamespace(obj_id=7, cls=CAR, x=x, y=y, yaw=0.0, v=v, a=0.0, length=4.5,
+                                             width=1.8)])
+    return mon
+
+
+@pytest.mark.parametrize("ego_y, broken", [(0.9, {Rule.FOLLOWER}), (0.0, set())])
+def test_a_car_behind_in_the_lane_the_ego_reaches_into_is_its_follower_there(ego_y, broken):
+    """The ego's footprint 0.15 m over the line into the left lane (ego_y 0.9): a faster car 20 m behind in
+    that lane that passes it there has left its place behind the ego in a lane the ego is in; with the ego
+    wholly in its own lane the same pass keeps the contract."""
+    mon = run_with_ego(lambda t: ego_y, lambda t: (30.0 + 18.0 * t, 3.5, 18.0), seconds=6.0)
+    assert rules(mon) == broken
+
+
+def test_a_car_beside_when_the_ego_reaches_into_its_lane_is_not_blamed_for_a_collision():
+    """The ego drifts 0.15 m over the line beside a car in the left lane: that car was there first (a
+    leader in that lane, not a changer nor a follower), a collision with it is the ego's."""
+    mon = run_with_ego(lambda t: change(t, 0.5, 0.0, 0.9, 1.0), lambda t: (50.0 + EGO_V * t, 2.7, EGO_V),
+                       seconds=2.0)
+    mon.collided(2.0, 7)
+    assert rules(mon) == set()

@@ -1,5 +1,6 @@
 """Followers (Sec. V-C): a vehicle behind the ego in its lane keeps its distance, also one that is still on
-the lane before the ego's route begins and comes along its lane into the ego's."""
+the lane before the ego's route begins and comes along its lane into the ego's, and one behind the ego in
+the next lane while the ego's footprint reaches into that lane."""
 
 from __future__ import annotations
 
@@ -7,7 +8,8 @@ import numpy as np
 import pytest
 
 from verifier import ObjClass, Obstacle, Scene, Verifier
-from tests.scenes import ego_from, lane_trajectory
+from gateway.independent import IndependentCheck
+from tests.scenes import ego_from, lane_trajectory, road
 from verifier.road import parse_road_map
 
 
@@ -57,3 +59,25 @@ def test_a_vehicle_on_the_lane_before_the_route_still_counts_once_ahead():
     assert verdict.verified, verdict.reason
     front = verdict.trajectory.x + v.params.vehicle.length - v.params.vehicle.rear_overhang
     assert front.max() < ahead.x - 0.5 * ahead.length
+
+
+@pytest.mark.parametrize("gap", [10.0, 20.0])
+def test_a_faster_car_behind_in_the_lane_the_ego_reaches_into_is_a_follower_there(gap):
+    """The ego 0.9 m left of its lane's centre (its side 0.15 m over the line into the left lane); a car
+    ``gap`` behind in that lane, 5 m/s faster. In a lane the ego is in, that car is behind it: it may only be
+    ahead of the ego by rule 2, like the same car when the ego keeps to its lane's centre, so the verdict is
+    the same; the gateway's independent check (its own reading of the rules) accepts the trajectory."""
+    m = road("straight_2lane_shoulder")
+    v = Verifier(m)
+    verdicts = {}
+    for offset in (0.0, 0.9):
+        plan = lane_trajectory(m.lanes["right"], 40.0, 11.0, 0.0, offset=offset)
+        scene = Scene(ego_from(plan), (Obstacle(obj_id=7, obj_class=ObjClass.CAR, t=0.0, x=float(plan.x[0]) - gap,
+                                                y=3.5, yaw=0.0, v=16.0, length=4.5, width=1.8),), plan)
+        verdicts[offset] = verdict = v.verify(scene)
+        assert verdict.verified, verdict.reason
+        occ = v.full_occupancy()
+        left = occ.cut_in & (occ.d_hi > 3.0)             # its boxes in the left lane: a changer's there
+        assert left.any() == (offset > 0)
+        assert IndependentCheck(m, v.params).check(verdict.trajectory, occ, v.last_route.frame, scene) is None
+    assert verdicts[0.9].time_to_react == pytest.approx(verdicts[0.0].time_to_react)

@@ -302,8 +302,9 @@ class Predictor:
     def _pairs(self, lf_i, lf_reach, lf_loc, s_proj, ok_proj, ego: EgoLanes | None, obstacles):
         """Every (lane-following obstacle, reachable lane chain) pair on which it projects: its row among
         the lane-following obstacles, the chain index, the arc length on the lane and whether the pair is a
-        cut-in (a chain from one of the ego's lanes that is not the obstacle's own, or the own lane of a
-        vehicle behind the ego). In the order obstacle, reachable lane (its own lanes first), chain."""
+        cut-in (a chain from one of the ego's lanes, its route's and those its footprint is in, that is not
+        the obstacle's own, or the own lane of a vehicle behind the ego: in a lane the ego is in, a vehicle
+        behind it is its follower there). In the order obstacle, reachable lane (its own lanes first), chain."""
         lens = np.array([len(r) for r in lf_reach])
         lane = np.concatenate(lf_reach)
         owner = np.repeat(np.arange(len(lf_i)), lens)
@@ -315,7 +316,7 @@ class Predictor:
         lane, owner, obs, own = lane[ok], owner[ok], obs[ok], own[ok]
         cut_in = np.zeros(lane.size, dtype=bool)
         if ego is not None and lane.size:
-            in_ego = np.array([lid in ego.lanes for lid in self.lane_ids], dtype=bool)
+            in_ego = np.array([lid in ego.lanes or lid in ego.occupied for lid in self.lane_ids], dtype=bool)
             behind = self._behind(ego, [obstacles[i] for i in lf_i])
             leads = ~behind & np.array([not ego.occupied.isdisjoint(loc) for loc in lf_loc], dtype=bool)
             cut_in = in_ego[lane] & (~own | behind[owner]) & ~leads[owner]

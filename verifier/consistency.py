@@ -63,7 +63,7 @@ def check_trajectory(traj: Trajectory, vehicle: VehicleParams, fp: FailSafeParam
 def first_inconsistency(traj: Trajectory, vehicle: VehicleParams, fp: FailSafeParams) -> Inconsistency | None:
     """The earliest violation of kinematic consistency or of a limit (ties: the listed order), or None."""
     found = [f for f in (_speed_from_positions(traj, fp), _direction_from_yaw(traj, fp),
-                         _speed_from_accel(traj, fp), _yaw_from_curvature(traj, fp),
+                         _speed_from_accel(traj, vehicle, fp), _yaw_from_curvature(traj, fp),
                          _limits(traj, vehicle, fp)) if f is not None]
     return min(found, key=lambda f: f.index) if found else None
 
@@ -110,16 +110,23 @@ def _direction_from_yaw(traj: Trajectory, fp: FailSafeParams) -> Inconsistency |
     return _first(bad, "heading implied by the positions", heading, lo, hi, "rad")
 
 
-def _speed_from_accel(traj: Trajectory, fp: FailSafeParams) -> Inconsistency | None:
+def _speed_from_accel(traj: Trajectory, vp: VehicleParams, fp: FailSafeParams) -> Inconsistency | None:
     accel = np.diff(traj.v) / traj.dt
     a = traj.a
     bad, lo, hi = _between(accel, a[:-1], a[1:], fp.kinematic_tolerance_accel)
     # a step that can end at standstill brakes less than its command (the speed cannot go below 0; linear
-    # resampling of the stop too), and a plan at rest may hold a braking command; a step that does not slow
-    # down and is not at rest must follow its command
+    # resampling of the stop too, however little the step then slows), and a plan at rest may hold a braking
+    # command; a step that does not slow down and is not at rest must follow its command
     reach_rest = traj.v[1:] <= np.maximum(-np.minimum(a[:-1], a[1:]), 0.0) * traj.dt + REST_SPEED
-    slowing = (accel <= -fp.kinematic_tolerance_accel) | ((traj.v[:-1] <= REST_SPEED) & (traj.v[1:] <= REST_SPEED))
+    slowing = (accel < 0.0) | ((traj.v[:-1] <= REST_SPEED) & (traj.v[1:] <= REST_SPEED))
     bad &= ~(reach_rest & slowing & (accel >= lo) & (accel <= np.maximum(hi, 0.0) + fp.kinematic_tolerance_accel))
+    # a step that stops and starts again (resampled across the stop: its commands interpolate the braking
+    # and the start): its start brakes to rest within it, its end is no faster than a start from rest
+    brake = np.maximum(-np.minimum(a[:-1], a[1:]), 0.0)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        t_stop = np.where(brake > 0, np.maximum(traj.v[:-1], 0.0) / brake, np.inf)
+    restart = np.maximum(traj.dt - t_stop, 0.0)
+    bad &= ~((t_stop <= traj.dt) & (traj.v[1:] <= vp.a_lon_max * restart + REST_SPEED) & (accel >= lo))
     return _first(bad, "acceleration implied by the speeds", accel, lo, hi, "m/s^2")
 
 

@@ -131,3 +131,20 @@ def test_consistent_trajectories_pass_after_can_rounding_and_resampling(tr, offs
     assert first_inconsistency(tr, p.vehicle, p.failsafe) is None
     shifted = from_time(_quantised(tr), tr.t0 + offset, 0.1)
     assert first_inconsistency(shifted, p.vehicle, p.failsafe) is None
+
+
+def test_a_stop_and_start_within_one_resampled_step_is_consistent():
+    """Braking at 5.5 m/s^2 to a stop and starting again at 1 m/s^2 at once: resampled 62.5 ms later, one step
+    holds the stop and the start, its commands interpolating the two; it is the same motion, accepted. Held
+    at a creep with the same braking command it is refused (the braking test above)."""
+    from gateway.snapshot import from_time
+
+    n = 51
+    v = np.r_[np.maximum(1.2 - 5.5 * 0.1 * np.arange(4), 0.0), 0.1 * np.arange(1, n - 3)]
+    a = np.r_[np.full(4, -5.5), np.full(n - 4, 1.0)]
+    x = np.r_[0.0, np.cumsum(0.5 * (v[1:] + v[:-1]) * 0.1)]
+    tr = Trajectory(0.0, 0.1, x, np.zeros(n), np.zeros(n), v, a, np.zeros(n))
+    p = Params()
+    assert first_inconsistency(tr, p.vehicle, p.failsafe) is None
+    shifted = from_time(_quantised(tr), 0.0625, 0.1)
+    assert first_inconsistency(shifted, p.vehicle, p.failsafe) is None

@@ -27,8 +27,9 @@ class Constraints:
         """Obstacles that are legal followers in the band [lo, hi] of the ego's lateral positions in a lane:
         lane-following in that lane (their box centred in the band, never a cut-in row) along the reference
         direction, with their least position behind the ego's centre when first in the band (Sec. V-C, eq. 20):
-        a vehicle in another lane is never one. A boolean mask over the obstacle indices of the occupancy
-        set (read-only, memoised per context)."""
+        a vehicle in another lane is never one, nor one beside the ego at the start (its rows are no
+        ``follow`` rows: the predictor marks only those wholly behind the ego or coming from off the frame).
+        A boolean mask over the obstacle indices of the occupancy set (read-only, memoised per context)."""
         return memo(ctx, ("followers", x0, lo, hi), lambda: self._followers_of(ctx, x0, lo, hi))
 
     def _grown(self, ctx: PlanningContext, r: float | None = None) -> tuple[np.ndarray, np.ndarray]:

@@ -315,25 +315,30 @@ class Predictor:
         ok = ok_proj[lane, obs]
         lane, owner, obs, own = lane[ok], owner[ok], obs[ok], own[ok]
         cut_in = np.zeros(lane.size, dtype=bool)
+        may_follow = np.ones(lane.size, dtype=bool)
         if ego is not None and lane.size:
             in_ego = np.array([lid in ego.lanes or lid in ego.occupied for lid in self.lane_ids], dtype=bool)
-            behind = self._behind(ego, [obstacles[i] for i in lf_i])
+            behind, on_frame = self._behind(ego, [obstacles[i] for i in lf_i])
             leads = ~behind & np.array([not ego.occupied.isdisjoint(loc) for loc in lf_loc], dtype=bool)
             cut_in = in_ego[lane] & (~own | behind[owner]) & ~leads[owner]
+            # a follower is wholly behind the ego, or comes along its lane from off the frame (judged where
+            # it enters the ego's band): one beside the ego in its lane is a leader (rule FOLLOWER)
+            may_follow = (behind | ~on_frame)[owner]
         s0 = s_proj[lane, obs]
         cs = self._chain_start[lane]
         nch = self._chain_start[lane + 1] - cs
         rep = np.repeat(np.arange(lane.size), nch)
         within = np.arange(rep.size) - np.repeat(np.cumsum(nch) - nch, nch)
-        return owner[rep], cs[rep] + within, s0[rep], cut_in[rep]
+        return owner[rep], cs[rep] + within, s0[rep], cut_in[rep], may_follow[rep]
 
-    def _behind(self, ego: EgoLanes, obs: list[Obstacle]) -> np.ndarray:
-        """Per obstacle: wholly behind the ego's rear along the reference path (its front behind it)."""
+    def _behind(self, ego: EgoLanes, obs: list[Obstacle]) -> tuple[np.ndarray, np.ndarray]:
+        """Per obstacle: wholly behind the ego's rear along the reference path (its front behind it), and
+        whether its position is on the reference frame at all."""
         if not obs:
-            return np.zeros(0, dtype=bool)
+            return np.zeros(0, dtype=bool), np.zeros(0, dtype=bool)
         s, _, ok = self.ref.to_curvilinear(np.array([o.x for o in obs]), np.array([o.y for o in obs]))
         half = 0.5 * np.hypot([o.length for o in obs], [o.width for o in obs])
-        return ok & (s + half < ego.rear)
+        return ok & (s + half < ego.rear), ok
 
     def _lane_following(self, pairs, obstacles, lf_obs, k, margin, relevant=None, attrs=None,
                         sliver: np.ndarray | None = None) -> Rows:
@@ -347,7 +352,7 @@ class Predictor:
         """
         # long: every step is a whole-array operation over all (pair, interval) boxes at once; the shared
         # (P, K) arrays would otherwise be passed between helpers on the prediction's hot path
-        row, chain, s0, cut_in_p = pairs
+        row, chain, s0, cut_in_p, may_follow = pairs
         P = row.size
         K = len(k)
         which, a, vm, vs, tau_of = lf_obs
@@ -417,7 +422,8 @@ class Predictor:
         v_hi = np.minimum(np.maximum(v0[obs_row, 0], 0.0) + a[obs_row, 0] * tb[obs_row, step],
                           np.maximum(vm[obs_row, 0], v0[obs_row, 0]))
         return Rows(step=step, obs=ob, s_lo=s_lo - ms, s_hi=s_hi + ms, d_lo=d_lo - md, d_hi=d_hi + md,
-                    s_stop=s_stop - ms, a_brake=ab, follow=sameK & ~cut, cut_in=cut, v_hi=v_hi, keep=keep)
+                    s_stop=s_stop - ms, a_brake=ab, follow=sameK & ~cut & may_follow[pair], cut_in=cut, v_hi=v_hi,
+                    keep=keep)
 
     def _disc_boxes(self, obs: list[Obstacle], ta: np.ndarray, tb: np.ndarray, a_max: np.ndarray,
                     limit_width: float, body: np.ndarray | None = None, need: np.ndarray | None = None,

@@ -81,3 +81,23 @@ def test_a_faster_car_behind_in_the_lane_the_ego_reaches_into_is_a_follower_ther
         assert left.any() == (offset > 0)
         assert IndependentCheck(m, v.params).check(verdict.trajectory, occ, v.last_route.frame, scene) is None
     assert verdicts[0.9].time_to_react == pytest.approx(verdicts[0.0].time_to_react)
+
+
+def test_a_car_beside_the_ego_in_its_lane_is_no_follower():
+    """Two cars side by side in one lane (as recorded traffic has them): the other's centre 2 m behind the
+    ego's rear axle, its front beside the ego. It is not wholly behind the ego, so it is a leader (rule
+    FOLLOWER: a follower is first seen wholly behind): none of its rows is a follower's, wherever its least
+    position lies; 10 m further back it is behind, and its rows in the ego's lane are rule 2's."""
+    m = road("straight_2lane_shoulder")
+    v = Verifier(m)
+    plan = lane_trajectory(m.lanes["right"], 40.0, 15.5, 0.0, offset=0.9)
+    for back, follower in ((2.0, False), (12.0, True)):
+        other = Obstacle(obj_id=7, obj_class=ObjClass.CAR, t=0.0, x=float(plan.x[0]) - back, y=-0.95, yaw=0.0,
+                         v=17.2, length=5.2, width=1.65)
+        v.verify(Scene(ego_from(plan), (other,), plan))
+        occ = v.full_occupancy()
+        mine = occ.obs == 0
+        in_lane = mine & (occ.d_hi > -1.0) & (occ.d_hi < 2.5)          # its boxes in the ego's lane
+        assert in_lane.any()
+        assert occ.follow[mine].any() == follower                     # beside: not even in the shoulder
+        assert occ.cut_in[in_lane].all() == follower

@@ -26,6 +26,7 @@ import can
 from verifier import Failure, Scene, Verdict, Verifier
 
 from .adoption import AdoptionCheck
+from .ahead import RoutesAhead, prepare
 from .codec import Codec
 from .command import ActiveTrajectory, Command, Mode, sample_command
 from .config import Config
@@ -72,7 +73,8 @@ class Gateway:
         self.cfg = config
         self.codec = codec or Codec(secoc=secoc_of(config.secoc))
         self.verifier = verifier or Verifier(road_map(config), config.params)
-        self.verifier.prepare()                       # routes and lane tables before the first cycle
+        prepare(self.verifier)                        # map tables and routes before the first cycle
+        self.ahead = RoutesAhead(self.verifier, config.period_s)
         self.clock = clock
         self.diag = diagnostics
         self.watchdog = watchdog
@@ -131,9 +133,16 @@ class Gateway:
 
     # ------------------------------------------------------------------ the cycle
     def step(self, now: float | None = None) -> Command:
-        """One cycle at ``now`` (gateway clock). Sends GatewayCommand before returning."""
+        """One cycle at ``now`` (gateway clock). Sends GatewayCommand before returning; then, in the idle
+        part of the period, builds the routes near the ego that are not built yet (gateway/ahead.py)."""
+        t_start = time.perf_counter()
+        now = self.clock() if now is None else now
         with self.lock:
-            return self._step(self.clock() if now is None else now)
+            cmd = self._step(now)
+            ego = self.inputs.ego_now(now)
+        if not self.worker.busy():                    # a late verification still uses the verifier
+            self.ahead.after_cycle(t_start, ego)
+        return cmd
 
     def _step(self, now: float) -> Command:
         t_start = time.perf_counter()

@@ -6,22 +6,28 @@ from __future__ import annotations
 
 import functools
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
 
+from .budget import UNLIMITED, ComputeBudget
 from .errors import InputError
 from .failsafe import LaneCorridor
 from .frame import CurvilinearFrame
 from .model import Trajectory
 from .params import PredictionParams
 from .prediction import Predictor
+from .prediction.predictor import map_tables
 from .road import RoadMap
 
 REF_BAND = 25.0
 ROUTE_LENGTH = 600.0       # reference paths are lane chains of at least this length (or to the map's end)
 CORRIDOR_CELL = 5.0        # lane corridors are looked up per cell of this length along a route [m]
-CORRIDOR_CACHE = 4096      # cells kept (filled by prepare(); cleared when full)
+CORRIDOR_CACHE = 4096      # cells kept (cleared when full)
+ROUTE_CAPACITY = 64        # routes kept built: memory bounded on a map of any size
+BUILD_COST_DECAY = 0.9     # a build not started for want of budget lowers the expected cost by this factor
+PREBUILD_DEPTH = 3         # prebuild the routes from this many lanes along each chain of the vehicle's lane
 
 Corridors = tuple[LaneCorridor, tuple[LaneCorridor, ...], float, float]   # ego lane, neighbours, road band
 Projection = tuple[np.ndarray, np.ndarray, np.ndarray]                  # s, d, on the frame
@@ -59,50 +65,105 @@ class OnRoute:
 
 
 class Routes:
-    """Every route of one map, built on first use (or all at once by ``prepare``), and their corridors."""
+    """The routes of one map, each built on first use (or ahead of it: ``prepare``, ``prebuild``) and kept
+    while recently used (at most ``capacity``), and their corridors."""
 
-    def __init__(self, road: RoadMap, params: PredictionParams) -> None:
+    def __init__(self, road: RoadMap, params: PredictionParams, capacity: int = ROUTE_CAPACITY) -> None:
         self.road = road
         self.params = params
-        self._routes: dict[tuple[str, ...], Route] = {}
+        self.capacity = capacity
+        self._routes: OrderedDict[tuple[str, ...], Route] = OrderedDict()   # least recently used first
         self._corridor_cache: dict = {}
         self._shared: dict = {}                  # what every route's predictor shares (chain geometry, lane frames)
         self.length = ROUTE_LENGTH
+        self._nearby: dict[tuple[str, ...], list[tuple[str, ...]]] = {}
+        self._build_cost = 0.0       # the last route build's time seen through a budget [s]
 
     def __len__(self) -> int:
         return len(self._routes)
 
-    def prepare(self, max_length: float = ROUTE_LENGTH) -> int:
-        """Build every route of the map up front (frames, lane tables, corridors); the number of routes."""
+    def built(self, chain: tuple[str, ...]) -> bool:
+        return chain in self._routes
+
+    def prepare(self, max_length: float = ROUTE_LENGTH, budget: ComputeBudget = UNLIMITED) -> int:
+        """The map-wide tables (every lane's projection hash and chain outlines), then routes in map order
+        while ``budget`` lasts, up to ``capacity``; the number of routes built."""
         self.length = max_length
         for lane in self.road.lanes.values():
             lane.frame.warm()                    # projection hashes (obstacles onto lanes, locate)
-        for lid, lane in self.road.lanes.items():
-            if lane.kind != "driving":
+        map_tables(self.road, self._shared)
+        chains = [c for lid, lane in self.road.lanes.items() if lane.kind == "driving"
+                  for c in self.road.chains_from(lid, max_length)]
+        return self._build(chains, budget)
+
+    def prebuild(self, x: float, y: float, yaw: float, budget: ComputeBudget, last: Route | None = None) -> int:
+        """Build, while ``budget`` lasts, the routes a vehicle at (x, y, yaw) may verify on next: those from
+        its lanes, their neighbours and the lanes after them (``last``: the route it is on, if known, which
+        spares locating it on the map); the number built."""
+        lanes = self._lanes_at(x, y, yaw, last)
+        key = tuple(lanes)
+        chains = self._nearby.get(key)
+        if chains is None:
+            if len(self._nearby) >= CORRIDOR_CACHE:
+                self._nearby.clear()
+            chains = self._nearby[key] = self.nearby(lanes)
+        return self._build(chains, budget, evict=True)
+
+    def _lanes_at(self, x: float, y: float, yaw: float, last: Route | None) -> list[str]:
+        if last is not None:
+            s, d, ok = last.frame.to_curvilinear(x, y)
+            lane_id = next((lid for lid, a, b in last.lane_spans if a <= s[0] <= b), None) if ok[0] else None
+            if lane_id is not None and abs(d[0]) <= 0.5 * self.road.lanes[lane_id].width:
+                return [lane_id]
+        return [h[0] for h in self.road.locate(x, y, yaw) if self.road.lanes[h[0]].kind == "driving"]
+
+    def nearby(self, lanes: list[str]) -> list[tuple[str, ...]]:
+        """The chains a vehicle in ``lanes`` may take as its route soon, nearest first (at most half the
+        capacity, so that prebuilding them never evicts the one in use)."""
+        near: list[str] = []
+        for lid in lanes:
+            for chain in self.road.chains_from(lid, self.length):
+                for step in chain[:PREBUILD_DEPTH]:
+                    near += [step] + self.road.same_direction_neighbours(step)
+        chains = [c for lid in dict.fromkeys(near) for c in self.road.chains_from(lid, self.length)]
+        return list(dict.fromkeys(chains))[:max(1, self.capacity // 2)]
+
+    def _build(self, chains: list[tuple[str, ...]], budget: ComputeBudget, evict: bool = False) -> int:
+        """Build the chains' routes not built yet while the budget leaves more than a build is expected to
+        take (``evict``: also when that drops the least recently used routes)."""
+        n = 0
+        for chain in chains:
+            if chain in self._routes:
                 continue
-            for chain in self.road.chains_from(lid, max_length):
-                self.route(chain).frame.warm()
-        # the lane corridors along every route (5 m cells), as far as the cache holds them
-        for r in self._routes.values():
-            for cell in range(int(r.lane_spans[-1][2] // CORRIDOR_CELL) + 1):
-                if len(self._corridor_cache) >= CORRIDOR_CACHE:
-                    break
-                self.corridors(r, cell * CORRIDOR_CELL)
-        return len(self._routes)
+            if not evict and len(self._routes) >= self.capacity:
+                break
+            left = budget.remaining()
+            if left <= self._build_cost:
+                self._build_cost *= BUILD_COST_DECAY     # retried later: one slow build must not stop them all
+                break
+            self.route(chain).frame.warm()
+            if math.isfinite(left):
+                self._build_cost = left - budget.remaining()
+            n += 1
+        return n
 
     def route(self, chain: tuple[str, ...]) -> Route:
         r = self._routes.get(chain)
-        if r is None:
-            pts = self.road.chain_centerline(chain)
-            frame = CurvilinearFrame(pts, band=REF_BAND)
-            spans = []
-            acc = 0.0
-            for lid in chain:
-                ln = self.road.lanes[lid].length
-                spans.append((lid, acc, acc + ln))
-                acc += ln
-            r = Route(chain, frame, Predictor(self.road, frame, self.params, shared=self._shared), tuple(spans))
-            self._routes[chain] = r
+        if r is not None:
+            self._routes.move_to_end(chain)
+            return r
+        pts = self.road.chain_centerline(chain)
+        frame = CurvilinearFrame(pts, band=REF_BAND)
+        spans = []
+        acc = 0.0
+        for lid in chain:
+            ln = self.road.lanes[lid].length
+            spans.append((lid, acc, acc + ln))
+            acc += ln
+        r = Route(chain, frame, Predictor(self.road, frame, self.params, shared=self._shared), tuple(spans))
+        self._routes[chain] = r
+        while len(self._routes) > self.capacity:
+            self._routes.popitem(last=False)     # the least recently used (a verification holds its own)
         return r
 
     def choose(self, intended: Trajectory, last: Route | None) -> tuple[Route, Projection]:
@@ -111,6 +172,8 @@ class Routes:
         if last is not None:
             kept = self._kept(intended, last)
             if kept is not None:
+                if last.chain in self._routes:
+                    self._routes.move_to_end(last.chain)     # in use: the last to be dropped
                 return last, kept
         hits = self.road.locate(float(intended.x[0]), float(intended.y[0]), float(intended.yaw[0]))
         hits = [h for h in hits if self.road.lanes[h[0]].kind == "driving"] or hits

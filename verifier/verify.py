@@ -55,10 +55,16 @@ class Verifier:
         pp, vp = self.params.prediction, self.params.vehicle
         self.cut_in_rule = CutInRule(pp.cut_in_reaction_time, abs(vp.a_lon_min), pp.vehicle.a_max)
 
-    def prepare(self, max_length: float = ROUTE_LENGTH) -> int:
-        """Build every route of the map up front (frames, lane tables): a process calls this at start-up so
-        that no cycle pays for it. Returns the number of routes."""
-        return self.routes.prepare(max_length)
+    def prepare(self, max_length: float = ROUTE_LENGTH, budget: ComputeBudget = UNLIMITED) -> int:
+        """The map-wide tables, then routes (frames, lane tables) while ``budget`` lasts, up to the routes'
+        capacity: a process calls this at start-up so that no cycle pays for them. The number of routes
+        built; the others are built on first use, or ahead of it by ``prebuild``."""
+        return self.routes.prepare(max_length, budget)
+
+    def prebuild(self, x: float, y: float, yaw: float, budget: ComputeBudget) -> int:
+        """Between cycles: build, while ``budget`` lasts, the routes the ego at (x, y, yaw) may verify on
+        next (so that no cycle builds one); the number built."""
+        return self.routes.prebuild(x, y, yaw, budget, self.last_route)
 
     def full_occupancy(self) -> OccupancySet | None:
         """The last verification's occupancy with every box, also those beyond the ego's reach that it

@@ -11,16 +11,19 @@ import numpy as np
 from ..frame import CurvilinearFrame
 from ..road import RoadMap
 
-SLAB = 1.0   # arc-length resolution of the lane tables [m]
+SLAB = 1.0            # arc-length resolution of the lane tables [m]
+CHAIN_LENGTH = 600.0  # the lane chains an obstacle may follow reach at least this far (or to the map's end)
 
 
 class _RangeTable:
     """Sparse table for O(1) range max queries over the rows of a (n, c) array (vectorised)."""
 
-    def __init__(self, values: np.ndarray, op) -> None:
+    def __init__(self, values: np.ndarray, op, longest: int | None = None) -> None:
+        """``longest``: the longest range ever queried (rows), which bounds the levels kept."""
         levels = [values]
         k = 1
-        while 2 * k <= len(values):
+        top = len(values) if longest is None else min(len(values), longest)
+        while 2 * k <= top:
             prev = levels[-1]
             levels.append(op(prev[:-k], prev[k:]))
             k *= 2
@@ -53,6 +56,23 @@ class _Chain:
                          # not stored, but for one on each side: boxes there are empty anyway)
 
 
+def chain_outlines(road: RoadMap, lid: str, chain_length: float, shared: dict) -> list:
+    """The chains from lane ``lid`` with a box around each (its lanes' centerlines grown by their widths):
+    cheap, so that only chains near a reference band get sampled (cached in ``shared``)."""
+    key = ("outlines", lid, chain_length)
+    hit = shared.get(key)
+    if hit is None:
+        hit = shared[key] = [(chain, _outline(road, chain)) for chain in road.chains_from(lid, chain_length)]
+    return hit
+
+
+def _outline(road: RoadMap, chain: tuple[str, ...]) -> tuple[float, float, float, float]:
+    pts = np.vstack([road.lanes[lid].centerline for lid in chain])
+    grow = max(road.lanes[lid].width for lid in chain) + 2.0    # a margin over the rounded corners
+    lo, hi = pts.min(axis=0) - grow, pts.max(axis=0) + grow
+    return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+
+
 class LaneTables:
     """For one reference frame: every lane chain of the map cut into 1 m slabs, each slab's curvilinear box
     (exact at the slab's corners; the rows built from it add the frame margin once, ``occupancy.boxes``)."""
@@ -69,13 +89,15 @@ class LaneTables:
         offset = 0
         for lid in road.lanes:
             out = []
-            key = ("chains", lid, chain_length)
-            if key not in shared:
-                shared[key] = [(chain, *self._chain_samples(chain, lid))
-                               for chain in road.chains_from(lid, chain_length)]
-            for chain, length, n, X, Y, hd, bbox in shared[key]:
-                if not ref.may_contain(bbox):
+            for chain, outline in chain_outlines(road, lid, chain_length, shared):
+                if not ref.may_contain(outline):
                     continue       # wholly away from the reference band: every box would be empty
+                key = ("samples", chain)
+                if key not in shared:
+                    shared[key] = self._chain_samples(chain, lid)
+                length, n, X, Y, hd, bbox = shared[key]
+                if not ref.may_contain(bbox):
+                    continue
                 s, d, ok = ref.to_curvilinear(X, Y)
                 if not np.any(ok):
                     continue       # never within the reference band: every box would be empty (dropped)
@@ -104,7 +126,9 @@ class LaneTables:
             self.chains[lid] = out
         allbox = np.vstack(boxes) if boxes else np.full((1, 4), [np.inf, -np.inf, np.inf, -np.inf])
         # one sparse table over the four bounds, lower bounds negated so that one max serves all
-        self.boxes = _RangeTable(allbox * np.array([-1.0, 1.0, -1.0, 1.0]), np.maximum)
+        # a query stays within one chain: no range is longer than the longest chain's slabs
+        longest = max((c.count for cs in self.chains.values() for c in cs), default=1)
+        self.boxes = _RangeTable(allbox * np.array([-1.0, 1.0, -1.0, 1.0]), np.maximum, longest)
         self.d_extent = allbox[:, 2:4]
         self.slab_s_lo = allbox[:, 0]
 

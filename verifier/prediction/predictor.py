@@ -15,7 +15,7 @@ from ..model import ObjClass, Obstacle
 from ..params import ClassLimits, PredictionParams
 from ..road import RoadMap
 from ..unseen import Phantom
-from .lanes import LaneTables
+from .lanes import CHAIN_LENGTH, LaneTables, chain_outlines
 from .occupancy import OccupancySet, Rows, assemble, boxes
 from .reach import capped_reach, closest_distance, furthest_distance, pedestrian_reach
 
@@ -32,11 +32,22 @@ class EgoLanes:
     stopping: float = 0.0
 
 
+def map_tables(road: RoadMap, shared: dict) -> None:
+    """Fill ``shared`` with what every Predictor of the map uses: all lane frames as one set (obstacles onto
+    lanes), each lane's same-direction neighbours, and every lane's chain outlines."""
+    if "lane_frames" not in shared:
+        shared["lane_frames"] = FrameSet([road.lanes[lid].frame for lid in road.lanes])
+    if "neighbours" not in shared:
+        shared["neighbours"] = {lid: road.same_direction_neighbours(lid) for lid in road.lanes}
+    for lid in road.lanes:
+        chain_outlines(road, lid, CHAIN_LENGTH, shared)
+
+
 class Predictor:
     """Computes OccupancySets on one road map for one reference frame (tables built once)."""
 
     def __init__(self, road: RoadMap, ref: CurvilinearFrame, params: PredictionParams,
-                 chain_length: float = 600.0, shared: dict | None = None) -> None:
+                 chain_length: float = CHAIN_LENGTH, shared: dict | None = None) -> None:
         """``shared``: what does not depend on the reference frame, for every Predictor of one map."""
         self.road = road
         self.ref = ref
@@ -44,11 +55,8 @@ class Predictor:
         shared = {} if shared is None else shared
         self.tables = LaneTables(road, ref, chain_length, shared)
         self.lane_ids = list(road.lanes)
-        if "lane_frames" not in shared:
-            shared["lane_frames"] = FrameSet([road.lanes[lid].frame for lid in self.lane_ids])
+        map_tables(road, shared)
         self.lane_frames = shared["lane_frames"]
-        if "neighbours" not in shared:
-            shared["neighbours"] = {lid: road.same_direction_neighbours(lid) for lid in road.lanes}
         self._neigh = shared["neighbours"]
         self._reach_memo: dict[tuple[str, ...], tuple[np.ndarray, float]] = {}
         self._lane_index = {lid: j for j, lid in enumerate(self.lane_ids)}

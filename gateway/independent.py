@@ -88,17 +88,17 @@ class IndependentCheck:
     # ------------------------------------------------------------------ rule 2
     def _changer_rows(self, rows, occ, frame, scene) -> np.ndarray:
         """Which rows are a changer's possible positions in the ego's lane (rule 2 bounds them)."""
-        changer = self._changers_of(scene, len(occ.obstacle_ids))
+        lanes = self._ego_lanes(scene)                   # locating the ego on the map: once per check
+        changer = self._changers_of(scene, len(occ.obstacle_ids), lanes)
         if rows.size == 0 or not changer.any():
             return np.zeros(rows.size, dtype=bool)
         s_mid = 0.5 * (occ.s_lo[rows] + occ.s_hi[rows])
         d_mid = 0.5 * (occ.d_lo[rows] + occ.d_hi[rows])
-        return changer[occ.obs[rows]] & self._in_ego_lanes(frame, scene, s_mid, d_mid)
+        return changer[occ.obs[rows]] & self._in_ego_lanes(frame, lanes, s_mid, d_mid)
 
-    def _changers_of(self, scene: Scene, count: int) -> np.ndarray:
+    def _changers_of(self, scene: Scene, count: int, lanes: list) -> np.ndarray:
         """Per obstacle index: a vehicle that is not ahead of the ego in a lane the ego is in at the start."""
         out = np.zeros(count + 1, dtype=bool)
-        lanes = self._ego_lanes(scene)
         if not lanes:
             return out
         ego = scene.ego
@@ -117,10 +117,10 @@ class IndependentCheck:
         ids = {lid for x, y in corners for lid, _, _ in self.road.locate(float(x), float(y), e.yaw)}
         return [self.road.lanes[lid] for lid in sorted(ids)]
 
-    def _in_ego_lanes(self, frame, scene, s_mid, d_mid) -> np.ndarray:
+    def _in_ego_lanes(self, frame, lanes: list, s_mid, d_mid) -> np.ndarray:
         """Does (s_mid, d_mid) of the frame lie in a lane the ego is in or a lane continuing one?"""
         out = np.zeros(s_mid.shape, dtype=bool)
-        names = {lid for lane in self._ego_lanes(scene) for chain in self.road.chains_from(lane.id, 600.0)
+        names = {lid for lane in lanes for chain in self.road.chains_from(lane.id, 600.0)
                  for lid in chain}
         if not names:
             return out
@@ -179,8 +179,10 @@ class IndependentCheck:
                 can[here] |= occ.s_hi[r] >= need[here]
             if not can.any():
                 continue
-            gain = self.bound.least_gain(v_e, np.where(later, tau, 0.0), np.broadcast_to(top[:, None], tau.shape))
-            cand = np.where(later & can[:, None], front[entries][:, None] + gain, np.inf)
+            e = np.flatnonzero(can)                                         # only the entries it can make
+            gain = self.bound.least_gain(v_e[e], np.where(later[e], tau[e], 0.0),
+                                         np.broadcast_to(top[e, None], (e.size, tau.shape[1])))
+            cand = np.where(later[e], front[entries[e]][:, None] + gain, np.inf)
             out[c, moments] = cand.min(axis=0)
         return out
 

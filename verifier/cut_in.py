@@ -146,39 +146,50 @@ class CutIns:
         if K < 1 or not within.any():
             return out
         rows, step, obs = self.rows[within], self.step[within], self.obs[within]
-        s_lo, s_hi, v_hi = self.s_lo[within], self.s_hi[within], self.v_hi[within]
+        s_lo, v_hi = self.s_lo[within], self.v_hi[within]
         # it can enter at a step if its furthest position is the safe gap (at its top speed) ahead of the front
-        can = s_hi >= front[step] + self.rule.gap(v[step], v_hi)
-        uncapped = None
-        for c in np.unique(obs[can]).tolist():
-            mine = obs == c
-            entry = int(step[mine & can].min()) * SUBSTEPS
-            cap = self._cap(step[mine], v_hi[mine], K)
-            if np.all(cap >= self.rule.worst_speed(np.interp(np.arange(cap.size) / SUBSTEPS, np.arange(K + 1), v))):
-                uncapped = violations(self.rule, front, v, dt, tail, a_up) if uncapped is None else uncapped
-                br = uncapped
-            else:
-                br = violations(self.rule, front, v, dt, tail, a_up, cap)
-            out[rows[mine]] = _met(br, entry, step[mine], s_lo[mine], K)
+        can = self.s_hi[within] >= front[step] + self.rule.gap(v[step], v_hi)
+        changers = np.unique(obs[can])
+        if changers.size == 0:
+            return out
+        mine = np.isin(obs, changers)                   # every row of a changer that can enter somewhere
+        rows, step, s_lo, v_hi, can = rows[mine], step[mine], s_lo[mine], v_hi[mine], can[mine]
+        who = np.searchsorted(changers, obs[mine])      # per row: its changer's index
+        entry = np.full(changers.size, np.iinfo(np.int64).max)
+        np.minimum.at(entry, who[can], step[can])       # the first step each can enter at
+        caps = self._caps(who, step, v_hi, changers.size, K)
+        grid = np.arange(K * SUBSTEPS + 1) / SUBSTEPS
+        free = np.all(caps >= self.rule.worst_speed(np.interp(grid, np.arange(K + 1), v))[None, :], axis=1)
+        if free.any():                                  # one envelope for all whose top speed does not bind
+            br = violations(self.rule, front, v, dt, tail, a_up)
+            sel = free[who]
+            out[rows[sel]] = _met(br, entry[who[sel]] * SUBSTEPS, step[sel], s_lo[sel], K)
+        for i in np.flatnonzero(~free).tolist():
+            br = violations(self.rule, front, v, dt, tail, a_up, caps[i])
+            sel = who == i
+            out[rows[sel]] = _met(br, entry[i] * SUBSTEPS, step[sel], s_lo[sel], K)
         return out
 
     @staticmethod
-    def _cap(step: np.ndarray, v_hi: np.ndarray, K: int) -> np.ndarray:
-        """The changer's top speed at every grid point: the bound at the end of the point's interval, or where
-        it has no row then, the highest it reaches at all (its speed bound only grows)."""
-        per_step = np.full(K + 1, float(v_hi.max()))
-        np.minimum.at(per_step, np.minimum(step, K), v_hi)      # one row per step and chain: the same bound
-        return np.repeat(per_step, SUBSTEPS)[: K * SUBSTEPS + 1]
+    def _caps(who: np.ndarray, step: np.ndarray, v_hi: np.ndarray, count: int, K: int) -> np.ndarray:
+        """(changers, grid points): each changer's top speed at every grid point: the bound at the end of the
+        point's interval, or where it has no row then, the highest it reaches at all (its bound only grows)."""
+        top = np.full(count, -np.inf)
+        np.maximum.at(top, who, v_hi)
+        per_step = np.repeat(top[:, None], K + 1, axis=1)
+        np.minimum.at(per_step, (who, np.minimum(step, K)), v_hi)    # one row per step and chain: the same bound
+        return np.repeat(per_step, SUBSTEPS, axis=1)[:, : K * SUBSTEPS + 1]
 
 
-def _met(br: Breaches, entry: int, step: np.ndarray, s_lo: np.ndarray, K: int) -> np.ndarray:
-    """Per row (interval ``step``, least s ``s_lo``) of a changer that can enter from grid point ``entry``:
-    does the front, somewhere in the row's interval, pass both its least legal position and s_lo? The last
-    interval also holds the tail after the horizon."""
-    if entry >= br.late.size:
-        return np.zeros(step.size, dtype=bool)
-    passed = br.after[entry]                                   # (P + 1,) the legal envelope passed
+def _met(br: Breaches, entry: np.ndarray | int, step: np.ndarray, s_lo: np.ndarray, K: int) -> np.ndarray:
+    """Per row (interval ``step``, least s ``s_lo``) of a changer that can enter from grid point ``entry``
+    (per row, or one for all): does the front, somewhere in the row's interval, pass both its least legal
+    position and s_lo? The last interval also holds the tail after the horizon."""
+    entry = np.broadcast_to(entry, step.shape)
+    valid = entry < br.late.size
+    e = np.minimum(entry, br.late.size - 1)
     cells = step[:, None] * SUBSTEPS + np.arange(SUBSTEPS + 1)[None, :]      # the row's grid points
-    hit = (passed[cells] & (br.front[cells] >= s_lo[:, None])).any(axis=1)
-    tail = (step == K - 1) & bool(br.late[entry]) & (br.end >= s_lo)
-    return hit | tail
+    passed = br.after[e[:, None], cells]                                     # the legal envelope passed
+    hit = (passed & (br.front[cells] >= s_lo[:, None])).any(axis=1)
+    tail = (step == K - 1) & br.late[e] & (br.end >= s_lo)
+    return (hit | tail) & valid

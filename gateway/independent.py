@@ -99,23 +99,36 @@ class IndependentCheck:
     def _changers_of(self, scene: Scene, count: int, lanes: list) -> np.ndarray:
         """Per obstacle index: a vehicle that is not ahead of the ego in a lane the ego is in at the start."""
         out = np.zeros(count + 1, dtype=bool)
-        if not lanes:
+        idx = [i for i, o in enumerate(scene.obstacles) if o.obj_class in VEHICLES]
+        if not lanes or not idx:
             return out
         ego = scene.ego
-        c, s = math.cos(ego.yaw), math.sin(ego.yaw)
-        for i, o in enumerate(scene.obstacles):
-            if o.obj_class not in VEHICLES:
-                continue
-            ahead = [(x - ego.x) * c + (y - ego.y) * s for x, y in _corners_of(o.x, o.y, o.yaw, o.length, o.width)]
-            out[i] = not any(_in_lane(lane, o) for lane in lanes) or max(ahead) < -self.vp.rear_overhang
+        o = [scene.obstacles[i] for i in idx]
+        x, y, yaw = (np.array([getattr(b, k) for b in o]) for k in ("x", "y", "yaw"))
+        corners = _box_corners(x, y, yaw, np.array([b.length for b in o]), np.array([b.width for b in o]))
+        ahead = ((corners[..., 0] - ego.x) * math.cos(ego.yaw) + (corners[..., 1] - ego.y) * math.sin(ego.yaw))
+        in_lane = np.zeros(len(idx), dtype=bool)
+        for lane in lanes:
+            in_lane |= _in_lane(lane, x, y, yaw)
+        out[idx] = ~in_lane | (ahead.max(axis=1) < -self.vp.rear_overhang)
         return out
 
     def _ego_lanes(self, scene: Scene) -> list:
         """The lanes the ego's footprint is in at the start (any corner; heading along the lane)."""
         e = scene.ego
         corners = _footprints(np.array([e.x]), np.array([e.y]), np.array([e.yaw]), self.vp)[0]
-        ids = {lid for x, y in corners for lid, _, _ in self.road.locate(float(x), float(y), e.yaw)}
-        return [self.road.lanes[lid] for lid in sorted(ids)]
+        box = (*corners.min(axis=0), *corners.max(axis=0))
+        out = []
+        for lane in self.road.lanes.values():
+            if not lane.frame.may_contain(box):
+                continue                                  # wholly away from the lane (a cheap test)
+            s, d, ok = lane.frame.to_curvilinear(corners[:, 0], corners[:, 1])
+            inside = ok & (np.abs(d) <= 0.5 * lane.width) & (s >= 0) & (s <= lane.length)
+            heading = lane.frame.heading_at(np.where(inside, s, 0.0))
+            along = np.abs(np.remainder(e.yaw - heading + math.pi, 2 * math.pi) - math.pi) <= 0.5 * math.pi
+            if np.any(inside & along):
+                out.append(lane)
+        return sorted(out, key=lambda ln: ln.id)
 
     def _in_ego_lanes(self, frame, lanes: list, s_mid, d_mid) -> np.ndarray:
         """Does (s_mid, d_mid) of the frame lie in a lane the ego is in or a lane continuing one?"""
@@ -244,16 +257,17 @@ def _box_polygons(frame: CurvilinearFrame, s_lo, s_hi, d_lo, d_hi) -> np.ndarray
     return shapely.polygons(np.stack([x, y], axis=-1))
 
 
-def _corners_of(x: float, y: float, yaw: float, length: float, width: float) -> list[tuple[float, float]]:
-    """The corners of a box centred at (x, y)."""
-    c, s = math.cos(yaw), math.sin(yaw)
-    return [(x + c * a - s * b, y + s * a + c * b) for a in (-0.5 * length, 0.5 * length)
-            for b in (-0.5 * width, 0.5 * width)]
+def _box_corners(x: np.ndarray, y: np.ndarray, yaw: np.ndarray, length: np.ndarray,
+                 width: np.ndarray) -> np.ndarray:
+    """The corners (m, 4, 2) of boxes centred at (x, y)."""
+    a = 0.5 * length[:, None] * np.array([-1.0, -1.0, 1.0, 1.0])
+    b = 0.5 * width[:, None] * np.array([-1.0, 1.0, -1.0, 1.0])
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    return np.stack([x[:, None] + c * a - s * b, y[:, None] + s * a + c * b], axis=-1)
 
 
-def _in_lane(lane, o) -> bool:
-    s, d, ok = lane.frame.to_curvilinear(o.x, o.y)
-    if not ok[0] or abs(d[0]) > 0.5 * lane.width:
-        return False
-    return math.cos(o.yaw - float(lane.frame.heading_at(s[0]))) > 0.0
-
+def _in_lane(lane, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """Which of the points (x, y) lie in the lane, heading along it."""
+    s, d, ok = lane.frame.to_curvilinear(x, y)
+    inside = ok & (np.abs(d) <= 0.5 * lane.width)
+    return inside & (np.cos(yaw - lane.frame.heading_at(np.where(inside, s, 0.0))) > 0.0)

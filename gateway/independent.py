@@ -179,7 +179,6 @@ class IndependentCheck:
         t_entry = t0 + entries * (dt / INSTANTS)
         tau = (moments[None, :] - entries[:, None]) * (dt / INSTANTS)
         later = tau >= -1e-9
-        v_e = np.broadcast_to(v[entries][:, None], tau.shape)
         k = occ.step[rows]
         ke = entries // INSTANTS                                            # the interval of each entry
         out = np.full((count, front.size), np.inf)
@@ -193,8 +192,7 @@ class IndependentCheck:
             if not can.any():
                 continue
             e = np.flatnonzero(can)                                         # only the entries it can make
-            gain = self.bound.least_gain(v_e[e], np.where(later[e], tau[e], 0.0),
-                                         np.broadcast_to(top[e, None], (e.size, tau.shape[1])))
+            gain = self.bound.least_gain(v[entries[e]][:, None], np.where(later[e], tau[e], 0.0), top[e, None])
             cand = np.where(later[e], front[entries[e]][:, None] + gain, np.inf)
             out[c, moments] = cand.min(axis=0)
         return out

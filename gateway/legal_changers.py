@@ -30,6 +30,7 @@ class ChangerBound:
         for i, ve in enumerate(v):                                                   # row by row: memory
             gap = np.maximum(ve * ve / (2 * a_ego) + ve * reaction - v ** 2 / (2 * a_other), 0.0)
             self.table[i] = np.minimum.accumulate(gap[None, :] + moved, axis=1)      # least over [0, top]
+        self._flat = self.table.reshape(-1)
 
     def entry_gap(self, v_e: np.ndarray, top: np.ndarray) -> np.ndarray:
         """The least gap a changer at most ``top`` fast can enter at: max(D(v_e, top), 0)."""
@@ -39,7 +40,8 @@ class ChangerBound:
         """Interpolated, from below: linear between the time grid's points (the bound is concave in the
         time: the chord lies below), between the ego-speed grid's points less the chord's largest excess
         (along the ego's speed no curvature above 1 / a_ego: at most V_STEP^2 / (8 a_ego) above), and the
-        changer's top speed rounded up (the least over more speeds)."""
+        changer's top speed rounded up (the least over more speeds). The arguments broadcast together (an
+        ego speed and top speed per row, a time per element: the row-wise work is done once per row)."""
         t = self.table
         u = np.clip(np.maximum(tau, 0.0) / T_STEP, 0.0, t.shape[1] - 1.0)
         j = np.minimum(np.floor(u).astype(int), t.shape[1] - 2)
@@ -48,6 +50,9 @@ class ChangerBound:
         i = np.minimum(np.floor(q).astype(int), t.shape[0] - 2)
         wv = q - i
         c = np.clip(np.ceil(np.maximum(top, 0.0) / V_STEP - 1e-9).astype(int), 0, t.shape[2] - 1)
-        lo = t[i, j, c] * (1.0 - wt) + t[i, j + 1, c] * wt
-        hi = t[i + 1, j, c] * (1.0 - wt) + t[i + 1, j + 1, c] * wt
+        T, C = t.shape[1], t.shape[2]
+        at = (i * T + j) * C + c                       # flat indices: np.take is several times a fancy index
+        flat = self._flat
+        lo = np.take(flat, at) * (1.0 - wt) + np.take(flat, at + C) * wt
+        hi = np.take(flat, at + T * C) * (1.0 - wt) + np.take(flat, at + (T + 1) * C) * wt
         return lo * (1.0 - wv) + hi * wv - self.excess

@@ -49,12 +49,14 @@ def send_verified(tx: Transmitter, verdict: Verdict, traj_id: int, stamp: int) -
                                    "DtMs": int(round(tr.dt * 1000)),
                                    "FailSafeStartIndex": min(verdict.failsafe_start_index, MAX_VERIFIED_POINTS - 1),
                                    "Verdict": 0})
+    # the signals of all points at once, as plain floats (a numpy scalar per signal and point was most of it)
+    x, y, yaw = tr.x[:n].tolist(), tr.y[:n].tolist(), tr.yaw[:n].tolist()
+    v, a = np.clip(tr.v[:n], -100, 100).tolist(), np.clip(tr.a[:n], -20, 20).tolist()
+    kappa = np.clip(tr.kappa[:n], -0.3, 0.3).tolist()
     for i in range(n):
-        tx.send("VerifiedTrajPoint", {"TrajId": traj_id, "PointIndex": i, "PosX": float(tr.x[i]),
-                                      "PosY": float(tr.y[i]), "Yaw": float(math.remainder(tr.yaw[i], 2 * math.pi)),
-                                      "Speed": float(np.clip(tr.v[i], -100, 100)),
-                                      "LonAccel": float(np.clip(tr.a[i], -20, 20)),
-                                      "Curvature": float(np.clip(tr.kappa[i], -0.3, 0.3))})
+        tx.send("VerifiedTrajPoint", {"TrajId": traj_id, "PointIndex": i, "PosX": x[i], "PosY": y[i],
+                                      "Yaw": math.remainder(yaw[i], 2 * math.pi), "Speed": v[i],
+                                      "LonAccel": a[i], "Curvature": kappa[i]})
 
 
 def send_status(tx: Transmitter, state: State, f: Fault, cycle_ms: float, stats: Stats) -> None:

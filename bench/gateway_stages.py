@@ -1,7 +1,7 @@
-"""Gateway CPU per cycle by stage, lock-step: the closed loop (hil_sim) with 32 IDM cars on the curved
-3-lane map, every frame signed (SecOC), the gateway stepped at its period on the simulation clock with
-the modelled budget (so the verdicts are those of any machine), each stage's CPU time on the gateway's
-thread measured around it.
+"""Gateway CPU per cycle by stage, lock-step: the closed loop (hil_sim) with 32 IDM cars in platoons ahead
+of the ego on the curved 3-lane map (episodes of 10 s, the platoons' speeds drawn per episode), every frame
+signed (SecOC), the gateway stepped at its period on the simulation clock with the modelled budget (so the
+verdicts are those of any machine), each stage's CPU time on the gateway's thread measured around it.
 
     python bench/gateway_stages.py [--cycles 2000] [--objects 32] [--json PATH]
 
@@ -54,18 +54,24 @@ class StageMeter:
         setattr(owner, name, timed)
 
 
-def scenario(n: int):
+EPISODE_S = 10.0    # each episode's length: the map's 350 m lanes hold the traffic this long
+SKIP = 10           # each episode's first cycles (start-up transient) are left out
+
+
+def scenario(n: int, seed: int):
+    """n IDM cars in platoons on the three lanes ahead of the ego (speeds drawn per episode)."""
     from hil_sim.scenario import parse_scenario
+    rng = np.random.default_rng(seed)
     lanes = ("lane0", "lane1", "lane2")
+    speeds = {ln: float(rng.uniform(8.0, 12.0)) for ln in lanes}
     agents = []
     for i in range(n):
         lane = lanes[i % 3]
-        slot = i // 3
-        s = 60.0 + 22.0 * slot + (0.0 if lane != "lane1" else 8.0)
-        agents.append({"type": "idm", "lane": lane, "s": s, "v": 10.0, "v_des": 11.0})
-    return parse_scenario({"name": f"stages-{n}", "map": "curved_3lane", "duration": 1.0,
-                           "ego": {"lane": "lane1", "s": 40.0, "v": 10.0}, "planner": {"kind": "nominal"},
-                           "agents": agents}, "stages")
+        s = 60.0 + 16.0 * (i // 3) + (8.0 if lane == "lane1" else 0.0)
+        agents.append({"type": "idm", "lane": lane, "s": s, "v": speeds[lane], "v_des": speeds[lane] + 1.0})
+    return parse_scenario({"name": f"stages-{n}-{seed}", "map": "curved_3lane", "duration": EPISODE_S,
+                           "ego": {"lane": "lane1", "s": 40.0, "v": min(speeds["lane1"], 10.0)},
+                           "planner": {"kind": "nominal"}, "agents": agents}, "stages")
 
 
 def instrument(meter: StageMeter):
@@ -116,23 +122,29 @@ def main(argv=None) -> int:
     ap.add_argument("--objects", type=int, default=32)
     ap.add_argument("--json", type=Path)
     args = ap.parse_args(argv)
-    import dataclasses
-
     from hil_sim.runner import run_scenario
     meter = StageMeter()
     instrument(meter)
-    sc = scenario(args.objects)
-    r = run_scenario(dataclasses.replace(sc, duration=args.cycles * 0.05))
-    rows = meter.cycles[10:]                            # the first cycles: start-up transient
+    rows, runs = [], []
+    per = int(round(EPISODE_S / 0.05))
+    for seed in range(max(1, -(-args.cycles // per))):
+        meter.cycles.clear()
+        runs.append(run_scenario(scenario(args.objects, seed)))
+        rows += meter.cycles[SKIP:]
     s = summary(rows)
-    print(f"{len(rows)} cycles, {args.objects} cars, NOMINAL {100 * r.nominal_share:.1f} % of the time, "
-          f"deadline misses {r.deadline_misses}, collision {r.collision}")
+    misses = sum(r.deadline_misses for r in runs)
+    collisions = sum(r.collision for r in runs)
+    nominal = float(np.mean([r.nominal_share for r in runs]))
+    refused = sum(r.inconsistent for r in runs)
+    print(f"{len(rows)} cycles in {len(runs)} episodes, {args.objects} cars, NOMINAL {100 * nominal:.1f} % of the "
+          f"time, deadline misses {misses}, refused by the independent check {refused}, collisions {collisions}")
     print(f"{'stage':>22} {'CPU median ms':>14} {'p99 ms':>8} {'mean ms':>8}")
     for k in (*STAGES, "other", "outside_verification", "cycle_cpu", "cycle_wall"):
         print(f"{k:>22} {s[k]['median']:>14.2f} {s[k]['p99']:>8.2f} {s[k]['mean']:>8.2f}")
     if args.json:
-        write_json(args.json, {"cycles": len(rows), "objects": args.objects, "deadline_misses": r.deadline_misses,
-                               "collision": r.collision, "nominal_share": r.nominal_share, "stages_cpu_ms": s})
+        write_json(args.json, {"cycles": len(rows), "episodes": len(runs), "objects": args.objects,
+                               "deadline_misses": misses, "refused": refused, "collisions": collisions,
+                               "nominal_share": nominal, "stages_cpu_ms": s})
     return 0
 
 
